@@ -1,0 +1,230 @@
+"""Simply supported Kirchhoff plate by modal superposition, stepped exactly.
+
+Deflection w(x, y, t) = sum_k phi_k(x, y) q_k(t), positive downward, with
+phi_k = sin(n pi x / Lx) sin(m pi y / Ly). Each modal coordinate obeys
+
+    q_k'' + 2 delta_k q_k' + omega_k^2 q_k = f_k(t) / M,   delta_k = eta omega_k / 2,
+
+where M = rho h Lx Ly / 4 and f_k = sum_j phi_k(x_j) F_j for point forces F_j
+(positive downward). Over a step of length h each force is linear in time between
+its value at the start and its value at the end (first-order hold); the step is the
+exact solution of that linear ODE, stable and exact for any h.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .materials import Plate
+
+
+@dataclass(frozen=True)
+class PlateModes:
+    """The modes of a plate kept below a frequency limit, sorted by frequency."""
+
+    n: np.ndarray  # mode index along x, >= 1
+    m: np.ndarray  # mode index along y, >= 1
+    omega: np.ndarray  # undamped angular frequency, rad/s
+    decay: np.ndarray  # delta = eta omega / 2, 1/s
+    damped_omega: np.ndarray  # Theta = omega sqrt(1 - eta^2/4), rad/s
+    modal_mass: float  # kg
+    length_x: float  # m
+    length_y: float  # m
+
+    @property
+    def count(self) -> int:
+        return int(self.n.size)
+
+    @property
+    def frequency(self) -> np.ndarray:
+        """Undamped frequencies in Hz."""
+        return self.omega / (2.0 * math.pi)
+
+    def shapes(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
+        """Mode shapes at points: array of shape (points, modes) (a 1-D point gives (modes,))."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        sx = np.sin(np.multiply.outer(x, self.n * (math.pi / self.length_x)))
+        sy = np.sin(np.multiply.outer(y, self.m * (math.pi / self.length_y)))
+        return sx * sy
+
+    def subset(self, count: int) -> PlateModes:
+        """The ``count`` lowest modes."""
+        return PlateModes(
+            self.n[:count], self.m[:count], self.omega[:count], self.decay[:count],
+            self.damped_omega[:count], self.modal_mass, self.length_x, self.length_y,
+        )
+
+
+def plate_modes(plate: Plate, omega_max: float) -> PlateModes:
+    """All modes with omega_nm < ``omega_max`` (rad/s), sorted by frequency.
+
+    omega_nm = sqrt(B / (rho h)) [(n pi / Lx)^2 + (m pi / Ly)^2].
+    """
+    if not omega_max > 0.0:
+        raise ValueError(f"omega_max must be > 0 rad/s, got {omega_max}")
+    wave_speed = math.sqrt(plate.bending_stiffness / plate.mass_per_area)
+    kx = math.pi / plate.length_x
+    ky = math.pi / plate.length_y
+    n_max = int(math.sqrt(omega_max / wave_speed) / kx) + 1
+    n = np.arange(1, n_max + 1)
+    m_max = int(math.sqrt(omega_max / wave_speed) / ky) + 1
+    m = np.arange(1, m_max + 1)
+    nn, mm = np.meshgrid(n, m, indexing="ij")
+    omega = wave_speed * ((nn * kx) ** 2 + (mm * ky) ** 2)
+    keep = omega < omega_max
+    order = np.argsort(omega[keep], kind="stable")
+    omega = omega[keep][order]
+    eta = plate.loss_factor
+    return PlateModes(
+        n=nn[keep][order],
+        m=mm[keep][order],
+        omega=omega,
+        decay=0.5 * eta * omega,
+        damped_omega=omega * math.sqrt(1.0 - 0.25 * eta * eta),
+        modal_mass=plate.modal_mass,
+        length_x=plate.length_x,
+        length_y=plate.length_y,
+    )
+
+
+@dataclass(frozen=True)
+class StepCoefficients:
+    """Exact one-step map of every mode for a step h, with first-order-hold forcing.
+
+    q+ = qq q + qv v + q0 f0 + q1 f1,  v+ = vq q + vv v + v0 f0 + v1 f1,
+    where f0, f1 are the modal forces (N) at the start and at the end of the step.
+    """
+
+    qq: np.ndarray
+    qv: np.ndarray
+    q0: np.ndarray
+    q1: np.ndarray
+    vq: np.ndarray
+    vv: np.ndarray
+    v0: np.ndarray
+    v1: np.ndarray
+
+
+def step_coefficients(modes: PlateModes, h: float) -> StepCoefficients:
+    """The exact first-order-hold step of length ``h`` seconds for all ``modes``."""
+    return _step_coefficients(modes.omega.tobytes(), modes.decay.tobytes(),
+                              modes.damped_omega.tobytes(), modes.modal_mass, float(h))
+
+
+@lru_cache(maxsize=16)
+def _step_coefficients(omega_b: bytes, decay_b: bytes, theta_b: bytes,
+                       mass: float, h: float) -> StepCoefficients:
+    if not (h > 0.0 and math.isfinite(h)):
+        raise ValueError(f"step size must be a finite number > 0 s, got {h}")
+    w = np.frombuffer(omega_b)
+    d = np.frombuffer(decay_b)
+    th = np.frombuffer(theta_b)
+    e = np.exp(-d * h)
+    c = np.cos(th * h)
+    s = np.sin(th * h)
+    qq = e * (c + d / th * s)
+    qv = e * s / th
+    vq = -e * w * w / th * s
+    vv = e * (c - d / th * s)
+    # Forced response: q = Im(int_0^h e^{lam u} f(h - u) du) / (M Theta), lam = -d + i Theta;
+    # with z = lam h, unit f1 (f = t/h) gives h phi2(z), unit f0 (f = 1 - t/h) h (phi1 - phi2).
+    lam = -d + 1j * th
+    phi1, phi2 = _phi_functions(lam * h)
+    scale = h / (mass * th)
+    q1 = scale * np.imag(phi2)
+    q0 = scale * np.imag(phi1 - phi2)
+    v1 = scale * np.imag(lam * phi2)
+    v0 = scale * np.imag(lam * (phi1 - phi2))
+    coefficients = StepCoefficients(qq, qv, q0, q1, vq, vv, v0, v1)
+    for array in vars(coefficients).values():
+        array.setflags(write=False)
+    return coefficients
+
+
+class ModalPlate:
+    """The modal state of a plate loaded by point forces at fixed points.
+
+    ``points`` are (x, y) in m; forces are given in that order, positive downward.
+    """
+
+    def __init__(self, modes: PlateModes, points: list[tuple[float, float]]):
+        self.modes = modes
+        self.point_shapes = np.array([modes.shapes(x, y) for x, y in points])  # (P, K)
+        self.q = np.zeros(modes.count)  # modal displacement, m
+        self.v = np.zeros(modes.count)  # modal velocity, m/s
+        self.forces = np.zeros(len(points))  # forces at the end of the last step, N
+
+    def modal_force(self, forces: np.ndarray) -> np.ndarray:
+        """Modal forces f_k (N) of point forces (N)."""
+        return np.asarray(forces, dtype=float) @ self.point_shapes
+
+    def modal_acceleration(self) -> np.ndarray:
+        """q_k'' (m/s^2) at the current time, from the state and the current forces."""
+        m = self.modes
+        return (self.modal_force(self.forces) / m.modal_mass - 2.0 * m.decay * self.v
+                - m.omega**2 * self.q)
+
+    def step(self, h: float, forces_end: np.ndarray) -> None:
+        """Advance by ``h`` s with forces linear from their last values to ``forces_end``."""
+        c = step_coefficients(self.modes, h)
+        f0 = self.modal_force(self.forces)
+        f1 = self.modal_force(forces_end)
+        q, v = self.q, self.v
+        self.q = c.qq * q + c.qv * v + c.q0 * f0 + c.q1 * f1
+        self.v = c.vq * q + c.vv * v + c.v0 * f0 + c.v1 * f1
+        self.forces = np.array(forces_end, dtype=float)
+
+    def displacement(self, point: int) -> float:
+        """Deflection (m, downward) at the ``point``-th force point."""
+        return float(self.point_shapes[point] @ self.q)
+
+    def velocity(self, point: int) -> float:
+        """Deflection velocity (m/s, downward) at the ``point``-th force point."""
+        return float(self.point_shapes[point] @ self.v)
+
+    def prediction(self, h: float, point: int, forces_end: np.ndarray) -> tuple[float, ...]:
+        """What a contact at ``point`` needs to solve the coming step of ``h`` s implicitly.
+
+        Returns (w_free, v_free, compliance, velocity_compliance): the deflection (m)
+        and velocity (m/s) at ``point`` at the end of the step if the force there
+        ended the step at zero (all other forces at ``forces_end``), and their
+        derivatives with respect to that end force (m/N, m/(s*N)). The true end
+        deflection is w_free + compliance * F_end, which is exact for this step.
+        """
+        c = step_coefficients(self.modes, h)
+        end = np.array(forces_end, dtype=float)
+        end[point] = 0.0
+        f0 = self.modal_force(self.forces)
+        f1 = self.modal_force(end)
+        phi = self.point_shapes[point]
+        q_free = c.qq * self.q + c.qv * self.v + c.q0 * f0 + c.q1 * f1
+        v_free = c.vq * self.q + c.vv * self.v + c.v0 * f0 + c.v1 * f1
+        return (float(phi @ q_free), float(phi @ v_free),
+                float(phi @ (c.q1 * phi)), float(phi @ (c.v1 * phi)))
+
+
+def _phi_functions(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """phi1(z) = (e^z - 1) / z and phi2(z) = (e^z - 1 - z) / z^2, accurate for small |z|."""
+    phi1 = np.empty_like(z)
+    phi2 = np.empty_like(z)
+    small = np.abs(z) < 1.0
+    zs = z[small]
+    term1 = np.ones_like(zs)  # z^k / (k+1)!
+    term2 = np.full_like(zs, 0.5)  # z^k / (k+2)!
+    sum1, sum2 = term1.copy(), term2.copy()
+    for k in range(1, 24):
+        term1 = term1 * zs / (k + 1)
+        term2 = term2 * zs / (k + 2)
+        sum1 += term1
+        sum2 += term2
+    phi1[small], phi2[small] = sum1, sum2
+    zl = z[~small]
+    ez = np.exp(zl)
+    phi1[~small] = (ez - 1.0) / zl
+    phi2[~small] = (ez - 1.0 - zl) / (zl * zl)
+    return phi1, phi2
