@@ -1,0 +1,258 @@
+"""Algorithms: who steps when. A running system and the generic fixed-step master.
+
+:class:`SystemInstance` instantiates the slaves of a :class:`~orchestrator.ssp.System`,
+applies the parameter bindings and caches one value handle per slave and type for its
+connected outputs and inputs, so a data exchange is one fmi2Get*/fmi2Set* call per
+slave and type.
+
+:class:`Algorithm` is the plug-in interface: ``run(system, stop_time, observers)``
+initializes, calls ``setup`` once and ``step`` until the stop time, samples the
+observers after every step, and closes observers and slaves in every path. A new
+algorithm implements ``setup`` and ``step``; it may sub-step slaves, roll them back
+with ``Slave.get_state``/``set_state`` and call ``self.notify(t)`` at sub-steps.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SystemStructureError
+from .observers import Observer
+from .slave import Handle, Slave
+from .ssp import System
+
+
+@dataclass
+class _Feed:
+    """Values copied from one source handle into positions of one input handle."""
+
+    source: Handle
+    source_index: np.ndarray
+    target_index: np.ndarray
+
+
+class SystemInstance:
+    """The instantiated slaves of a system, in component order, with cached links."""
+
+    def __init__(self, system: System) -> None:
+        system.validate()
+        self.system = system
+        self.slaves: dict[str, Slave] = {}
+        try:
+            for comp in system.components:
+                slave = Slave(comp.source, comp.name)
+                self.slaves[comp.name] = slave
+                slave.set_values(comp.parameters)
+            self._outputs, self._inputs = self._link()
+        except BaseException:
+            self.close()
+            raise
+
+    def _link(self) -> tuple[dict[str, list[Handle]], dict[str, list[tuple[Handle, list[_Feed]]]]]:
+        """Output handles per source slave; input handles with their feeds per target."""
+        out_names: dict[tuple[str, str], list[str]] = {}
+        for c in self.system.connections:
+            var_type = self.slaves[c.start_component].variable(c.start_variable).type
+            names = out_names.setdefault((c.start_component, var_type), [])
+            if c.start_variable not in names:
+                names.append(c.start_variable)
+        out_handles = {key: self.slaves[key[0]].handle(names) for key, names in out_names.items()}
+        in_conns: dict[tuple[str, str], list] = {}
+        for c in self.system.connections:
+            var_type = self.slaves[c.end_component].variable(c.end_variable).type
+            in_conns.setdefault((c.end_component, var_type), []).append(c)
+        outputs: dict[str, list[Handle]] = {name: [] for name in self.slaves}
+        for (comp, _), handle in out_handles.items():
+            outputs[comp].append(handle)
+        inputs: dict[str, list[tuple[Handle, list[_Feed]]]] = {name: [] for name in self.slaves}
+        for (comp, var_type), conns in in_conns.items():
+            target = self.slaves[comp].handle([c.end_variable for c in conns])
+            by_source: dict[str, tuple[list[int], list[int]]] = {}
+            for position, c in enumerate(conns):
+                src, dst = by_source.setdefault(c.start_component, ([], []))
+                src.append(out_names[(c.start_component, var_type)].index(c.start_variable))
+                dst.append(position)
+            feeds = [
+                _Feed(out_handles[(source, var_type)], np.array(s, np.intp), np.array(d, np.intp))
+                for source, (s, d) in by_source.items()
+            ]
+            inputs[comp].append((target, feeds))
+        return outputs, inputs
+
+    def read_outputs(self, names: Iterable[str] | None = None) -> None:
+        """Read the connected outputs of the named slaves (all when None) into the cache."""
+        for name in self.slaves if names is None else names:
+            for handle in self._outputs[name]:
+                handle.get()
+
+    def write_inputs(self, names: Iterable[str] | None = None) -> None:
+        """Set the connected inputs of the named slaves from the cached outputs."""
+        for name in self.slaves if names is None else names:
+            for target, feeds in self._inputs[name]:
+                for feed in feeds:
+                    target.values[feed.target_index] = feed.source.values[feed.source_index]
+                target.set()
+
+    def exchange(self, names: Iterable[str] | None = None) -> None:
+        """Read all connected outputs, then set the inputs of the named slaves."""
+        self.read_outputs()
+        self.write_inputs(names)
+
+    def initialize(self, start_time: float, stop_time: float | None) -> None:
+        """Set up, enter initialization, propagate values N times, exit, read outputs.
+
+        N is the number of slaves, enough to carry start values along any chain of
+        direct feedthrough (libcosim does the same).
+        """
+        for slave in self.slaves.values():
+            slave.setup_experiment(start_time, stop_time)
+            slave.enter_initialization_mode()
+        for _ in self.slaves:
+            self.exchange()
+        for slave in self.slaves.values():
+            slave.exit_initialization_mode()
+        self.read_outputs()
+
+    def close(self) -> None:
+        """Terminate and free every slave (each one, even if another fails)."""
+        with ExitStack() as stack:
+            for slave in self.slaves.values():
+                stack.callback(slave.close)
+
+    def __enter__(self) -> SystemInstance:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+class Algorithm(ABC):
+    """Plug-in interface of a master algorithm; ``run`` is shared by all of them."""
+
+    def __init__(self) -> None:
+        self._observers: Sequence[Observer] = ()
+
+    def run(
+        self,
+        system: System | SystemInstance,
+        stop_time: float,
+        observers: Sequence[Observer] = (),
+        start_time: float | None = None,
+    ) -> float:
+        """Simulate from start_time (the system's when None) to stop_time [s].
+
+        Returns the final time. Observers and slaves are closed in every path; a
+        failing FMI call raises SimulationError naming component, call and time.
+        """
+        with ExitStack() as stack:
+            instance = system if isinstance(system, SystemInstance) else SystemInstance(system)
+            stack.callback(instance.close)
+            for observer in observers:
+                stack.callback(observer.close)
+            t = instance.system.start_time if start_time is None else start_time
+            instance.initialize(t, stop_time)
+            self._observers = observers
+            self.setup(instance, t, stop_time)
+            for observer in observers:
+                observer.start(instance.slaves, t)
+            while not self.finished(t, stop_time):
+                t = self.step(instance, t)
+                self.notify(t)
+            return t
+
+    def notify(self, time: float) -> None:
+        """Let the observers sample at time [s] (each samples when its interval is due)."""
+        for observer in self._observers:
+            observer.observe(time)
+
+    def finished(self, time: float, stop_time: float) -> bool:
+        """True once time [s] has reached stop_time (to round-off)."""
+        return time >= stop_time - 1e-12 * max(1.0, abs(stop_time))
+
+    @abstractmethod
+    def setup(self, system: SystemInstance, start_time: float, stop_time: float) -> None:
+        """Prepare for a run of the initialized system (times in s)."""
+
+    @abstractmethod
+    def step(self, system: SystemInstance, time: float) -> float:
+        """Advance the system from time [s]; return the new time."""
+
+
+class FixedStepAlgorithm(Algorithm):
+    """Fixed base step h [s], Jacobi or Gauss-Seidel, optional decimation per slave.
+
+    Jacobi (libcosim's scheme): every due slave steps from the same outputs, read at
+    the end of the previous step. Gauss-Seidel: slaves step in ``order`` (component
+    order when None) and each reads the outputs its predecessors just produced.
+    A slave with a step size hint k*h steps every k base steps over k*h; its inputs
+    are set just before its step, its outputs read when its step is done.
+    Communication points are t0 + n*h (no drift); the last step ends at stop_time.
+    """
+
+    def __init__(
+        self,
+        step_size: float | None = None,
+        scheme: str = "jacobi",
+        order: Sequence[str] | None = None,
+    ) -> None:
+        super().__init__()
+        if scheme not in ("jacobi", "gauss-seidel"):
+            raise ValueError(f"scheme must be 'jacobi' or 'gauss-seidel', got {scheme!r}")
+        self.step_size = step_size
+        self.scheme = scheme
+        self.order = order
+
+    def setup(self, system: SystemInstance, start_time: float, stop_time: float) -> None:
+        h = self.step_size or system.system.base_step_size
+        if not h or h <= 0:
+            raise SystemStructureError(
+                f"system {system.system.name!r}: no positive step size given or in the system"
+            )
+        order = list(self.order or system.slaves)
+        unknown = set(order) ^ set(system.slaves)
+        if unknown:
+            raise SystemStructureError(
+                f"Gauss-Seidel order {order} does not list the components {sorted(system.slaves)}"
+            )
+        self._h = h
+        self._start = start_time
+        self._stop = stop_time
+        self._n = 0
+        self._order = [(name, system.slaves[name]) for name in order]
+        self._factor = {
+            comp.name: _decimation(comp.step_size_hint, h) for comp in system.system.components
+        }
+
+    def _time(self, n: int) -> float:
+        return min(self._start + n * self._h, self._stop)
+
+    def step(self, system: SystemInstance, time: float) -> float:
+        n = self._n
+        due = [(name, s) for name, s in self._order if n % self._factor[name] == 0]
+        if self.scheme == "jacobi":
+            system.write_inputs(name for name, _ in due)
+            for name, slave in due:
+                slave.do_step(time, self._time(n + self._factor[name]) - time)
+            system.read_outputs(
+                name for name, _ in self._order if (n + 1) % self._factor[name] == 0
+            )
+        else:
+            for name, slave in due:
+                system.write_inputs([name])
+                slave.do_step(time, self._time(n + self._factor[name]) - time)
+                system.read_outputs([name])
+        self._n = n + 1
+        return self._time(n + 1)
+
+
+def _decimation(hint: float | None, h: float) -> int:
+    """Steps of h per step of a slave with step size hint [s] (at least 1)."""
+    if hint is None:
+        return 1
+    return max(1, math.floor(hint / h + 1e-9))

@@ -1,0 +1,431 @@
+"""One FMI 2.0 Co-Simulation FMU instance (a *slave*) over fmpy's FMU2Slave.
+
+The slave extracts its .fmu safely into a private folder, reads the model
+description, instantiates with a logger that keeps the FMU's messages, and offers
+get/set by name (type-checked), fast bulk access to variable vectors through cached
+value-reference arrays (:class:`Handle`), stepping and FMU-state rollback.
+Every failed FMI call raises :class:`~orchestrator.errors.SimulationError` naming the
+instance, the call, the time and the FMU's last log messages.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import stat
+import tempfile
+import zipfile
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path, PurePosixPath
+from types import TracebackType
+
+import numpy as np
+from fmpy import calloc, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2Boolean,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2FMUstate,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
+)
+from fmpy.model_description import ModelDescription, ScalarVariable
+
+from .errors import STATUS_NAMES, CosimError, FmuFileError, ModelError, SimulationError
+
+_WARNING, _FATAL = 1, 4
+_LOG_KEEP = 200
+_LOG_IN_ERROR = 5
+_SETTABLE_CAUSALITIES = {"parameter", "input", "local"}
+_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+_GETTER = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
+_SETTER = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
+
+
+def safe_extract(archive_path: str | Path, dest: str | Path, required: str) -> Path:
+    """Extract a zip archive (.fmu, .ssp) into dest, refusing entries outside of it.
+
+    Refused: absolute paths, drive letters, backslashes, '..' components and
+    symbolic links. Raises FmuFileError naming the file for a missing file, a
+    corrupt or non-zip file, an unsafe entry, or a missing ``required`` entry.
+    """
+    archive_path = Path(archive_path)
+    dest = Path(dest).resolve()
+    if not archive_path.is_file():
+        raise FmuFileError(f"file not found: {archive_path}")
+    try:
+        with zipfile.ZipFile(archive_path) as archive:
+            for info in archive.infolist():
+                _check_entry(archive_path, dest, info)
+            if required not in archive.namelist():
+                raise FmuFileError(f"{archive_path}: no {required} in the archive")
+            archive.extractall(dest)
+    except zipfile.BadZipFile as exc:
+        raise FmuFileError(f"{archive_path}: not a valid zip archive: {exc}") from exc
+    return dest
+
+
+def _check_entry(archive_path: Path, dest: Path, info: zipfile.ZipInfo) -> None:
+    """Raise FmuFileError if a zip entry is unsafe to extract into dest."""
+    name = info.filename
+    parts = PurePosixPath(name).parts
+    unsafe = (
+        name.startswith(("/", "\\"))
+        or "\\" in name
+        or (len(name) > 1 and name[1] == ":")
+        or ".." in parts
+        or stat.S_ISLNK(info.external_attr >> 16)
+    )
+    if unsafe or not (dest / name).resolve().is_relative_to(dest):
+        raise FmuFileError(f"{archive_path}: unsafe archive entry {name!r} refused")
+
+
+class Handle:
+    """A fixed list of variables of one type read or written in one FMI call.
+
+    ``values`` is a numpy array (float64 for Real, int32 for Integer and Boolean)
+    sharing memory with the ctypes buffer passed to fmi2Get*/fmi2Set*, so neither
+    call allocates. Value references are cached as a ctypes array.
+    """
+
+    def __init__(self, slave: Slave, names: Sequence[str]) -> None:
+        if not names:
+            raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
+        self.slave = slave
+        self.names = tuple(names)
+        self.type = slave.variable(self.names[0]).type
+        if self.type not in _CTYPE:
+            raise ModelError(
+                f"{slave.instance_name}.{self.names[0]}: type {self.type} not supported"
+            )
+        n = len(self.names)
+        refs = [slave.variable(name, self.type).valueReference for name in self.names]
+        self._vrs = (fmi2ValueReference * n)(*refs)
+        self._buffer = (_CTYPE[self.type] * n)()
+        self.values: np.ndarray = np.ctypeslib.as_array(self._buffer)
+        self._n = n
+        self._get = getattr(slave._dll, _GETTER[self.type])
+        self._set = getattr(slave._dll, _SETTER[self.type])
+
+    def __len__(self) -> int:
+        return self._n
+
+    def get(self) -> np.ndarray:
+        """Read the variables into ``values`` (returned, not copied)."""
+        status = self._get(self.slave._component, self._vrs, self._n, self._buffer)
+        if status > _WARNING:
+            self.slave._fail(_GETTER[self.type], status, self.names)
+        return self.values
+
+    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
+        """Write ``values`` (after copying the given values into it, if any)."""
+        if values is not None:
+            self.values[:] = values
+        status = self._set(self.slave._component, self._vrs, self._n, self._buffer)
+        if status > _WARNING:
+            self.slave._fail(_SETTER[self.type], status, self.names)
+
+
+class Slave:
+    """One FMU instance; use as a context manager so it is always freed.
+
+    Life cycle: ``Slave(path, name)`` extracts and instantiates; set parameters and
+    start values; ``initialize(start_time)`` (setup experiment, enter and exit
+    initialization mode; or call the three steps yourself to exchange values in
+    initialization mode); ``do_step(t, h)`` repeatedly; ``close()`` terminates and
+    frees in every path.
+    """
+
+    def __init__(
+        self,
+        fmu_path: str | Path,
+        instance_name: str,
+        *,
+        logging_on: bool = True,
+        validate: bool = True,
+    ) -> None:
+        self.instance_name = instance_name
+        self.fmu_path = Path(fmu_path)
+        self.time: float | None = None
+        self.log: deque[str] = deque(maxlen=_LOG_KEEP)
+        self._fmu: FMU2Slave | None = None
+        self._component = None
+        self._states: set[int] = set()
+        self._initialized = False
+        self._terminated = False
+        self._fatal = False
+        self._tmpdir = Path(tempfile.mkdtemp(prefix=f"fmu_{instance_name}_"))
+        try:
+            safe_extract(self.fmu_path, self._tmpdir, required="modelDescription.xml")
+            self._open(logging_on, validate)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, logging_on: bool, validate: bool) -> None:
+        try:
+            md = read_model_description(str(self._tmpdir), validate=validate)
+        except Exception as exc:
+            raise FmuFileError(f"{self.fmu_path}: invalid modelDescription.xml: {exc}") from exc
+        if md.coSimulation is None:
+            raise FmuFileError(f"{self.fmu_path}: not an FMI 2.0 Co-Simulation FMU")
+        self.model_description: ModelDescription = md
+        self.variables: dict[str, ScalarVariable] = {v.name: v for v in md.modelVariables}
+        try:
+            self._fmu = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=str(self._tmpdir),
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=self.instance_name,
+            )
+        except Exception as exc:
+            raise FmuFileError(f"{self.fmu_path}: cannot load the binary: {exc}") from exc
+        self._dll = self._fmu.dll
+        self._callbacks = self._make_callbacks()
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        except Exception as exc:
+            raise SimulationError(
+                self.instance_name, "fmi2Instantiate", None, log=self._last_messages()
+            ) from exc
+        self._component = self._fmu.component
+
+    def _make_callbacks(self) -> fmi2CallbackFunctions:
+        """Callbacks whose logger appends '[status] category: message' to ``self.log``."""
+
+        def logger(env, instance, status, category, message) -> None:
+            text = (message or b"").decode("utf-8", "replace")
+            cat = (category or b"").decode("utf-8", "replace")
+            self.log.append(f"[{_status_name(status)}] {cat}: {text}")
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        return callbacks
+
+    # -- errors -------------------------------------------------------------------------
+
+    def _last_messages(self) -> list[str]:
+        """The last few log messages, warnings and worse first choice."""
+        serious = [m for m in self.log if not m.startswith("[fmi2OK]")]
+        return (serious or list(self.log))[-_LOG_IN_ERROR:]
+
+    def _fail(self, call: str, status: int, names: Sequence[str] = ()) -> None:
+        """Raise SimulationError for a failed FMI call (fmi2Fatal disables the slave)."""
+        self._fatal = self._fatal or status == _FATAL
+        detail = f"variables {', '.join(names)}" if names else ""
+        raise SimulationError(
+            self.instance_name, call, self.time, status, self._last_messages(), detail
+        )
+
+    def _call(self, thunk, call: str) -> None:
+        """Run an fmpy call, turning FMICallException into SimulationError."""
+        try:
+            thunk()
+        except FMICallException as exc:
+            self._fail(call, exc.status)
+
+    # -- model description -------------------------------------------------------------
+
+    def variable(self, name: str, type_: str | None = None) -> ScalarVariable:
+        """The ScalarVariable called name (optionally checking its type)."""
+        try:
+            var = self.variables[name]
+        except KeyError:
+            raise ModelError(f"{self.instance_name}: no variable named {name!r}") from None
+        if type_ is not None and var.type != type_:
+            raise ModelError(f"{self.instance_name}.{name}: is of type {var.type}, not {type_}")
+        return var
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    def setup_experiment(
+        self,
+        start_time: float = 0.0,
+        stop_time: float | None = None,
+        tolerance: float | None = None,
+    ) -> None:
+        """fmi2SetupExperiment; start and stop time in s."""
+        self.time = start_time
+        self._call(
+            lambda: self._fmu.setupExperiment(tolerance, start_time, stop_time),
+            "fmi2SetupExperiment",
+        )
+
+    def enter_initialization_mode(self) -> None:
+        """fmi2EnterInitializationMode."""
+        self._call(self._fmu.enterInitializationMode, "fmi2EnterInitializationMode")
+
+    def exit_initialization_mode(self) -> None:
+        """fmi2ExitInitializationMode."""
+        self._call(self._fmu.exitInitializationMode, "fmi2ExitInitializationMode")
+        self._initialized = True
+
+    def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
+        """Setup experiment, enter and exit initialization mode."""
+        self.setup_experiment(start_time, stop_time)
+        self.enter_initialization_mode()
+        self.exit_initialization_mode()
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep from t over h [s]; raises SimulationError unless OK/Warning."""
+        self.time = t
+        status = self._dll.fmi2DoStep(self._component, t, h, 1)
+        if status > _WARNING:
+            self._fail("fmi2DoStep", status)
+        self.time = t + h
+
+    def terminate(self) -> None:
+        """fmi2Terminate (once)."""
+        if self._component is not None and not self._terminated:
+            self._terminated = True
+            self._call(self._fmu.terminate, "fmi2Terminate")
+
+    def close(self) -> None:
+        """Free FMU states, terminate (if initialized), free the instance, delete files.
+
+        Safe to call more than once and after any error; errors while cleaning up
+        after a failed instance are not raised again. After fmi2Fatal the FMI standard
+        forbids any further call, so the instance and its library are left alone.
+        """
+        try:
+            if self._component is not None and not self._fatal:
+                for state in list(self._states):
+                    self.free_state(fmi2FMUstate(state))
+                if self._initialized:
+                    self.terminate()
+        except CosimError:
+            pass
+        finally:
+            if self._fmu is not None and not self._fatal:
+                if self._component is not None:
+                    self._fmu.freeInstance()  # also unloads the library
+                else:
+                    self._fmu.freeLibrary()
+            self._component = None
+            self._fmu = None
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+    def __enter__(self) -> Slave:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- values by name -----------------------------------------------------------------
+
+    def set(self, name: str, value: float | int | bool) -> None:
+        """Set one variable by name, checking causality and type."""
+        self.set_values({name: value})
+
+    def set_values(self, values: Mapping[str, float | int | bool]) -> None:
+        """Set parameters/inputs/start values by name, type-checked, one call per type."""
+        by_type: dict[str, tuple[list[int], list]] = {}
+        for name, value in values.items():
+            var = self.variable(name)
+            if var.causality not in _SETTABLE_CAUSALITIES or var.variability == "constant":
+                raise ModelError(
+                    f"{self.instance_name}.{name}: cannot set a variable of causality "
+                    f"{var.causality} and variability {var.variability}"
+                )
+            refs, vals = by_type.setdefault(var.type, ([], []))
+            refs.append(var.valueReference)
+            vals.append(_checked(self.instance_name, var, value))
+        for type_, (refs, vals) in by_type.items():
+            self._transfer(_SETTER[type_], type_, refs, vals)
+
+    def get(self, name: str) -> float | int | bool:
+        """Get one variable by name (Real, Integer or Boolean)."""
+        return self.get_values([name])[name]
+
+    def get_values(self, names: Sequence[str]) -> dict[str, float | int | bool]:
+        """Get variables by name, one FMI call per type."""
+        by_type: dict[str, list[ScalarVariable]] = {}
+        for name in names:
+            var = self.variable(name)
+            if var.type not in _CTYPE:
+                raise ModelError(f"{self.instance_name}.{name}: type {var.type} not supported")
+            by_type.setdefault(var.type, []).append(var)
+        out: dict[str, float | int | bool] = {}
+        for type_, variables in by_type.items():
+            refs = [v.valueReference for v in variables]
+            buffer = self._transfer(_GETTER[type_], type_, refs, None)
+            for var, value in zip(variables, buffer, strict=True):
+                out[var.name] = bool(value) if type_ == "Boolean" else value
+        return out
+
+    def _transfer(self, call: str, type_: str, refs: list[int], values: list | None):
+        """One fmi2Get*/fmi2Set* call; returns the ctypes buffer."""
+        n = len(refs)
+        vrs = (fmi2ValueReference * n)(*refs)
+        buffer = (_CTYPE[type_] * n)(*(values or ()))
+        status = getattr(self._dll, call)(self._component, vrs, n, buffer)
+        if status > _WARNING:
+            names = [
+                v.name
+                for v in self.variables.values()
+                if v.valueReference in refs and v.type == type_
+            ]
+            self._fail(call, status, names)
+        return buffer
+
+    def handle(self, names: Sequence[str]) -> Handle:
+        """A cached bulk accessor for the given variables (all of one type)."""
+        return Handle(self, names)
+
+    # -- FMU state ----------------------------------------------------------------------
+
+    def get_state(self) -> fmi2FMUstate:
+        """fmi2GetFMUstate: a new state, to be given to set_state/free_state."""
+        state = fmi2FMUstate()
+        status = self._dll.fmi2GetFMUstate(self._component, ctypes.byref(state))
+        if status > _WARNING:
+            self._fail("fmi2GetFMUstate", status)
+        self._states.add(state.value)
+        return state
+
+    def set_state(self, state: fmi2FMUstate) -> None:
+        """fmi2SetFMUstate: roll the FMU back (or forward) to state; time is unknown."""
+        status = self._dll.fmi2SetFMUstate(self._component, state)
+        if status > _WARNING:
+            self._fail("fmi2SetFMUstate", status)
+
+    def free_state(self, state: fmi2FMUstate) -> None:
+        """fmi2FreeFMUstate."""
+        self._states.discard(state.value)
+        status = self._dll.fmi2FreeFMUstate(self._component, ctypes.byref(state))
+        if status > _WARNING:
+            self._fail("fmi2FreeFMUstate", status)
+
+
+def _checked(instance: str, var: ScalarVariable, value: object) -> float | int | bool:
+    """value converted for var's type, or ModelError if it has the wrong type."""
+    is_bool = isinstance(value, bool | np.bool_)
+    is_int = isinstance(value, int | np.integer) and not is_bool
+    ok = {
+        "Real": is_int or (isinstance(value, float | np.floating) and not is_bool),
+        "Integer": is_int,
+        "Boolean": is_bool,
+    }.get(var.type, False)
+    if not ok:
+        raise ModelError(
+            f"{instance}.{var.name}: expected a {var.type} value, got "
+            f"{type(value).__name__} {value!r}"
+        )
+    return float(value) if var.type == "Real" else int(value)
+
+
+def _status_name(status: int) -> str:
+    return str(STATUS_NAMES.get(status, status))

@@ -1,0 +1,123 @@
+"""Fixed-step master: convergence orders, libcosim agreement, failures mid-run."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import scipy.io
+
+from orchestrator.algorithms import FixedStepAlgorithm, SystemInstance
+from orchestrator.errors import SimulationError
+from orchestrator.observers import CsvObserver, MatObserver, MemoryObserver
+from orchestrator.ssp import Component, System, write_ssp
+
+STEPS = (4e-3, 2e-3, 1e-3)
+
+
+def _global_error(system, msd_exact, h, scheme):
+    memory = MemoryObserver(["mass.x"])
+    FixedStepAlgorithm(h, scheme).run(system, 3.0, [memory])
+    assert memory.time[-1] == 3.0
+    return np.max(np.abs(memory["mass.x"] - msd_exact(memory.time)))
+
+
+@pytest.mark.parametrize("scheme", ["jacobi", "gauss-seidel"])
+def test_convergence_order(msd_system, msd_exact, scheme):
+    """Both schemes are first order in this force/displacement split.
+
+    The mass integrates exactly for a force held over the step, so the coupling
+    error dominates: Gauss-Seidel holds F(x_n) over [t_n, t_n+1] (a zero-order hold,
+    O(h)); Jacobi holds F(x_n-1), one more step of delay (O(h), about 3x larger).
+    """
+    errors = np.array([_global_error(msd_system, msd_exact, h, scheme) for h in STEPS])
+    orders = np.log2(errors[:-1] / errors[1:])
+    print(f"{scheme}: errors {errors}, observed orders {orders}")
+    assert np.all((orders > 0.8) & (orders < 1.2))
+
+
+def test_gauss_seidel_beats_jacobi(msd_system, msd_exact):
+    jacobi = _global_error(msd_system, msd_exact, 2e-3, "jacobi")
+    gauss_seidel = _global_error(msd_system, msd_exact, 2e-3, "gauss-seidel")
+    assert 2.5 < jacobi / gauss_seidel < 3.5
+
+
+def test_libcosim_runs_our_ssp_and_agrees(msd_system, tmp_path):
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    path = write_ssp(msd_system, tmp_path / "msd.ssp")
+    n_steps, h = 500, msd_system.base_step_size
+    execution = CosimExecution.from_ssp_file(str(path))
+    series = CosimObserver.create_time_series()
+    execution.add_observer(series)
+    names = ["x", "v"]
+    index = execution.slave_index_from_instance_name("mass")
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+    for name in names:
+        series.start_time_series(index, refs[name], CosimVariableType.REAL)
+    assert execution.simulate_until(int(round(n_steps * h * 1e9)))
+    theirs = {}
+    for name in names:
+        t_ns, _, values = series.time_series_real_samples(index, refs[name], 0, n_steps + 1)
+        theirs[name] = dict(zip(t_ns, values, strict=True))
+
+    memory = MemoryObserver([f"mass.{n}" for n in names])
+    FixedStepAlgorithm(scheme="jacobi").run(msd_system, n_steps * h, [memory])
+    ours, reference = [], []
+    for k, t in enumerate(memory.time):
+        t_ns = int(round(t * 1e9))
+        for column, name in enumerate(names):
+            if t_ns in theirs[name]:
+                ours.append(memory.values[k, column])
+                reference.append(theirs[name][t_ns])
+    assert len(ours) >= 2 * n_steps
+    ours, reference = np.array(ours), np.array(reference)
+    worst = np.max(np.abs(ours - reference) / np.maximum(np.abs(reference), 1e-3))
+    print(f"libcosim vs ours: {len(ours)} samples, worst relative difference {worst:.2e}")
+    np.testing.assert_allclose(ours, reference, rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture
+def faulty_system(fmus):
+    return System(
+        name="faulty",
+        components=[Component("bad", fmus["Faulty"], {"fail_time": 0.25})],
+        base_step_size=0.01,
+    )
+
+
+def test_failure_mid_run_names_component_call_time_and_keeps_results(faulty_system, tmp_path):
+    csv_path, mat_path = tmp_path / "out.csv", tmp_path / "out.mat"
+    observers = [CsvObserver(csv_path, ["bad.y", "bad.steps"]), MatObserver(mat_path, ["bad.y"])]
+    instance = SystemInstance(faulty_system)
+    with pytest.raises(SimulationError) as info:
+        FixedStepAlgorithm().run(instance, 1.0, observers)
+    err = info.value
+    assert (err.component, err.call) == ("bad", "fmi2DoStep")
+    assert err.time == pytest.approx(0.25)
+    assert str(err).startswith("bad: fmi2DoStep returned fmi2Discard at t=0.25")
+    assert "deliberate failure" in str(err)
+    assert all(s._component is None for s in instance.slaves.values())
+
+    with csv_path.open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["time", "bad.y", "bad.steps"]
+    times = [float(r[0]) for r in rows[1:]]
+    assert times[-1] == pytest.approx(0.25) and len(times) == 26
+    assert float(rows[-1][2]) == 25.0
+    data = scipy.io.loadmat(mat_path)["data_2"]
+    assert data[0, -1] == pytest.approx(0.25)
+
+
+def test_step_size_hint_decimates(faulty_system):
+    faulty_system.components[0].parameters = {}
+    faulty_system.components[0].step_size_hint = 0.05
+    memory = MemoryObserver(["bad.y", "bad.steps"])
+    FixedStepAlgorithm().run(faulty_system, 1.0, [memory])
+    assert memory["bad.steps"][-1] == 20
+    assert memory["bad.y"][-1] == pytest.approx(1.0)

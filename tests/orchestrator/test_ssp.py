@@ -1,0 +1,113 @@
+"""SSP 1.0: round trips through .ssp and .ssd, libcosim annotations, validation errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+import zipfile
+
+import pytest
+
+from orchestrator.errors import FmuFileError, SystemStructureError
+from orchestrator.ssp import Component, Connection, System, read_system, write_ssd, write_ssp
+
+
+def _by_file_name(system: System) -> System:
+    """The system with each source reduced to its file name (sources move on a round trip)."""
+    comps = [dataclasses.replace(c, source=c.source.name) for c in system.components]
+    return dataclasses.replace(system, components=comps)
+
+
+def _hinted(system: System) -> System:
+    system.components[1].step_size_hint = 2e-3
+    system.stop_time = 1.5
+    return system
+
+
+def test_ssp_round_trip(msd_system, tmp_path):
+    system = _hinted(msd_system)
+    path = write_ssp(system, tmp_path / "msd.ssp")
+    back = read_system(path, tmp_path / "extracted")
+    assert _by_file_name(back) == _by_file_name(system)
+    for orig, copy in zip(system.components, back.components, strict=True):
+        assert copy.source.read_bytes() == orig.source.read_bytes()
+    assert back.components[0].parameters == {"m": 1.0, "x0": 1.0, "v0": 0.0}
+
+
+def test_ssd_round_trip(msd_system, tmp_path):
+    system = _hinted(msd_system)
+    back = read_system(write_ssd(system, tmp_path / "SystemStructure.ssd"))
+    assert back == system
+
+
+def test_libcosim_annotations_and_connectors(msd_system, tmp_path):
+    path = write_ssp(_hinted(msd_system), tmp_path / "msd.ssp")
+    text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
+    root = ET.fromstring(text)
+    osp = "{http://opensimulationplatform.com/SSP/OSPAnnotations}"
+    algorithm = root.find(f".//{osp}FixedStepAlgorithm")
+    assert algorithm.get("baseStepSize") == "0.001"
+    assert root.find(f".//{osp}StepSizeHint").get("value") == "0.002"
+    # libcosim matches literal prefixes, not namespaces
+    for literal in (
+        '<ssc:Annotation type="com.opensimulationplatform">',
+        "<osp:Algorithm>",
+        '<ssd:Connector name="F" kind="input">',
+        "<ssc:Real />",
+        '<ssv:Real value="10.0" />',
+    ):
+        assert literal in text
+
+
+@pytest.mark.parametrize(
+    ("start", "end", "message"),
+    [
+        ("mass.nope", "spring.x", "component 'mass' \\(Mass\\) has no variable 'nope'"),
+        ("ghost.x", "spring.x", "no component named 'ghost'"),
+        (
+            "spring.F",
+            "mass.x",
+            "connection spring.F -> mass.x: causality mismatch, "
+            "output -> output \\(must be output -> input\\)",
+        ),
+        ("mass.F", "spring.x", "connection mass.F -> spring.x: causality mismatch, input -> input"),
+        ("mass.x", "bad.n", "connection mass.x -> bad.n: type mismatch, Real -> Integer"),
+        ("spring.F", "spring.x", "input spring.x is driven twice"),
+    ],
+)
+def test_validation_errors(msd_system, fmus, start, end, message):
+    msd_system.components.append(Component("bad", fmus["Faulty"]))
+    msd_system.connections.append(Connection.parse(start, end))
+    with pytest.raises(SystemStructureError, match=message):
+        msd_system.validate()
+
+
+def test_bad_parameter_binding(msd_system):
+    msd_system.components[1].parameters["k"] = True
+    with pytest.raises(SystemStructureError, match="spring.k: bool value True for a Real"):
+        msd_system.validate()
+
+
+def test_validation_on_load(msd_system, tmp_path):
+    path = write_ssd(msd_system, tmp_path / "SystemStructure.ssd")
+    path.write_text(path.read_text().replace('endConnector="F"', 'endConnector="x"'))
+    with pytest.raises(SystemStructureError, match="spring.F -> mass.x: causality mismatch"):
+        read_system(path)
+    path.write_text(path.read_text().replace('startConnector="F"', 'startConnector="G"'))
+    with pytest.raises(SystemStructureError, match="'spring' declares no connector 'G'"):
+        read_system(path)
+
+
+def test_missing_fmu_in_system(msd_system, tmp_path):
+    msd_system.components[0].source = tmp_path / "gone.fmu"
+    with pytest.raises(FmuFileError, match="FMU file not found: .*gone.fmu"):
+        msd_system.validate()
+
+
+def test_ssp_traversal_refused(msd_system, tmp_path):
+    path = write_ssp(msd_system, tmp_path / "msd.ssp")
+    with zipfile.ZipFile(path, "a") as z:
+        z.writestr("../evil.txt", "evil")
+    with pytest.raises(FmuFileError, match="unsafe archive entry '../evil.txt'"):
+        read_system(path, tmp_path / "out")
+    assert not (tmp_path / "evil.txt").exists()
