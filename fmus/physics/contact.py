@@ -14,7 +14,7 @@ alpha method (Hilber, Hughes & Taylor 1977): Newmark's update
 beta = (1 - alpha)^2 / 4, gamma = (1 - 2 alpha) / 2, with the equation of motion
 weighted (1 + alpha) at the new step and -alpha at the old one:
 m a+ = (1 + alpha)(m g - F+) - alpha (m g - F). The plate enters through its
-exact step: w+ = w_free + C F+ and w'+ = w'_free + C_v F+ (see plate.ModalPlate.prediction),
+exact step: w+ = w_free + C F+ and w'+ = w'_free + C_v F+ (see plate.PlateDynamics.prediction),
 so each step is one scalar equation in F+, solved by safeguarded Newton-Raphson.
 """
 
@@ -59,7 +59,7 @@ class SphereState:
     force: float = 0.0
 
 
-class SphereContact:
+class ContactIntegrator:
     """A sphere in free flight and in contact with a plate, stepped by HHT-alpha."""
 
     def __init__(self, mass: float, stiffness: float, damping: float,

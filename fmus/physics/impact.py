@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contact import SphereContact
+from .contact import ContactIntegrator
 from .materials import GRAVITY, Plate, Sphere, contact_stiffness, impact_speed
-from .plate import ModalPlate, PlateModes, plate_modes
+from .plate import PlateDynamics, PlateModes, plate_modes
 
 THESIS_IMPACT_POINTS = ((0.4, 0.35), (0.6, 0.6), (0.3, 0.15))  # m, impact positions 1 to 3
 
@@ -40,8 +40,8 @@ class ImpactSetup:
     def modes(self) -> PlateModes:
         return plate_modes(self.plate, self.omega_max)
 
-    def contact(self) -> SphereContact:
-        return SphereContact(self.sphere.mass, contact_stiffness(self.sphere, self.plate),
+    def contact(self) -> ContactIntegrator:
+        return ContactIntegrator(self.sphere.mass, contact_stiffness(self.sphere, self.plate),
                              self.damping, self.hht_alpha, gravity=GRAVITY)
 
 
@@ -74,9 +74,13 @@ class ContactSummary:
 
 def summarize_contact(time: np.ndarray, force: np.ndarray, indentation: np.ndarray,
                       velocity: np.ndarray) -> ContactSummary:
-    """Figures of the first contact in a record; start and end times are interpolated
-    linearly where the indentation crosses zero."""
-    touching = indentation > 0.0
+    """Figures of the first contact (force > 0) in a record.
+
+    The start is interpolated where the indentation crosses zero; so is the end, or,
+    where viscous damping pulls the force to zero before the indentation (clipping),
+    where the force does.
+    """
+    touching = force > 0.0
     if not touching.any():
         raise ValueError("the record holds no contact")
     first = int(np.argmax(touching))
@@ -85,12 +89,11 @@ def summarize_contact(time: np.ndarray, force: np.ndarray, indentation: np.ndarr
         raise ValueError("the record ends before the contact does")
     last = first + int(after[0]) - 1  # last sample in contact
 
-    def crossing(i: int) -> float:  # zero of indentation between samples i and i + 1
-        d0, d1 = indentation[i], indentation[i + 1]
-        return time[i] + (time[i + 1] - time[i]) * d0 / (d0 - d1)
+    def crossing(values: np.ndarray, i: int) -> float:  # zero between samples i and i + 1
+        return time[i] + (time[i + 1] - time[i]) * values[i] / (values[i] - values[i + 1])
 
-    start = crossing(first - 1) if first > 0 else time[0]
-    end = crossing(last)
+    start = crossing(indentation, first - 1) if first > 0 else time[0]
+    end = crossing(indentation if indentation[last + 1] <= 0.0 else force, last)
     impact = velocity[first - 1] if first > 0 else velocity[0]
     # Velocity at separation, interpolated like the end time.
     frac = (end - time[last]) / (time[last + 1] - time[last])
@@ -108,7 +111,7 @@ def simulate_contact(setup: ImpactSetup, duration: float = 1e-3,
     (the Hertz half-space limit).
     """
     modes = setup.modes() if modes is None else modes
-    plate = ModalPlate(modes, [setup.impact_point])
+    plate = PlateDynamics(modes, [setup.impact_point])
     contact = setup.contact()
     h = setup.step
     state = contact.initial_state(0.0, impact_speed(setup.drop_height))

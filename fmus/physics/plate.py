@@ -146,7 +146,7 @@ def _step_coefficients(omega_b: bytes, decay_b: bytes, theta_b: bytes,
     return coefficients
 
 
-class ModalPlate:
+class PlateDynamics:
     """The modal state of a plate loaded by point forces at fixed points.
 
     ``points`` are (x, y) in m; forces are given in that order, positive downward.

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from fmus.physics.contact import SphereContact, contact_force
+from fmus.physics.contact import ContactIntegrator, contact_force
 from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
 from fmus.physics.materials import impact_speed
 
@@ -66,8 +66,8 @@ def test_too_few_modes_over_predict_the_peak_force():
 
 def test_hht_parameters_and_free_flight():
     with pytest.raises(ValueError, match="hht_alpha"):
-        SphereContact(1.0, 1e9, 0.0, alpha=0.1)
-    sphere = SphereContact(0.26, 1.19e9, 12.0)
+        ContactIntegrator(1.0, 1e9, 0.0, alpha=0.1)
+    sphere = ContactIntegrator(0.26, 1.19e9, 12.0)
     assert (sphere.beta, sphere.gamma) == pytest.approx((4 / 9, 5 / 6))
     state = sphere.initial_state(-0.05, 0.0)
     t = sphere.time_to_contact(state, 0.0)

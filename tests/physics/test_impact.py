@@ -25,8 +25,9 @@ def solve_ivp_contact(setup: ImpactSetup, modes):
         acc = phi * f / modes.modal_mass - 2 * modes.decay * v - modes.omega**2 * q
         return np.concatenate(([y[1], contact.gravity - f / contact.mass], v, acc))
 
-    def separation(_t, y):
-        return y[0] - phi @ y[2:2 + k]
+    def separation(_t, y):  # the unclipped force crosses zero: the sphere lets go
+        delta = max(y[0] - phi @ y[2:2 + k], 0.0)
+        return contact.stiffness * delta**1.5 + contact.damping * (y[1] - phi @ y[2 + k:])
 
     separation.terminal, separation.direction = True, -1
     y0 = np.zeros(2 + 2 * k)

@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import expm
 
 from fmus.physics.materials import Air, Plate, Sphere, contact_stiffness, effective_modulus
-from fmus.physics.plate import ModalPlate, plate_modes, step_coefficients
+from fmus.physics.plate import PlateDynamics, plate_modes, step_coefficients
 
 
 def test_frequencies_of_the_lowest_modes():
@@ -71,7 +71,7 @@ def test_free_decay_and_impulse_response_match_the_closed_form():
     """Displacement impulse response sum phi(e) phi(r) e^(-delta t) sin(Theta t)/(M Theta)."""
     modes = plate_modes(Plate(), 2 * math.pi * 3000)
     e, r = (0.3, 0.15), (0.6, 0.6)
-    plate = ModalPlate(modes, [e, r])
+    plate = PlateDynamics(modes, [e, r])
     impulse = 1e-3  # N*s, delivered as a short first-order-hold triangle
     h = 1e-6
     plate.step(h, np.array([impulse / h, 0.0]))  # triangle of area impulse
@@ -91,7 +91,7 @@ def test_free_decay_and_impulse_response_match_the_closed_form():
 
 def test_prediction_is_the_exact_step():
     modes = plate_modes(Plate(), 2 * math.pi * 20e3)
-    plate = ModalPlate(modes, [(0.4, 0.35), (0.2, 0.5)])
+    plate = PlateDynamics(modes, [(0.4, 0.35), (0.2, 0.5)])
     plate.step(1e-6, np.array([100.0, -30.0]))
     h, f_end = 1e-6, np.array([250.0, 40.0])
     w_free, v_free, comp, vcomp = plate.prediction(h, 0, f_end)

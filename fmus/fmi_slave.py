@@ -1,0 +1,292 @@
+"""The common base of the project's FMUs, a thin layer over pythonfmu's Fmi2Slave.
+
+It adds what pythonfmu leaves out and importers expect: an SI unit on every Real
+with UnitDefinitions, InitialUnknowns, parameters checked at initialisation with a
+logged message naming the parameter and its allowed range, array outputs read in
+one bulk call, and an FMU state that saves the whole model, numpy arrays included.
+
+Errors never leave the slave as Python exceptions (pythonfmu turns those into
+fmi2Fatal and leaks references on that path). A failure is logged with status
+fmi2Error and latched in the Boolean variable ``failed`` (value reference 0); a
+failed do_step returns False. The error shim installed at build time
+(fmus/shim.py) turns both into fmi2Error for the importer.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+# SI base-unit exponents (kg, m, s, rad) of every unit the FMUs use.
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "W": {"kg": 1, "m": 2, "s": -3},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "kg/m3": {"kg": 1, "m": -3},
+    "N.s/m": {"kg": 1, "s": -1},
+    "m/N": {"kg": -1, "s": 2},
+    "m/(N.s)": {"kg": -1, "s": 1},
+    "m/s2/N": {"kg": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "Hz": {"s": -1},
+    "N/m1.5": {},  # Hertz stiffness: a half-integer exponent, not expressible as BaseUnit
+    "dB": {},
+}
+
+
+class FmuError(ValueError):
+    """A model error, reported to the importer as fmi2Error with its message."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed values low < x < high (``closed`` makes the bounds inclusive)."""
+
+    low: float = -math.inf
+    high: float = math.inf
+    closed: bool = False
+
+    def contains(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if self.closed:
+            return self.low <= value <= self.high
+        return self.low < value < self.high
+
+    def __str__(self) -> str:
+        left, right = ("[", "]") if self.closed else ("(", ")")
+        return f"{left}{self.low:g}, {self.high:g}{right}"
+
+
+FAILED_FLAG = 0  # value reference of the Boolean "failed", read by the error shim
+POSITIVE = Range(0.0)
+NONNEGATIVE = Range(0.0, math.inf, closed=True)
+
+
+@dataclass
+class _Block:
+    """Consecutive value references read from one numpy array."""
+
+    first: int
+    size: int
+    values: Callable[[], np.ndarray]
+
+
+class PhysicsSlave(Fmi2Slave):
+    """Base class: declare variables with ``parameter``/``input``/``output``/
+    ``output_block``; implement ``start`` (build the model from the parameters),
+    ``advance`` (one communication step) and ``model_state``/``restore_model_state``."""
+
+    author = "impactnoise developers"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._units: dict[str, str] = {}
+        self._ranges: dict[str, Range] = {}
+        self._tunable: list[str] = []  # parameters and inputs: saved with the FMU state
+        self._blocks: list[_Block] = []
+        self._calculated: list[int] = []  # value references of initial="calculated" variables
+        self.started = False
+        self.failed = False
+        self.register_variable(Boolean(  # value reference 0: read by the error shim
+            "failed", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+            initial=Fmi2Initial.exact, description="True once initialisation or a step has "
+            "failed; the FMU then answers fmi2Error"), nested=False)
+
+    # -- declarations -------------------------------------------------------------
+    def parameter(self, name: str, start: float, unit: str, description: str,
+                  allowed: Range = Range()) -> None:
+        setattr(self, name, float(start))
+        self._ranges[name] = allowed
+        self._declare(Real(name, causality=Fmi2Causality.parameter,
+                           variability=Fmi2Variability.fixed, description=description),
+                      unit, tunable=True)
+
+    def flag(self, name: str, start: bool, description: str) -> None:
+        """A Boolean parameter."""
+        setattr(self, name, bool(start))
+        self._declare(Boolean(name, causality=Fmi2Causality.parameter,
+                              variability=Fmi2Variability.fixed, description=description),
+                      None, tunable=True)
+
+    def integer(self, name: str, start: int, description: str, low: int = 0) -> None:
+        """An Integer parameter >= ``low``."""
+        setattr(self, name, int(start))
+        self._ranges[name] = Range(low, math.inf, closed=True)
+        self._declare(Integer(name, causality=Fmi2Causality.parameter,
+                              variability=Fmi2Variability.fixed, description=description),
+                      None, tunable=True)
+
+    def count(self, name: str, description: str, getter: Callable[[], int]) -> None:
+        """An Integer calculated parameter."""
+        self._declare(Integer(name, causality=Fmi2Causality.calculatedParameter,
+                              variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
+                              description=description, getter=getter), None)
+
+    def input(self, name: str, start: float, unit: str, description: str) -> None:
+        setattr(self, name, float(start))
+        self._declare(Real(name, causality=Fmi2Causality.input, description=description),
+                      unit, tunable=True)
+
+    def output(self, name: str, unit: str, description: str,
+               getter: Callable[[], float]) -> None:
+        self._declare(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
+                           description=description, getter=getter), unit)
+
+    def boolean_output(self, name: str, description: str, getter: Callable[[], bool]) -> None:
+        self._declare(Boolean(name, causality=Fmi2Causality.output,
+                              variability=Fmi2Variability.discrete,
+                              initial=Fmi2Initial.calculated, description=description,
+                              getter=getter), None)
+
+    def integer_output(self, name: str, description: str, getter: Callable[[], int]) -> None:
+        self._declare(Integer(name, causality=Fmi2Causality.output,
+                              variability=Fmi2Variability.discrete,
+                              initial=Fmi2Initial.calculated, description=description,
+                              getter=getter), None)
+
+    def calculated_parameter(self, name: str, unit: str, description: str,
+                             getter: Callable[[], float]) -> None:
+        self._declare(Real(name, causality=Fmi2Causality.calculatedParameter,
+                           variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
+                           description=description, getter=getter), unit)
+
+    def output_block(self, name: str, size: int, unit: str, description: str,
+                     values: Callable[[], np.ndarray], causality: str = "output") -> None:
+        """``size`` outputs name[1] .. name[size], elements of the array ``values()``."""
+        first = len(self.vars)
+        declare = self.output if causality == "output" else self.calculated_parameter
+        for i in range(size):
+            declare(f"{name}[{i + 1}]", unit, f"{description} [{i + 1}]",
+                    lambda i=i: values()[i])
+        self._blocks.append(_Block(first, size, values))
+
+    def _declare(self, var: Real | Boolean | Integer, unit: str | None,
+                 tunable: bool = False) -> None:
+        if unit is not None and unit not in UNITS:
+            raise KeyError(f"unit {unit!r} is not in fmi_slave.UNITS")
+        self.register_variable(var, nested=False)
+        if unit is not None:
+            self._units[var.name] = unit
+        if tunable:
+            self._tunable.append(var.name)
+        if var.initial == Fmi2Initial.calculated:
+            self._calculated.append(var.value_reference)
+
+    # -- the model ----------------------------------------------------------------
+    def start(self) -> None:
+        """Build the model from the parameters (called at exit of initialisation)."""
+        raise NotImplementedError
+
+    def advance(self, time: float, step: float) -> None:
+        """Advance the model from ``time`` by ``step`` seconds."""
+        raise NotImplementedError
+
+    def check(self) -> list[str]:
+        """Messages for invalid combinations of parameters (beyond each one's range)."""
+        return []
+
+    def model_state(self) -> dict:
+        """Everything that evolves in time, for the FMU state."""
+        raise NotImplementedError
+
+    def restore_model_state(self, state: dict) -> None:
+        raise NotImplementedError
+
+    # -- FMI ----------------------------------------------------------------------
+    def exit_initialization_mode(self):
+        try:
+            problems = [
+                f"parameter {name} = {getattr(self, name)!r} is outside the allowed range "
+                f"{allowed}" for name, allowed in self._ranges.items()
+                if not allowed.contains(getattr(self, name))
+            ]
+            if not problems:
+                problems = self.check()
+            if problems:
+                raise FmuError("; ".join(problems))
+            self.start()
+            self.started = True
+        except Exception as error:  # noqa: BLE001 - every failure must reach the importer
+            self.report(error)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failed or not self.started:
+            self.log(f"{self.instance_name}: doStep at t = {current_time!r} s refused: the "
+                     f"model has failed or was not initialised", Fmi2Status.error)
+            return False
+        try:
+            if not (step_size > 0.0 and math.isfinite(step_size)):
+                raise FmuError(f"communication step size {step_size!r} s is not a finite "
+                               f"number > 0")
+            self.advance(current_time, step_size)
+        except Exception as error:  # noqa: BLE001
+            self.report(error, f"doStep at t = {current_time!r} s: ")
+            return False
+        return True
+
+    def report(self, error: Exception, context: str = "") -> None:
+        """Log a failure with status fmi2Error and latch ``failed``."""
+        detail = str(error) if isinstance(error, FmuError) else f"{type(error).__name__}: {error}"
+        self.log(f"{self.instance_name}: {context}{detail}", Fmi2Status.error)
+        self.failed = True
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        if len(vrs) > 1:
+            for block in self._blocks:
+                offset = vrs[0] - block.first
+                if 0 <= offset and offset + len(vrs) <= block.size and vrs == list(
+                        range(vrs[0], vrs[0] + len(vrs))):
+                    return block.values()[offset:offset + len(vrs)].tolist()
+        return super().get_real(vrs)
+
+    def _get_fmu_state(self) -> dict:
+        return {
+            "variables": {name: getattr(self, name) for name in self._tunable},
+            "failed": self.failed,
+            "model": copy.deepcopy(self.model_state()) if self.started else None,
+        }
+
+    def _set_fmu_state(self, state: dict) -> None:
+        for name, value in state["variables"].items():
+            setattr(self, name, value)
+        self.failed = state["failed"]
+        if state["model"] is not None:
+            self.restore_model_state(copy.deepcopy(state["model"]))
+
+    # -- model description --------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = super().to_xml(model_options or {})
+        for variable in root.iter("ScalarVariable"):
+            unit = self._units.get(variable.get("name"))
+            if unit is not None:
+                variable.find("Real").set("unit", unit)
+        definitions = Element("UnitDefinitions")
+        for unit in sorted(set(self._units.values())):
+            element = SubElement(definitions, "Unit", name=unit)
+            if UNITS[unit]:
+                SubElement(element, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+        children = list(root)
+        position = [c.tag for c in children].index("CoSimulation") + 1
+        root.insert(position, definitions)
+        structure = root.find("ModelStructure")
+        if self._calculated:
+            unknowns = SubElement(structure, "InitialUnknowns")
+            for vr in sorted(self._calculated):
+                SubElement(unknowns, "Unknown", index=str(vr + 1))
+        return root

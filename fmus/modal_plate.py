@@ -1,0 +1,186 @@
+"""ModalPlate FMU: a simply supported Kirchhoff plate by modal superposition.
+
+Forces (contact at the impact point, active at the control point) are positive
+downward and are read as their values at the END of each communication step; the
+plate interpolates each linearly from its previous value and steps every mode
+exactly (fmus/physics/plate.py), so 1 us and 0.2 ms steps mix without loss.
+Deflections and velocities are positive downward.
+
+For an implicit contact step the plate also publishes, for a coming step of
+length ``prediction_step``, the deflection and velocity the contact point would
+reach with no contact force at the step's end, and their compliances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave, Range
+from fmus.physics.materials import Plate
+from fmus.physics.plate import PlateDynamics, plate_modes
+
+ACOUSTIC_MODE_SLOTS = 24  # modal outputs for the radiator, fixed when the FMU is built
+
+
+class ModalPlate(PhysicsSlave):
+    description = "Simply supported Kirchhoff plate by exact modal superposition (SI units)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(0.0, 0.01, 1e-6)
+        d = Plate()
+        p = self.parameter
+        p("length_x", d.length_x, "m", "Plate length along x", POSITIVE)
+        p("length_y", d.length_y, "m", "Plate length along y", POSITIVE)
+        p("thickness", d.thickness, "m", "Plate thickness h", POSITIVE)
+        p("density", d.density, "kg/m3", "Plate density", POSITIVE)
+        p("youngs_modulus", d.youngs_modulus, "Pa", "Plate Young's modulus", POSITIVE)
+        p("poisson_ratio", d.poisson_ratio, "1", "Plate Poisson's ratio", Range(-1.0, 0.5))
+        p("loss_factor", d.loss_factor, "1", "Structural loss factor eta", Range(0.0, 2.0))
+        self.flag("thesis_literal", False,
+                  "Use the thesis's bending stiffness E h^3/(12 (1 - nu)) instead of (1 - nu^2)")
+        p("impact_x", 0.4, "m", "Impact (contact) point x", POSITIVE)
+        p("impact_y", 0.35, "m", "Impact (contact) point y", POSITIVE)
+        p("control_x", 0.6, "m", "Active force point x", POSITIVE)
+        p("control_y", 0.2, "m", "Active force point y", POSITIVE)
+        p("mode_frequency_limit", 500e3, "Hz",
+          "Keep modes below this frequency (default 1/(2 dt) for dt = 1 us)", POSITIVE)
+        p("acoustic_frequency_limit", 2.5e3, "Hz",
+          f"Publish the modes below this frequency to the radiator (at most "
+          f"{ACOUSTIC_MODE_SLOTS})", POSITIVE)
+        self.input("contact_force", 0.0, "N",
+                   "Contact force on the plate at the impact point, downward, at step end")
+        self.input("active_force", 0.0, "N",
+                   "Active force on the plate at the control point, downward, at step end")
+        self.input("prediction_step", 1e-6, "s",
+                   "Length of the coming step for the contact prediction outputs")
+        self.dynamics: PlateDynamics | None = None
+        self._prediction_key: tuple | None = None
+        self._prediction = (0.0, 0.0, 0.0, 0.0)
+        self._zeros = np.zeros(ACOUSTIC_MODE_SLOTS)
+        o = self.output
+        o("impact_displacement", "m", "Deflection at the impact point, downward",
+          lambda: self._point(0, "q"))
+        o("impact_velocity", "m/s", "Deflection velocity at the impact point, downward",
+          lambda: self._point(0, "v"))
+        o("control_displacement", "m", "Deflection at the control point, downward",
+          lambda: self._point(1, "q"))
+        o("control_velocity", "m/s", "Deflection velocity at the control point, downward",
+          lambda: self._point(1, "v"))
+        o("contact_free_displacement", "m",
+          "Impact-point deflection at the end of the coming step if the contact force "
+          "ends it at zero", lambda: self.prediction()[0])
+        o("contact_free_velocity", "m/s",
+          "Impact-point velocity at the end of the coming step if the contact force "
+          "ends it at zero", lambda: self.prediction()[1])
+        o("contact_compliance", "m/N",
+          "Derivative of the end-of-step impact-point deflection by the end contact force",
+          lambda: self.prediction()[2])
+        o("contact_velocity_compliance", "m/(N.s)",
+          "Derivative of the end-of-step impact-point velocity by the end contact force",
+          lambda: self.prediction()[3])
+        n = ACOUSTIC_MODE_SLOTS
+        self.output_block("modal_displacement", n, "m",
+                          "Modal displacement q_k of acoustic mode k", lambda: self._acoustic("q"))
+        self.output_block("modal_velocity", n, "m/s",
+                          "Modal velocity of acoustic mode k", lambda: self._acoustic("v"))
+        self.output_block("modal_acceleration", n, "m/s2",
+                          "Modal acceleration of acoustic mode k", lambda: self._acoustic("a"))
+        self.output_block("acoustic_mode_frequency", n, "Hz",
+                          "Undamped frequency of acoustic mode k (0 for an unused slot)",
+                          lambda: self._acoustic("f"), causality="calculatedParameter")
+        self.count("mode_count", "Number of plate modes kept",
+                   lambda: self.dynamics.modes.count if self.dynamics else 0)
+        self.count("acoustic_mode_count", "Number of acoustic modes published",
+                   lambda: self._acoustic_count())
+
+    # -- model --------------------------------------------------------------------
+    def plate(self) -> Plate:
+        return Plate(self.length_x, self.length_y, self.thickness, self.density,
+                     self.youngs_modulus, self.poisson_ratio, self.loss_factor,
+                     bool(self.thesis_literal))
+
+    def check(self) -> list[str]:
+        problems = []
+        for name in ("impact", "control"):
+            x, y = getattr(self, f"{name}_x"), getattr(self, f"{name}_y")
+            if not self.plate().contains(x, y):
+                problems.append(f"parameters {name}_x, {name}_y = ({x!r}, {y!r}) m must lie "
+                                f"inside the plate (0, {self.length_x:g}) x (0, {self.length_y:g})")
+        if self.acoustic_frequency_limit > self.mode_frequency_limit:
+            problems.append(f"parameter acoustic_frequency_limit = "
+                            f"{self.acoustic_frequency_limit!r} Hz must not exceed "
+                            f"mode_frequency_limit = {self.mode_frequency_limit!r} Hz")
+        return problems
+
+    def start(self) -> None:
+        modes = plate_modes(self.plate(), 2.0 * math.pi * self.mode_frequency_limit)
+        if modes.count == 0:
+            raise FmuError(f"parameter mode_frequency_limit = {self.mode_frequency_limit!r} Hz "
+                             f"keeps no mode: the lowest is above it")
+        self.dynamics = PlateDynamics(
+            modes, [(self.impact_x, self.impact_y), (self.control_x, self.control_y)])
+        self.dynamics.forces = np.array([self.contact_force, self.active_force])
+        count = self._acoustic_count()
+        if count > ACOUSTIC_MODE_SLOTS:
+            raise FmuError(f"parameter acoustic_frequency_limit = "
+                             f"{self.acoustic_frequency_limit!r} Hz selects {count} modes; this "
+                             f"FMU publishes at most {ACOUSTIC_MODE_SLOTS}")
+
+    def advance(self, time: float, step: float) -> None:
+        self.dynamics.step(step, np.array([self.contact_force, self.active_force]))
+        self._prediction_key = None
+
+    def prediction(self) -> tuple[float, float, float, float]:
+        """(w_free, v_free, compliance, velocity_compliance) for ``prediction_step``."""
+        if self.dynamics is None:
+            return (0.0, 0.0, 0.0, 0.0)
+        key = (self.prediction_step, self.active_force)
+        if key != self._prediction_key:
+            if not (self.prediction_step > 0.0 and math.isfinite(self.prediction_step)):
+                self.report(FmuError(f"input prediction_step = {self.prediction_step!r} s "
+                                     f"must be a finite number > 0"))
+                return (math.nan,) * 4
+            self._prediction = self.dynamics.prediction(
+                self.prediction_step, 0, np.array([0.0, self.active_force]))
+            self._prediction_key = key
+        return self._prediction
+
+    def _point(self, point: int, which: str) -> float:
+        if self.dynamics is None:
+            return 0.0
+        return float(self.dynamics.point_shapes[point] @ getattr(self.dynamics, which))
+
+    def _acoustic_count(self) -> int:
+        if self.dynamics is None:
+            return 0
+        limit = 2.0 * math.pi * self.acoustic_frequency_limit
+        return int(np.count_nonzero(self.dynamics.modes.omega < limit))
+
+    def _acoustic(self, which: str) -> np.ndarray:
+        out = self._zeros.copy()
+        if self.dynamics is None:
+            return out
+        n = min(self._acoustic_count(), ACOUSTIC_MODE_SLOTS)
+        d = self.dynamics
+        if which == "q":
+            out[:n] = d.q[:n]
+        elif which == "v":
+            out[:n] = d.v[:n]
+        elif which == "a":
+            out[:n] = d.modal_acceleration()[:n]
+        else:
+            out[:n] = d.modes.frequency[:n]
+        return out
+
+    def model_state(self) -> dict:
+        d = self.dynamics
+        return {"q": d.q, "v": d.v, "forces": d.forces}
+
+    def restore_model_state(self, state: dict) -> None:
+        self.dynamics.q, self.dynamics.v = state["q"], state["v"]
+        self.dynamics.forces = state["forces"]
+        self._prediction_key = None

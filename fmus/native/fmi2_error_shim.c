@@ -1,0 +1,586 @@
+/*
+ * fmi2_error_shim.c - FMI 2.0 Co-Simulation shim in front of pythonfmu's export library.
+ *
+ * pythonfmu reports every Python exception raised in a slave as fmi2Fatal, which tells
+ * the importer that *all* instances of the FMU are unusable.  This shim is installed as
+ * binaries/linux64/<modelIdentifier>.so; pythonfmu's library is moved beside it as
+ * INNER_LIBRARY_NAME and loaded on the first fmi2Instantiate.  Every call is forwarded
+ * unchanged, except that:
+ *
+ *   - a returned fmi2Fatal becomes fmi2Error (also for stepFinished callbacks);
+ *   - log messages with status fmi2Fatal are forwarded with status fmi2Error; messages
+ *     without a category get "logStatus<Status>" (fmi2Fatal: "logStatusError");
+ *   - error messages always reach the importer's logger.  pythonfmu drops every log
+ *     message (exceptions included) unless debug logging is on, so the inner library is
+ *     always instantiated with logging on and the shim applies the importer's
+ *     loggingOn/categories itself (as pythonfmu does: a flag plus an optional category
+ *     list, "logAll" matching all), letting messages of status >= fmi2Error through always;
+ *   - after an fmi2Fatal from the inner library (a Python exception), pythonfmu has
+ *     already dropped the instance's Python objects, and calling it again (even
+ *     fmi2FreeInstance) would release them twice and crash the importer later.  Such an
+ *     instance only accepts calls that do not use the Python slave (fmi2FreeFMUstate,
+ *     fmi2Get*Status, ...); fmi2FreeInstance frees only the shim's part, and fmi2Reset
+ *     instantiates a fresh inner component;
+ *   - a NULL component returns fmi2Error; a library that cannot be loaded makes
+ *     fmi2Instantiate log an fmi2Error message and return NULL.
+ *
+ * pythonfmu passes its (already formatted) messages as the printf-style message argument
+ * without any variadic arguments, so '%' characters are escaped as "%%" before they are
+ * forwarded to the importer's (printf-style) logger.
+ *
+ * The inner library is loaded with RTLD_LOCAL; its Py* symbols must be resolvable in the
+ * importing process (pythonfmu FMUs only run inside a Python process).  If they are not,
+ * dlopen fails and fmi2Instantiate reports the dlerror() text instead of crashing later.
+ *
+ * Build: cc -O2 -fPIC -shared -Wall -Wextra -Werror -pthread fmi2_error_shim.c -ldl
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define INNER_LIBRARY_NAME "pythonfmu-export.so"
+#define FLAG_FILE_NAME "fmi2_error_shim_flag.txt"
+
+/* ---- FMI 2.0 types (fmi2TypesPlatform.h / fmi2FunctionTypes.h) -------------------- */
+
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char *fmi2String;
+typedef char fmi2Byte;
+
+#define fmi2True 1
+#define fmi2False 0
+
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum {
+    fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated
+} fmi2StatusKind;
+
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status,
+                                   fmi2String, fmi2String, ...);
+typedef void *(*fmi2CallbackAllocateMemory)(size_t, size_t);
+typedef void (*fmi2CallbackFreeMemory)(void *);
+typedef void (*fmi2StepFinished)(fmi2ComponentEnvironment, fmi2Status);
+
+typedef struct {
+    const fmi2CallbackLogger logger;
+    const fmi2CallbackAllocateMemory allocateMemory;
+    const fmi2CallbackFreeMemory freeMemory;
+    const fmi2StepFinished stepFinished;
+    const fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+/* Same layout without const members, to build the inner library's callbacks. */
+typedef struct {
+    fmi2CallbackLogger logger;
+    fmi2CallbackAllocateMemory allocateMemory;
+    fmi2CallbackFreeMemory freeMemory;
+    fmi2StepFinished stepFinished;
+    fmi2ComponentEnvironment componentEnvironment;
+} MutableCallbacks;
+
+#define FMI2_EXPORT __attribute__((visibility("default")))
+
+/* ---- function table ------------------------------------------------------------------ */
+
+/*
+ * Functions taking a component first and returning fmi2Status:
+ * X(name, uses_slave, parameter list (component named `c`), inner call's argument list).
+ * uses_slave: the call touches pythonfmu's Python slave object, so it is refused once
+ * that object is gone (see `dead` below).  The argument lists refer to `inner`, the
+ * wrapped pythonfmu component.
+ */
+#define FMI2_FORWARDED_FUNCTIONS(X)                                                           \
+    X(fmi2SetupExperiment, 1,                                                                 \
+      (fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime, \
+       fmi2Boolean stopTimeDefined, fmi2Real stopTime),                                       \
+      (inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime))             \
+    X(fmi2EnterInitializationMode, 1, (fmi2Component c), (inner))                             \
+    X(fmi2ExitInitializationMode, 1, (fmi2Component c), (inner))                              \
+    X(fmi2Terminate, 1, (fmi2Component c), (inner))                                           \
+    X(fmi2GetReal, 1,                                                                         \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]),         \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2GetInteger, 1,                                                                      \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]),      \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2GetBoolean, 1,                                                                      \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]),      \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2GetString, 1,                                                                       \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]),       \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2SetReal, 1,                                                                         \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]),   \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2SetInteger, 1,                                                                      \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr,                            \
+       const fmi2Integer value[]),                                                            \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2SetBoolean, 1,                                                                      \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr,                            \
+       const fmi2Boolean value[]),                                                            \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2SetString, 1,                                                                       \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]), \
+      (inner, vr, nvr, value))                                                                \
+    X(fmi2GetFMUstate, 1, (fmi2Component c, fmi2FMUstate *state), (inner, state))             \
+    X(fmi2SetFMUstate, 1, (fmi2Component c, fmi2FMUstate state), (inner, state))              \
+    X(fmi2FreeFMUstate, 0, (fmi2Component c, fmi2FMUstate *state), (inner, state))            \
+    X(fmi2SerializedFMUstateSize, 1, (fmi2Component c, fmi2FMUstate state, size_t *size),     \
+      (inner, state, size))                                                                   \
+    X(fmi2SerializeFMUstate, 1,                                                               \
+      (fmi2Component c, fmi2FMUstate state, fmi2Byte serializedState[], size_t size),         \
+      (inner, state, serializedState, size))                                                  \
+    X(fmi2DeSerializeFMUstate, 1,                                                             \
+      (fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *state),  \
+      (inner, serializedState, size, state))                                                  \
+    X(fmi2GetDirectionalDerivative, 0,                                                        \
+      (fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,             \
+       const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],        \
+       fmi2Real dvUnknown[]),                                                                 \
+      (inner, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown))                \
+    X(fmi2SetRealInputDerivatives, 0,                                                         \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], \
+       const fmi2Real value[]),                                                               \
+      (inner, vr, nvr, order, value))                                                         \
+    X(fmi2GetRealOutputDerivatives, 0,                                                        \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], \
+       fmi2Real value[]),                                                                     \
+      (inner, vr, nvr, order, value))                                                         \
+    X(fmi2DoStep, 1,                                                                          \
+      (fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,   \
+       fmi2Boolean noSetFMUStatePriorToCurrentPoint),                                         \
+      (inner, currentCommunicationPoint, communicationStepSize,                               \
+       noSetFMUStatePriorToCurrentPoint))                                                     \
+    X(fmi2CancelStep, 0, (fmi2Component c), (inner))                                          \
+    X(fmi2GetStatus, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Status *value),         \
+      (inner, s, value))                                                                      \
+    X(fmi2GetRealStatus, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Real *value),       \
+      (inner, s, value))                                                                      \
+    X(fmi2GetIntegerStatus, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *value), \
+      (inner, s, value))                                                                      \
+    X(fmi2GetBooleanStatus, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value), \
+      (inner, s, value))                                                                      \
+    X(fmi2GetStringStatus, 0, (fmi2Component c, const fmi2StatusKind s, fmi2String *value),   \
+      (inner, s, value))
+
+/* Functions the shim implements itself (it still resolves them in the inner library). */
+typedef const char *fmi2GetTypesPlatformTYPE(void);
+typedef const char *fmi2GetVersionTYPE(void);
+typedef fmi2Component fmi2InstantiateTYPE(fmi2String instanceName, fmi2Type fmuType,
+                                          fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                                          const fmi2CallbackFunctions *functions,
+                                          fmi2Boolean visible, fmi2Boolean loggingOn);
+typedef void fmi2FreeInstanceTYPE(fmi2Component c);
+typedef fmi2Status fmi2ResetTYPE(fmi2Component c);
+
+#define FMI2_OWN_FUNCTIONS(X) \
+    X(fmi2GetTypesPlatform)   \
+    X(fmi2GetVersion)         \
+    X(fmi2Instantiate)        \
+    X(fmi2FreeInstance)       \
+    X(fmi2Reset)
+
+#define DECLARE_TYPE(name, uses_slave, params, args) typedef fmi2Status name##TYPE params;
+FMI2_FORWARDED_FUNCTIONS(DECLARE_TYPE)
+#undef DECLARE_TYPE
+
+typedef struct {
+#define OWN_MEMBER(name) name##TYPE *name;
+#define FORWARDED_MEMBER(name, uses_slave, params, args) OWN_MEMBER(name)
+    FMI2_OWN_FUNCTIONS(OWN_MEMBER)
+    FMI2_FORWARDED_FUNCTIONS(FORWARDED_MEMBER)
+#undef FORWARDED_MEMBER
+#undef OWN_MEMBER
+} InnerApi;
+
+/* ---- loading the inner library ------------------------------------------------------- */
+
+static InnerApi g_api;
+static void *g_handle;
+static char g_load_error[1024];
+static pthread_once_t g_load_once = PTHREAD_ONCE_INIT;
+
+__attribute__((format(printf, 1, 2))) static void load_failed(const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vsnprintf(g_load_error, sizeof g_load_error, format, args);
+    va_end(args);
+}
+
+static void load_inner(void)
+{
+    Dl_info info;
+    if (!dladdr((void *)&load_inner, &info) || !info.dli_fname) {
+        load_failed("fmi2_error_shim: cannot locate its own shared library");
+        return;
+    }
+    const char *slash = strrchr(info.dli_fname, '/');
+    int dir_len = slash ? (int)(slash - info.dli_fname) : 1;
+    const char *dir = slash ? info.dli_fname : ".";
+    char path[4096];
+    if (snprintf(path, sizeof path, "%.*s/%s", dir_len, dir, INNER_LIBRARY_NAME)
+        >= (int)sizeof path) {
+        load_failed("fmi2_error_shim: path of %s too long", INNER_LIBRARY_NAME);
+        return;
+    }
+
+    void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!handle) {
+        load_failed("fmi2_error_shim: cannot load %s: %s", path, dlerror());
+        return;
+    }
+    InnerApi api;
+#define RESOLVE(name)                                                        \
+    *(void **)&api.name = dlsym(handle, #name);                              \
+    if (!api.name) {                                                         \
+        load_failed("fmi2_error_shim: %s does not export %s", path, #name);  \
+        dlclose(handle);                                                     \
+        return;                                                              \
+    }
+#define RESOLVE_FORWARDED(name, uses_slave, params, args) RESOLVE(name)
+    FMI2_OWN_FUNCTIONS(RESOLVE)
+    FMI2_FORWARDED_FUNCTIONS(RESOLVE_FORWARDED)
+#undef RESOLVE_FORWARDED
+#undef RESOLVE
+    const char *version = api.fmi2GetVersion();
+    if (!version || strcmp(version, "2.0") != 0) {
+        load_failed("fmi2_error_shim: %s implements FMI version '%s', expected '2.0'", path,
+                    version ? version : "(null)");
+        dlclose(handle);
+        return;
+    }
+    g_api = api;
+    g_handle = handle;
+}
+
+/* Inner components abandoned after an fmi2Fatal (see Instance.dead). */
+static int g_abandoned;
+
+/*
+ * The inner library lives as long as the shim, as it would without the shim, unless an
+ * abandoned component may still need its code (e.g. pythonfmu's interpreter thread).
+ */
+__attribute__((destructor)) static void unload_inner(void)
+{
+    if (g_handle && !__atomic_load_n(&g_abandoned, __ATOMIC_SEQ_CST)) {
+        dlclose(g_handle);
+        g_handle = NULL;
+    }
+}
+
+/* ---- instances and callbacks --------------------------------------------------------- */
+
+typedef struct {
+    fmi2Component inner;
+    /*
+     * Set when the inner library returned fmi2Fatal.  pythonfmu (<= 0.7) then has already
+     * released its references to the Python slave, class and log queue without forgetting
+     * the pointers, and releases them again in fmi2FreeInstance/fmi2Reset: calling those
+     * (or anything using the slave) would corrupt the importing Python process.  The
+     * shim refuses such calls and never frees a dead inner component (a small leak).
+     */
+    int dead;
+    /*
+     * The slave's failure flag (see fmus/fmi_slave.py): a Boolean the slave latches
+     * instead of raising, read after fmi2ExitInitializationMode and fmi2DoStep.  Its
+     * value reference comes from resources/FLAG_FILE_NAME, written by fmus/shim.py.
+     */
+    int has_flag;
+    fmi2ValueReference flag_vr;
+    fmi2CallbackFunctions importer;  /* the importer's callbacks, as given */
+    fmi2CallbackFunctions forwarded; /* what the inner library gets */
+    char *instance_name, *guid, *resources; /* fmi2Instantiate arguments, for fmi2Reset */
+    fmi2Boolean visible;
+    int logging_on; /* importer's debug logging settings */
+    size_t n_categories;
+    char **categories;
+} Instance;
+
+static fmi2Status demote(fmi2Status status)
+{
+    return status == fmi2Fatal ? fmi2Error : status;
+}
+
+static void free_categories(Instance *self)
+{
+    for (size_t i = 0; i < self->n_categories; ++i) free(self->categories[i]);
+    free(self->categories);
+    self->categories = NULL;
+    self->n_categories = 0;
+}
+
+/* pythonfmu logs exceptions without a category: name them after the (demoted) status. */
+static fmi2String normalized_category(fmi2Status original, fmi2String category)
+{
+    static const char *const by_status[] = {"logStatusOk",    "logStatusWarning",
+                                            "logStatusDiscard", "logStatusError",
+                                            "logStatusError", "logStatusPending"};
+    int unnamed = !category || !*category;
+    if (unnamed || (original == fmi2Fatal && strcmp(category, "logStatusFatal") == 0))
+        return (unsigned)original <= fmi2Pending ? by_status[original] : "";
+    return category;
+}
+
+static int wanted(const Instance *self, fmi2Status status, fmi2String category)
+{
+    if (status >= fmi2Error) return 1;
+    if (!self->logging_on) return 0;
+    if (self->n_categories == 0) return 1;
+    for (size_t i = 0; i < self->n_categories; ++i)
+        if (strcmp(self->categories[i], category) == 0 ||
+            strcmp(self->categories[i], "logAll") == 0)
+            return 1;
+    return 0;
+}
+
+/* Forward a literal message to the importer's printf-style logger, escaping '%'. */
+static void log_literal(const Instance *self, fmi2String instanceName, fmi2Status status,
+                        fmi2String category, fmi2String message)
+{
+    if (!self->importer.logger) return;
+    if (!message) message = "";
+    size_t percents = 0, len = 0;
+    for (; message[len]; ++len) percents += message[len] == '%';
+    if (percents == 0) {
+        self->importer.logger(self->importer.componentEnvironment, instanceName, status,
+                              category, message);
+        return;
+    }
+    char *escaped = malloc(len + percents + 1);
+    if (!escaped) {
+        self->importer.logger(self->importer.componentEnvironment, instanceName, status,
+                              category, "(log message lost: out of memory)");
+        return;
+    }
+    char *out = escaped;
+    for (const char *in = message; *in; ++in) {
+        *out++ = *in;
+        if (*in == '%') *out++ = '%';
+    }
+    *out = '\0';
+    self->importer.logger(self->importer.componentEnvironment, instanceName, status, category,
+                          escaped);
+    free(escaped);
+}
+
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String instanceName,
+                        fmi2Status status, fmi2String category, fmi2String message, ...)
+{
+    const Instance *self = env;
+    if (!self) return;
+    category = normalized_category(status, category);
+    if (wanted(self, status, category))
+        log_literal(self, instanceName, demote(status), category, message);
+}
+
+static void shim_step_finished(fmi2ComponentEnvironment env, fmi2Status status)
+{
+    const Instance *self = env;
+    if (self && self->importer.stepFinished)
+        self->importer.stepFinished(self->importer.componentEnvironment, demote(status));
+}
+
+static char *duplicate(const char *s)
+{
+    return strdup(s ? s : "");
+}
+
+static void free_instance(Instance *self)
+{
+    free_categories(self);
+    free(self->instance_name);
+    free(self->guid);
+    free(self->resources);
+    free(self);
+}
+
+/* Result of an inner call: fmi2Fatal becomes fmi2Error and marks the inner component dead. */
+static fmi2Status checked(Instance *self, fmi2Status status)
+{
+    if (status != fmi2Fatal) return status;
+    if (!self->dead) __atomic_add_fetch(&g_abandoned, 1, __ATOMIC_SEQ_CST);
+    self->dead = 1;
+    return fmi2Error;
+}
+
+/* A slave that latched its failure flag answers fmi2Error for initialisation and steps. */
+static fmi2Status latched(Instance *self, const char *function, fmi2Status status)
+{
+    if (!self->has_flag || self->dead || status > fmi2Discard) return status;
+    if (strcmp(function, "fmi2ExitInitializationMode") != 0 && strcmp(function, "fmi2DoStep") != 0)
+        return status;
+    fmi2Boolean failed = fmi2False;
+    if (checked(self, g_api.fmi2GetBoolean(self->inner, &self->flag_vr, 1, &failed)) > fmi2Warning)
+        return fmi2Error;
+    return failed ? fmi2Error : status;
+}
+
+/* Read the failure flag's value reference from the FMU's resources, if it has one. */
+static void read_flag(Instance *self)
+{
+    const char *location = self->resources;
+    if (strncmp(location, "file://", 7) == 0) location += 7;
+    else if (strncmp(location, "file:", 5) == 0) location += 5;
+    char path[4096];
+    if (snprintf(path, sizeof path, "%s/%s", location, FLAG_FILE_NAME) >= (int)sizeof path)
+        return;
+    FILE *file = fopen(path, "r");
+    if (!file) return;
+    unsigned vr;
+    if (fscanf(file, "%u", &vr) == 1) {
+        self->flag_vr = vr;
+        self->has_flag = 1;
+    }
+    fclose(file);
+}
+
+static fmi2Status refuse_dead(const Instance *self, const char *function)
+{
+    char message[256];
+    snprintf(message, sizeof message,
+             "%s: not possible after the earlier error (the Python slave is gone); "
+             "call fmi2Reset or fmi2FreeInstance", function);
+    log_literal(self, self->instance_name, fmi2Error, "logStatusError", message);
+    return fmi2Error;
+}
+
+static fmi2Component instantiate_inner(Instance *self, fmi2Type fmuType)
+{
+    /* Logging always on inside: the shim filters (see header comment). */
+    return g_api.fmi2Instantiate(self->instance_name, fmuType, self->guid, self->resources,
+                                 &self->forwarded, self->visible, fmi2True);
+}
+
+/* ---- exported FMI 2.0 API ------------------------------------------------------------ */
+
+FMI2_EXPORT const char *fmi2GetTypesPlatform(void)
+{
+    return "default";
+}
+
+FMI2_EXPORT const char *fmi2GetVersion(void)
+{
+    return "2.0";
+}
+
+FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
+                                          fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                                          const fmi2CallbackFunctions *functions,
+                                          fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    if (!functions) return NULL;
+    Instance *self = calloc(1, sizeof *self);
+    if (self) {
+        self->instance_name = duplicate(instanceName);
+        self->guid = duplicate(fmuGUID);
+        self->resources = duplicate(fmuResourceLocation);
+    }
+    if (!self || !self->instance_name || !self->guid || !self->resources) {
+        if (self) free_instance(self);
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
+                              "logStatusError", "fmi2_error_shim: out of memory");
+        return NULL;
+    }
+    memcpy(&self->importer, functions, sizeof self->importer);
+    self->visible = visible;
+    self->logging_on = loggingOn != fmi2False;
+    const MutableCallbacks forwarded = {
+        .logger = shim_logger,
+        .allocateMemory = functions->allocateMemory,
+        .freeMemory = functions->freeMemory,
+        .stepFinished = functions->stepFinished ? shim_step_finished : NULL,
+        .componentEnvironment = self,
+    };
+    memcpy(&self->forwarded, &forwarded, sizeof self->forwarded);
+
+    pthread_once(&g_load_once, load_inner);
+    if (!g_handle) {
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError", g_load_error);
+    } else if (!instanceName || !fmuResourceLocation || fmuType != fmi2CoSimulation) {
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError",
+                    "fmi2Instantiate: instanceName and fmuResourceLocation are required and "
+                    "fmuType must be fmi2CoSimulation");
+    } else if ((self->inner = instantiate_inner(self, fmuType))) {
+        read_flag(self);
+        return self;
+    }
+    free_instance(self);
+    return NULL;
+}
+
+FMI2_EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *self = c;
+    if (!self) return;
+    if (!self->dead) g_api.fmi2FreeInstance(self->inner);
+    free_instance(self);
+}
+
+FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance *self = c;
+    if (!self) return fmi2Error;
+    if (!self->dead) return checked(self, g_api.fmi2Reset(self->inner));
+    /* The dead component is abandoned (see Instance.dead); start over with a new one. */
+    fmi2Component fresh = instantiate_inner(self, fmi2CoSimulation);
+    if (!fresh) return fmi2Error;
+    self->inner = fresh;
+    self->dead = 0;
+    return fmi2OK;
+}
+
+FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn,
+                                           size_t nCategories, const fmi2String categories[])
+{
+    Instance *self = c;
+    if (!self) return fmi2Error;
+    if (nCategories > 0 && !categories) {
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError",
+                    "fmi2SetDebugLogging: categories is NULL but nCategories > 0");
+        return fmi2Error;
+    }
+    char **copy = nCategories ? calloc(nCategories, sizeof *copy) : NULL;
+    int failed = nCategories && !copy;
+    for (size_t i = 0; copy && i < nCategories; ++i)
+        failed |= !(copy[i] = duplicate(categories[i]));
+    if (failed) {
+        for (size_t i = 0; copy && i < nCategories; ++i) free(copy[i]);
+        free(copy);
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError",
+                    "fmi2SetDebugLogging: out of memory");
+        return fmi2Error;
+    }
+    free_categories(self);
+    self->logging_on = loggingOn != fmi2False;
+    self->categories = copy;
+    self->n_categories = nCategories;
+    return fmi2OK;
+}
+
+#define DEFINE_FORWARDER(name, uses_slave, params, args)                 \
+    FMI2_EXPORT fmi2Status name params                                   \
+    {                                                                    \
+        Instance *self = c;                                              \
+        if (!self) return fmi2Error;                                     \
+        if ((uses_slave) && self->dead) return refuse_dead(self, #name); \
+        fmi2Component inner = self->inner;                               \
+        return latched(self, #name, checked(self, g_api.name args));     \
+    }
+FMI2_FORWARDED_FUNCTIONS(DEFINE_FORWARDER)
+#undef DEFINE_FORWARDER

@@ -1,0 +1,167 @@
+"""The FMUs through fmpy: physics against the monolithic reference, state, bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
+from fmus.physics.materials import impact_speed
+from orchestrator.errors import SimulationError
+
+COUPLING = ("contact_free_displacement", "contact_free_velocity", "contact_compliance",
+            "contact_velocity_compliance")
+CONTACT_INPUTS = ("plate_free_displacement", "plate_free_velocity", "plate_compliance",
+                  "plate_velocity_compliance")
+
+
+def step_contact_and_plate(contact, plate, h, steps):
+    """Gauss-Seidel at a fixed step: the contact solves its step implicitly through the
+    plate's prediction, then the plate takes the contact force at the step's end."""
+    plate.set("prediction_step", h)
+    prediction, inputs = plate.handle(COUPLING), contact.handle(CONTACT_INPUTS)
+    observed = contact.handle(["contact_force", "indentation", "sphere_velocity"])
+    force_in = plate.handle(["contact_force"])
+    rows = np.zeros((steps + 1, 4))
+    rows[0, 1:] = observed.get()
+    for i in range(1, steps + 1):
+        inputs.set(prediction.get())
+        contact.do_step((i - 1) * h, h)
+        rows[i, 1:] = observed.get()
+        force_in.set(rows[i, 1:2])
+        plate.do_step((i - 1) * h, h)
+        rows[i, 0] = i * h
+    return rows
+
+
+def test_contact_and_plate_fmus_reproduce_the_monolithic_reference(open_slave):
+    setup = ImpactSetup()
+    contact = open_slave("SphereContact", drop_height=0.0,
+                         initial_velocity=impact_speed(setup.drop_height))
+    plate = open_slave("ModalPlate")
+    assert plate.get("mode_count") == 5748
+    rows = step_contact_and_plate(contact, plate, 1e-6, 700)
+    cosim = summarize_contact(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3])
+    ref = simulate_contact(setup, 700e-6)
+    mono = summarize_contact(ref.time, ref.force, ref.indentation, ref.sphere_velocity)
+    assert cosim.peak_force == pytest.approx(mono.peak_force, rel=2e-3)
+    assert cosim.duration == pytest.approx(mono.duration, rel=5e-3)
+    assert cosim.rebound_velocity == pytest.approx(mono.rebound_velocity, rel=5e-3)
+    # Same discretisation on both sides: the agreement is to round-off.
+    np.testing.assert_allclose(rows[:, 1], ref.force, rtol=1e-9, atol=1e-6)
+
+
+def test_sphere_fmu_on_a_rigid_plate_matches_hertz(open_slave):
+    contact = open_slave("SphereContact", drop_height=0.0, initial_velocity=impact_speed(0.05),
+                         contact_damping=0.0)
+    force = contact.handle(["contact_force", "indentation", "sphere_velocity"])
+    rows = [[0.0, *force.get()]]
+    for i in range(600):  # plate inputs stay 0: a rigid, immovable plate
+        contact.do_step(i * 1e-6, 1e-6)
+        rows.append([(i + 1) * 1e-6, *force.get()])
+    t, f, d, v = np.array(rows).T
+    r = summarize_contact(t, f, d, v)
+    assert r.duration == pytest.approx(441.7e-6, rel=5e-3)
+    assert r.peak_force == pytest.approx(2156.5, rel=5e-3)
+    assert r.peak_indentation == pytest.approx(148.6e-6, rel=5e-3)
+    assert r.rebound_velocity == pytest.approx(r.impact_velocity, rel=1e-3)
+    assert contact.get("caught") and contact.get("impact_count") == 1
+
+
+def test_free_flight_predicts_the_first_contact(open_slave):
+    contact = open_slave("SphereContact", drop_height=0.05)
+    assert contact.get("time_to_contact") == pytest.approx(math.sqrt(2 * 0.05 / 9.81))
+    assert contact.get("sphere_position") == -0.05 and not contact.get("in_contact")
+
+
+def test_plate_fmu_frequencies_and_mode_counts(open_slave):
+    plate = open_slave("ModalPlate")
+    assert plate.get("acoustic_mode_count") == 24
+    f = [plate.get(f"acoustic_mode_frequency[{k}]") for k in range(1, 7)]
+    assert f == pytest.approx([135.84, 312.54, 366.64, 543.34, 607.05, 751.30], abs=0.01)
+
+
+def test_plate_fmu_mixes_step_sizes_exactly(open_slave):
+    """A force pulse then free vibration: 0.2 ms steps give the 1 us result exactly."""
+    fine, coarse = open_slave("ModalPlate", name="fine"), open_slave("ModalPlate", name="coarse")
+    for plate in (fine, coarse):
+        plate.set("contact_force", 100.0)
+        plate.do_step(0.0, 1e-6)
+        plate.set("contact_force", 0.0)
+        plate.do_step(1e-6, 1e-6)
+    t = 2e-6
+    for _ in range(200):
+        fine.do_step(t, 1e-6)
+        t += 1e-6
+    coarse.do_step(2e-6, 2e-4)
+    names = ["impact_displacement", "control_velocity"] + [
+        f"modal_acceleration[{k}]" for k in range(1, 25)]
+    a, b = fine.handle(names).get(), coarse.handle(names).get()
+    np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-12 * np.abs(a).max())
+
+
+@pytest.mark.parametrize("model, inputs", [
+    ("SphereContact", {"plate_compliance": 1e-9}),
+    ("ModalPlate", {"contact_force": 50.0, "active_force": -20.0}),
+])
+def test_state_restore_gives_bit_identical_steps(open_slave, model, inputs):
+    slave = open_slave(model, drop_height=1e-6, initial_velocity=0.5) if model == "SphereContact" \
+        else open_slave(model)
+    outputs = [v.name for v in slave.model_description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    read = slave.handle(outputs)
+    slave.set_values(inputs)
+    t = 0.0
+    for _ in range(5):
+        slave.do_step(t, 1e-6)
+        t += 1e-6
+    state = slave.get_state()
+
+    def run(start):
+        series, time = [], start
+        for h in (1e-6, 1e-6, 2e-4, 1e-6):
+            slave.do_step(time, h)
+            time += h
+            series.append(read.get().copy())
+        return np.array(series)
+
+    first = run(t)
+    slave.set_state(state)
+    second = run(t)
+    slave.free_state(state)
+    assert np.any(first != 0.0)
+    np.testing.assert_array_equal(first, second)
+
+
+BAD_PARAMETERS = [
+    ("SphereContact", "sphere_radius", 0.0),
+    ("SphereContact", "sphere_density", -7800.0),
+    ("SphereContact", "sphere_youngs_modulus", math.nan),
+    ("SphereContact", "contact_damping", -1.0),
+    ("SphereContact", "hht_alpha", 0.2),
+    ("ModalPlate", "thickness", 0.0),
+    ("ModalPlate", "length_x", -0.8),
+    ("ModalPlate", "youngs_modulus", math.nan),
+    ("ModalPlate", "density", 0.0),
+    ("ModalPlate", "impact_x", 0.9),
+    ("ModalPlate", "control_y", 0.75),
+]
+
+
+@pytest.mark.parametrize("model, name, value", BAD_PARAMETERS)
+def test_bad_parameters_return_fmi2error_naming_the_parameter(open_slave, model, name, value):
+    slave = open_slave(model, initialize=False, **{name: value})
+    with pytest.raises(SimulationError) as info:
+        slave.initialize(0.0)
+    assert info.value.status == 3  # fmi2Error, not fmi2Fatal
+    assert name in str(info.value)
+
+
+@pytest.mark.parametrize("model", ["SphereContact", "ModalPlate"])
+@pytest.mark.parametrize("h", [0.0, -1e-6, math.nan])
+def test_bad_step_size_returns_fmi2error(open_slave, model, h):
+    slave = open_slave(model)
+    with pytest.raises(SimulationError) as info:
+        slave.do_step(0.0, h)
+    assert info.value.status == 3
+    assert "step size" in str(info.value)
