@@ -99,7 +99,8 @@ class PhysicsSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._ranges: dict[str, Range] = {}
         self._tunable: list[str] = []  # parameters and inputs: saved with the FMU state
-        self._blocks: list[_Block] = []
+        self._block_of: dict[int, _Block] = {}  # value reference -> its array output
+        self._input_arrays: dict[str, np.ndarray] = {}
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self.started = False
         self.failed = False
@@ -143,6 +144,15 @@ class PhysicsSlave(Fmi2Slave):
         self._declare(Real(name, causality=Fmi2Causality.input, description=description),
                       unit, tunable=True)
 
+    def input_block(self, name: str, unit: str, description: str, array: np.ndarray) -> None:
+        """Inputs name[1] .. name[len(array)] stored in ``array`` (saved with the state)."""
+        for i in range(array.size):
+            self._declare(Real(f"{name}[{i + 1}]", causality=Fmi2Causality.input,
+                               description=f"{description} [{i + 1}]", start=0.0,
+                               getter=lambda i=i: array[i],
+                               setter=lambda value, i=i: array.__setitem__(i, value)), unit)
+        self._input_arrays[name] = array
+
     def output(self, name: str, unit: str, description: str,
                getter: Callable[[], float]) -> None:
         self._declare(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
@@ -174,7 +184,8 @@ class PhysicsSlave(Fmi2Slave):
         for i in range(size):
             declare(f"{name}[{i + 1}]", unit, f"{description} [{i + 1}]",
                     lambda i=i: values()[i])
-        self._blocks.append(_Block(first, size, values))
+        block = _Block(first, size, values)
+        self._block_of.update(dict.fromkeys(range(first, first + size), block))
 
     def _declare(self, var: Real | Boolean | Integer, unit: str | None,
                  tunable: bool = False) -> None:
@@ -247,17 +258,28 @@ class PhysicsSlave(Fmi2Slave):
         self.failed = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        if len(vrs) > 1:
-            for block in self._blocks:
-                offset = vrs[0] - block.first
-                if 0 <= offset and offset + len(vrs) <= block.size and vrs == list(
-                        range(vrs[0], vrs[0] + len(vrs))):
-                    return block.values()[offset:offset + len(vrs)].tolist()
-        return super().get_real(vrs)
+        """Values of ``vrs``; a run of consecutive references into one array output is
+        one slice of one array evaluation."""
+        out: list[float] = []
+        i, n = 0, len(vrs)
+        while i < n:
+            block = self._block_of.get(vrs[i])
+            if block is None:
+                out.append(float(self.vars[vrs[i]].getter()))
+                i += 1
+                continue
+            j, end = i + 1, block.first + block.size
+            while j < n and vrs[j] == vrs[j - 1] + 1 and vrs[j] < end:
+                j += 1
+            offset = vrs[i] - block.first
+            out.extend(block.values()[offset:offset + j - i].tolist())
+            i = j
+        return out
 
     def _get_fmu_state(self) -> dict:
         return {
             "variables": {name: getattr(self, name) for name in self._tunable},
+            "inputs": {name: array.copy() for name, array in self._input_arrays.items()},
             "failed": self.failed,
             "model": copy.deepcopy(self.model_state()) if self.started else None,
         }
@@ -265,6 +287,8 @@ class PhysicsSlave(Fmi2Slave):
     def _set_fmu_state(self, state: dict) -> None:
         for name, value in state["variables"].items():
             setattr(self, name, value)
+        for name, values in state["inputs"].items():
+            self._input_arrays[name][:] = values
         self.failed = state["failed"]
         if state["model"] is not None:
             self.restore_model_state(copy.deepcopy(state["model"]))

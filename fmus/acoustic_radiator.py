@@ -1,0 +1,124 @@
+"""AcousticRadiator FMU: the Rayleigh integral with retarded time, in modal form.
+
+Inputs are the modal displacements and velocities of the plate's acoustic modes
+(the ModalPlate FMU's outputs of the same names) at the START of each communication
+step; the outputs at its end depend only on inputs at least ~28 ms older (the
+sound's travel time to 10 m), so a parallel (Jacobi) coupling loses nothing. The
+radiator rebuilds the plate's mode set from the same plate parameters, so give it
+the plate's values (an orchestrator does: see orchestrator/scenario.py).
+Pressure is positive for compression; receivers lie on a hemisphere of radius
+``receiver_radius`` above the plate centre (fmus/physics/receivers.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave, Range
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+from fmus.physics.materials import Air, Plate
+from fmus.physics.plate import plate_modes
+from fmus.physics.radiation import Radiator
+from fmus.physics.receivers import hemisphere
+
+RECEIVER_SLOTS = 513  # pressure outputs, fixed when the FMU is built
+
+
+class AcousticRadiator(PhysicsSlave):
+    description = ("Sound radiated by the modes of a baffled plate: Rayleigh integral with "
+                   "retarded time, to receivers on a hemisphere (SI units)")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
+        d, air = Plate(), Air()
+        p = self.parameter
+        p("length_x", d.length_x, "m", "Plate length along x", POSITIVE)
+        p("length_y", d.length_y, "m", "Plate length along y", POSITIVE)
+        p("thickness", d.thickness, "m", "Plate thickness h", POSITIVE)
+        p("density", d.density, "kg/m3", "Plate density", POSITIVE)
+        p("youngs_modulus", d.youngs_modulus, "Pa", "Plate Young's modulus", POSITIVE)
+        p("poisson_ratio", d.poisson_ratio, "1", "Plate Poisson's ratio", Range(-1.0, 0.5))
+        p("loss_factor", d.loss_factor, "1", "Structural loss factor eta", Range(0.0, 2.0))
+        self.flag("thesis_literal", False,
+                  "The thesis's physics: bending stiffness with (1 - nu) and no retarded time")
+        p("acoustic_frequency_limit", 2.5e3, "Hz",
+          f"Radiating modes: those below this frequency (at most {ACOUSTIC_MODE_SLOTS})",
+          POSITIVE)
+        self.integer("receiver_count", RECEIVER_SLOTS,
+                     f"Number of receivers on the hemisphere (at most {RECEIVER_SLOTS})", low=1)
+        p("receiver_radius", 10.0, "m", "Radius of the receiver hemisphere", POSITIVE)
+        p("air_density", air.density, "kg/m3", "Air density rho0", POSITIVE)
+        p("sound_speed", air.sound_speed, "m/s", "Speed of sound c0", POSITIVE)
+        p("element_size", 0.02, "m", "Largest side of a plate element of the Rayleigh sum",
+          POSITIVE)
+        p("sample_period", 2e-4, "s", "Internal sample period of the modal history", POSITIVE)
+        n = ACOUSTIC_MODE_SLOTS
+        self._q = np.zeros(n)
+        self._v = np.zeros(n)
+        self.input_block("modal_displacement", "m",
+                         "Modal displacement of acoustic mode k at the start of the step", self._q)
+        self.input_block("modal_velocity", "m/s",
+                         "Modal velocity of acoustic mode k at the start of the step", self._v)
+        self.radiator: Radiator | None = None
+        self._pressure = np.zeros(RECEIVER_SLOTS)
+        self._modes_f = np.zeros(n)
+        self._positions = np.zeros((3, RECEIVER_SLOTS))
+        self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver",
+                          lambda: self._pressure)
+        o = self.output
+        o("power", "W", "Instantaneous radiated power sum dA p^2 / (rho0 c0)",
+          lambda: self.radiator.power if self.radiator else 0.0)
+        o("energy", "J", "Radiated energy since the start",
+          lambda: self.radiator.energy if self.radiator else 0.0)
+        o("power_level", "dB", "Radiated power level re 1 pW",
+          lambda: self.radiator.power_level if self.radiator else -300.0)
+        o("energy_level", "dB", "Radiated energy level re 1 pJ",
+          lambda: self.radiator.energy_level if self.radiator else -300.0)
+        self.output_block("acoustic_mode_frequency", n, "Hz",
+                          "Undamped frequency of radiating mode k (0 for an unused slot)",
+                          lambda: self._modes_f, causality="calculatedParameter")
+        for axis, row in zip("xyz", range(3), strict=True):
+            self.output_block(f"receiver_{axis}", RECEIVER_SLOTS, "m",
+                              f"Receiver {axis} coordinate in the plate frame",
+                              lambda row=row: self._positions[row],
+                              causality="calculatedParameter")
+
+    def check(self) -> list[str]:
+        if self.receiver_count > RECEIVER_SLOTS:
+            return [f"parameter receiver_count = {self.receiver_count!r} exceeds the "
+                    f"{RECEIVER_SLOTS} receivers this FMU publishes"]
+        return []
+
+    def start(self) -> None:
+        plate = Plate(self.length_x, self.length_y, self.thickness, self.density,
+                      self.youngs_modulus, self.poisson_ratio, self.loss_factor,
+                      bool(self.thesis_literal))
+        modes = plate_modes(plate, 2.0 * math.pi * self.acoustic_frequency_limit)
+        if not 1 <= modes.count <= ACOUSTIC_MODE_SLOTS:
+            raise FmuError(f"parameter acoustic_frequency_limit = "
+                           f"{self.acoustic_frequency_limit!r} Hz selects {modes.count} modes;"
+                           f" allowed 1 to {ACOUSTIC_MODE_SLOTS}")
+        receivers = hemisphere(int(self.receiver_count), self.receiver_radius,
+                               (0.5 * self.length_x, 0.5 * self.length_y, 0.0))
+        self.radiator = Radiator(
+            modes, receivers, Air(self.air_density, self.sound_speed),
+            element_size=self.element_size, sample_period=self.sample_period,
+            retarded_time=not self.thesis_literal)
+        self._modes_f[:modes.count] = modes.frequency
+        self._positions[:, :receivers.count] = receivers.positions.T
+
+    def advance(self, time: float, step: float) -> None:
+        k = self.radiator.modes.count
+        self.radiator.step(step, self._q[:k], self._v[:k])
+        self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
+
+    def model_state(self) -> dict:
+        return {"radiator": self.radiator.get_state(), "pressure": self._pressure}
+
+    def restore_model_state(self, state: dict) -> None:
+        self.radiator.set_state(state["radiator"])
+        self._pressure[:] = state["pressure"]

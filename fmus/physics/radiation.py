@@ -1,0 +1,448 @@
+"""Sound radiation of the baffled plate: the Rayleigh integral with retarded time, modal form.
+
+Physics. The deflection w = sum_k phi_k q_k is positive downward (see
+fmus/physics/__init__.py), so the normal acceleration toward the receivers (z > 0)
+is -w'' and the pressure at receiver r is
+
+    p_r(t) = -rho0 / (2 pi) sum_i dS_i sum_k phi_k(x_i) q_k''(t - d_ri / c0) / d_ri,
+
+a midpoint rule over a grid of plate elements i (centres x_i, area dS_i, at most
+``element_size`` on a side), d_ri the distance from element i to receiver r.
+Radiated power W(t) = sum_r dA_r p_r(t)^2 / (rho0 c0) in W, energy
+E(t) = sum_r dA_r int_start^t p_r^2 dt / (rho0 c0) in J.
+
+Acceleration history. The radiator keeps the acoustic modes on its own uniform
+sample grid t_n = start_time + n T (T = ``sample_period``). Over each grid interval
+[t_n, t_n+1] every mode is taken to move as it would under a modal force linear in
+time (the plate's first-order hold), the force being the one that carries the mode
+from its state (q, q') at t_n to its state at t_n+1. A linear force adds only a
+linear term to q, so the acceleration over the interval is exactly one damped
+exponential, q_k''(s) = Re(A_k(n) exp(lambda_k (s - t_n))), lambda_k = -delta_k +
+i Theta_k. This is exact for any T while the mode vibrates freely or is stepped by
+the plate with linear forces at the grid points; a force that changes shape within
+an interval (the ~0.46 ms contact) is replaced by its equivalent linear one, and an
+interval's exponential is also used for the up to T of retarded time before it (see
+below), so force changes are smeared over about T.
+
+Fractional delays. Write d_ri / c0 = (D + j + f) T with D the common bulk delay
+(whole samples, the smallest over all receivers and elements), j >= 0 the delay bin
+and 0 <= f < 1. For t = t_N + u, 0 <= u <= T, element i reads mode k at
+t_(N-D-j) + (u - f T), inside interval N-D-j or up to f T before it:
+
+    p_r(t_N + u) = Re sum_k exp(lambda_k u) P_rk(N),  P_rk(N) = sum_j C_rkj A_k(N-D-j),
+    C_rkj = -rho0 / (2 pi) sum_(i in bin j) dS_i phi_k(x_i) exp(-lambda_k f_ri T) / d_ri,
+
+exact fractional delays with no interpolation kernel. The bulk delay is removed by
+a delay line of modal amplitudes (K complex numbers per sample, not R pressures).
+Where the modes vibrate freely A_k(n) = A_k(n-1) exp(lambda_k T), so the line holds
+the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
+
+    P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j):
+
+a dense product only for the modes that were forced within the last J samples.
+Innovations below the round-off of the interval fit (1e3 eps / min(1, Theta T)^3 of
+|A|, about 5e-11 for the lowest mode at T = 0.2 ms) are set to zero. Within a grid
+interval p_r is a sum of damped exponentials; its square is integrated by
+Gauss-Legendre with enough nodes for a relative error below 1e-12.
+
+Coupling (FMU semantics). ``step(h, q, v)`` is given the modal displacement q_k (m)
+and velocity q_k' (m/s) at the current time t (the start of the step, as in a
+Jacobi/parallel master) and advances the outputs to t + h. Input states between
+communication points are joined by the same equivalent linear force, so any mix
+of step sizes (1 us, 0.2 ms, ...) and steps that miss the sample grid are handled;
+for modes with Theta_k h > 1.5 pi (steps longer than about 3/4 of a period, where
+the linear force is not defined) the mode is propagated freely from the earlier
+state. The outputs at t + h depend only on inputs up to t + h - D T, so h <=
+``max_step`` = (D - 1) T (about 28 ms at 10 m) keeps the coupling exact. Before
+``start_time`` the plate is taken to be at rest.
+
+``retarded_time=False`` is the thesis's form (eq. 2.27): every element of receiver r
+is heard with the one delay |x_r - plate centre| / c0 (kept so the output stays
+causal; it only shifts each receiver's signal in time).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from .materials import Air
+from .plate import PlateModes, step_coefficients
+from .receivers import Receivers
+
+POWER_REFERENCE = 1e-12  # W
+ENERGY_REFERENCE = 1e-12  # J
+LEVEL_FLOOR = -300.0  # dB, the level given to a zero power or energy
+_SNAP = 1e-5  # times closer than this (in sample periods) to a grid point are on it
+_FREE_PHASE = 1.5 * math.pi  # Theta h above which a step is propagated freely
+_QUADRATURE_TOLERANCE = 1e-12
+_RECEIVER_CHUNK = 32
+
+
+def level(value: float, reference: float) -> float:
+    """10 log10(value / reference) in dB, LEVEL_FLOOR for value <= 0."""
+    if value <= 0.0:
+        return LEVEL_FLOOR
+    return max(10.0 * math.log10(value / reference), LEVEL_FLOOR)
+
+
+def plate_elements(length_x: float, length_y: float,
+                   element_size: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Midpoint-rule grid: element centres x (I,), y (I,) in m and the element area in m^2.
+
+    Each side is cut into ceil(L / element_size) equal elements.
+    """
+    _check_positive("element_size", element_size, "m")
+    nx = max(1, math.ceil(length_x / element_size - 1e-9))
+    ny = max(1, math.ceil(length_y / element_size - 1e-9))
+    dx, dy = length_x / nx, length_y / ny
+    x, y = np.meshgrid((np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dy, indexing="ij")
+    return x.ravel(), y.ravel(), dx * dy
+
+
+class Radiator:
+    """Pressures, power and energy radiated by the acoustic modes of a baffled plate.
+
+    ``modes``: the acoustic modes (their q_k are the inputs); ``receivers``: points
+    in the plate frame (m) with z >= 0 and their area weights. Outputs, at ``time``:
+    ``pressure`` (R,) Pa, ``power`` W, ``energy`` J (since ``start_time``),
+    ``receiver_energy`` (R,) J, ``exposure`` (R,) int p^2 dt in Pa^2 s, and the
+    levels ``power_level`` dB re 1 pW and ``energy_level`` dB re 1 pJ.
+    """
+
+    def __init__(self, modes: PlateModes, receivers: Receivers, air: Air | None = None, *,
+                 element_size: float = 0.02, sample_period: float = 2e-4,
+                 start_time: float = 0.0, retarded_time: bool = True):
+        air = Air() if air is None else air
+        _check_positive("air density rho0", air.density, "kg/m^3")
+        _check_positive("air sound speed c0", air.sound_speed, "m/s")
+        _check_positive("sample_period", sample_period, "s")
+        if not math.isfinite(start_time):
+            raise ValueError(f"start_time must be a finite number of s, got {start_time!r}")
+        if modes.count < 1:
+            raise ValueError("modes must hold at least 1 mode")
+        if not np.all(modes.damped_omega > 0.0):
+            raise ValueError("every mode's damped angular frequency must be > 0 rad/s")
+        if not isinstance(receivers, Receivers):
+            raise ValueError("receivers must be a Receivers instance (count >= 1)")
+        if np.any(receivers.positions[:, 2] < 0.0):
+            raise ValueError("receivers must lie in the half space z >= 0 m")
+        self.modes = modes
+        self.receivers = receivers
+        self.air = air
+        self.sample_period = float(sample_period)
+        self.start_time = float(start_time)
+        self.retarded_time = bool(retarded_time)
+        self._lam = -modes.decay + 1j * modes.damped_omega
+        self._impedance = air.density * air.sound_speed
+        self._delay, self._kernel = self._build_kernel(float(element_size))
+        self._bins = self._kernel.shape[2]
+        self._history_length = self._delay + self._bins + 1
+        self._amplitude_map = self._interval_amplitude_map()
+        self._free_step = np.exp(self._lam * self.sample_period)
+        phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
+        self._innovation_tolerance = 1e3 * np.finfo(float).eps / phase**3
+        self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
+        self._history_window = np.arange(self._bins)
+        self._product = np.empty(receivers.count, dtype=complex)
+        self._reset()
+
+    # ----------------------------------------------------------------- outputs
+    @property
+    def max_step(self) -> float:
+        """Longest communication step (s) for which the outputs need no future input."""
+        return (self._delay - 1) * self.sample_period
+
+    @property
+    def receiver_energy(self) -> np.ndarray:
+        """Energy through each receiver's area since start_time, in J.
+
+        dA_r int p_r^2 dt / (rho0 c0); the sum over receivers is ``energy``.
+        """
+        return self.receivers.weights * self.exposure / self._impedance
+
+    @property
+    def power(self) -> float:
+        """Instantaneous radiated power sum_r dA_r p_r^2 / (rho0 c0) in W."""
+        return float(self.receivers.weights @ (self.pressure * self.pressure)) / self._impedance
+
+    @property
+    def energy(self) -> float:
+        """Radiated energy since start_time in J (the sum of receiver_energy)."""
+        return float(np.sum(self.receiver_energy))
+
+    @property
+    def power_level(self) -> float:
+        """Power level in dB re 1 pW (LEVEL_FLOOR for zero power)."""
+        return level(self.power, POWER_REFERENCE)
+
+    @property
+    def energy_level(self) -> float:
+        """Energy level in dB re 1 pJ (LEVEL_FLOOR for zero energy)."""
+        return level(self.energy, ENERGY_REFERENCE)
+
+    # --------------------------------------------------------------- stepping
+    def step(self, h: float, q: np.ndarray, v: np.ndarray) -> None:
+        """Take q_k (m) and q_k' (m/s) of the acoustic modes at ``time``; advance to time + h s."""
+        _check_positive("step size h", h, "s")
+        if h < _SNAP * self.sample_period:
+            raise ValueError(f"step size h must be >= {_SNAP * self.sample_period:g} s, got {h!r}")
+        q = self._modal_input("q", q)
+        v = self._modal_input("v", v)
+        self._ingest(q, v)
+        x0 = self._position(self.time)
+        x1 = self._position(self.time + h)
+        n = math.floor(x0)
+        n_last = math.ceil(x1) - 1
+        if n_last - self._delay > self._grid_index - 1:
+            raise ValueError(f"step size h = {h!r} s needs inputs after the current time; "
+                             f"it must be <= max_step = {self.max_step:g} s")
+        T = self.sample_period
+        while True:
+            u0, u1 = max(x0 - n, 0.0) * T, min(x1 - n, 1.0) * T
+            nodes, weights = self._quadrature(u0, u1)
+            p = (nodes.T @ self._coefficients(n)).real  # (G + 1, R): Gauss nodes, then u1
+            self.exposure = self.exposure + weights @ (p[:-1] * p[:-1])
+            if n == n_last:
+                self.pressure = p[-1]
+                break
+            n += 1
+        self.time = self.time + h
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict:
+        """The complete internal state: copies of numpy arrays and floats/ints."""
+        return {
+            "time": self.time,
+            "input_time": self._input_time,
+            "input_q": self._input_q.copy(),
+            "input_v": self._input_v.copy(),
+            "grid_index": self._grid_index,
+            "grid_q": self._grid_q.copy(),
+            "grid_v": self._grid_v.copy(),
+            "amplitude": self._amplitude.copy(),
+            "history": self._history.copy(),
+            "coefficient_interval": self._coefficient_interval,
+            "coefficients": self._coefficients_now.copy(),
+            "exposure": self.exposure.copy(),
+            "pressure": self.pressure.copy(),
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from get_state (bit-exact: later steps repeat exactly)."""
+        k, r = self.modes.count, self.receivers.count
+        shapes = {"input_q": (k,), "input_v": (k,), "grid_q": (k,), "grid_v": (k,),
+                  "amplitude": (k,), "history": (self._history_length, k),
+                  "coefficients": (k, r), "exposure": (r,), "pressure": (r,)}
+        for name, shape in shapes.items():
+            if np.shape(state[name]) != shape:
+                raise ValueError(f"state[{name!r}] must have shape {shape}, "
+                                 f"got {np.shape(state[name])}")
+        self.time = float(state["time"])
+        self._input_time = float(state["input_time"])
+        self._input_q = np.array(state["input_q"], dtype=float)
+        self._input_v = np.array(state["input_v"], dtype=float)
+        self._grid_index = int(state["grid_index"])
+        self._grid_q = np.array(state["grid_q"], dtype=float)
+        self._grid_v = np.array(state["grid_v"], dtype=float)
+        self._amplitude = np.array(state["amplitude"], dtype=complex)
+        self._history = np.array(state["history"], dtype=complex)
+        self._coefficient_interval = int(state["coefficient_interval"])
+        self._coefficients_now = np.array(state["coefficients"], dtype=complex)
+        self.exposure = np.array(state["exposure"], dtype=float)
+        self.pressure = np.array(state["pressure"], dtype=float)
+
+    # ---------------------------------------------------------------- private
+    def _reset(self) -> None:
+        k, r = self.modes.count, self.receivers.count
+        self.time = self.start_time
+        self.pressure = np.zeros(r)
+        self.exposure = np.zeros(r)
+        self._input_time = self.start_time
+        self._input_q = np.zeros(k)
+        self._input_v = np.zeros(k)
+        self._grid_index = 0  # last grid point at or before the input time
+        self._grid_q = np.zeros(k)  # modal state at that grid point
+        self._grid_v = np.zeros(k)
+        self._amplitude = np.zeros(k, dtype=complex)  # A_k of the interval ending there
+        self._history = np.zeros((self._history_length, k), dtype=complex)  # I_k(n), ring
+        self._coefficient_interval = -1  # N of P(N); P is zero before the first sample
+        self._coefficients_now = np.zeros((k, r), dtype=complex)  # P(N) as (K, R)
+
+    def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
+        array = np.array(value, dtype=float)  # a copy: the caller may reuse its buffer
+        if array.shape != (self.modes.count,) or not np.isfinite(array).all():
+            raise ValueError(f"{name} must be {self.modes.count} finite modal values, "
+                             f"got shape {array.shape}")
+        return array
+
+    def _position(self, t: float) -> float:
+        """Time t in sample periods from start_time, snapped to a grid point within _SNAP."""
+        x = (t - self.start_time) / self.sample_period
+        nearest = round(x)
+        return float(nearest) if abs(x - nearest) <= _SNAP else x
+
+    def _ingest(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Add the input state at ``time``, joined to the previous one by a linear modal force."""
+        xa, xb = self._position(self._input_time), self._position(self.time)
+        if xb - xa <= _SNAP:  # the first input, at start_time: it replaces the rest state
+            if xb == self._grid_index:
+                self._grid_q, self._grid_v = q.copy(), v.copy()
+        else:
+            h = (xb - xa) * self.sample_period
+            for n in range(self._grid_index + 1, math.floor(xb) + 1):
+                if n == xb:
+                    qn, vn = q, v
+                else:
+                    qn, vn = self._interpolate(h, (n - xa) * self.sample_period, q, v)
+                state = np.stack([self._grid_q, self._grid_v, qn, vn], axis=1)  # (K, 4)
+                amplitude = np.sum(self._amplitude_map * state, axis=1)
+                free = self._amplitude * self._free_step
+                innovation = amplitude - free
+                negligible = np.abs(innovation) <= self._innovation_tolerance * np.abs(amplitude)
+                self._history[(n - 1) % self._history_length] = np.where(negligible, 0.0,
+                                                                         innovation)
+                self._amplitude = np.where(negligible, free, amplitude)
+                self._grid_index, self._grid_q, self._grid_v = n, qn, vn
+        self._input_time, self._input_q, self._input_v = self.time, q, v
+
+    def _interpolate(self, h: float, s: float, qb: np.ndarray,
+                     vb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Modal state at s (0 < s < h) into the input step of length h ending in (qb, vb)."""
+        qa, va = self._input_q, self._input_v
+        f0, f1 = _hold_forces(self.modes, h, qa, va, qb, vb)
+        fs = f0 + (f1 - f0) * (s / h)
+        c = step_coefficients(self.modes, s)
+        return (c.qq * qa + c.qv * va + c.q0 * f0 + c.q1 * fs,
+                c.vq * qa + c.vv * va + c.v0 * f0 + c.v1 * fs)
+
+    def _interval_amplitude_map(self) -> np.ndarray:
+        """(K, 4) complex map from (q, q') at t_n and t_n+1 to the interval's amplitude A_k(n).
+
+        With the equivalent linear force f(s) the acceleration is
+        a = f/M - 2 delta q' - omega^2 q, and A = a(t_n) - i (a'(t_n) + delta a(t_n)) / Theta.
+        """
+        m, T = self.modes, self.sample_period
+        columns = []
+        for unit in np.eye(4):
+            qa, va, qb, vb = (np.full(m.count, u) for u in unit)
+            f0, f1 = _hold_forces(m, T, qa, va, qb, vb)
+            a0 = f0 / m.modal_mass - 2.0 * m.decay * va - m.omega**2 * qa
+            jerk = (f1 - f0) / (T * m.modal_mass) - 2.0 * m.decay * a0 - m.omega**2 * va
+            columns.append(a0 - 1j * (jerk + m.decay * a0) / m.damped_omega)
+        return np.stack(columns, axis=1)
+
+    def _coefficients(self, n: int) -> np.ndarray:
+        """P(n) as (K, R), advanced from P(n - 1) by the free step and the innovations."""
+        while self._coefficient_interval < n:
+            self._coefficient_interval += 1
+            rows = ((self._coefficient_interval - self._delay - self._history_window)
+                    % self._history_length)
+            window = np.ascontiguousarray(self._history[rows].T)  # (K, J)
+            coefficients = self._coefficients_now * self._free_step[:, None]
+            for k in np.flatnonzero(window.any(axis=1)):  # the modes forced lately
+                coefficients[k] += np.dot(self._kernel[k], window[k], out=self._product)
+            self._coefficients_now = coefficients
+        return self._coefficients_now
+
+    def _quadrature(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:
+        """exp(lambda u) at Gauss nodes in [u0, u1] and at u1 (K, G + 1), and weights (G,)."""
+        return _exponentials(self._lam.tobytes(), self._quadrature_frequency, u0, u1)
+
+    def _build_kernel(self, element_size: float) -> tuple[int, np.ndarray]:
+        """Bulk delay D (samples) and the kernel C as (K, R, J) complex, Pa per m/s^2."""
+        m, T = self.modes, self.sample_period
+        x, y, area = plate_elements(m.length_x, m.length_y, element_size)
+        elements = np.column_stack([x, y, np.zeros_like(x)])
+        positions = self.receivers.positions
+        distance = np.linalg.norm(positions[:, None, :] - elements[None, :, :], axis=2)
+        if not np.all(distance > 0.0):
+            raise ValueError("receivers must not coincide with a plate element centre")
+        if self.retarded_time:
+            delay = distance / self.air.sound_speed
+        else:
+            centre = np.array([0.5 * m.length_x, 0.5 * m.length_y, 0.0])
+            to_centre = np.linalg.norm(positions - centre, axis=1)
+            delay = np.repeat(to_centre[:, None] / self.air.sound_speed, x.size, axis=1)
+        samples = delay / T
+        whole = np.floor(samples)
+        bulk = int(whole.min())
+        if bulk < 2:
+            raise ValueError(f"every receiver must be at least 2 sample periods of sound travel "
+                             f"(2 c0 T = {2 * self.air.sound_speed * T:g} m) from the plate; "
+                             f"reduce sample_period or move the receivers")
+        bins = (whole - bulk).astype(np.int64)
+        fraction = samples - whole
+        count_j = int(bins.max()) + 1
+        shapes = m.shapes(x, y)  # (I, K)
+        scale = -self.air.density / (2.0 * math.pi) * area / distance  # (R, I)
+        k_count, r_count = m.count, self.receivers.count
+        kernel = np.zeros((r_count, k_count, count_j), dtype=complex)
+        mode_index = np.arange(k_count)
+        for start in range(0, r_count, _RECEIVER_CHUNK):
+            rows = slice(start, min(start + _RECEIVER_CHUNK, r_count))
+            values = (scale[rows, :, None] * shapes[None]
+                      * np.exp(-self._lam * (fraction[rows, :, None] * T)))  # (c, I, K)
+            local = np.arange(values.shape[0])[:, None, None]
+            index = (local * k_count + mode_index) * count_j + bins[rows, :, None]
+            size = values.shape[0] * k_count * count_j
+            flat = (np.bincount(index.ravel(), values.real.ravel(), size)
+                    + 1j * np.bincount(index.ravel(), values.imag.ravel(), size))
+            kernel[rows] = flat.reshape(values.shape[0], k_count, count_j)
+        return bulk, np.ascontiguousarray(kernel.transpose(1, 0, 2))
+
+
+def _hold_forces(modes: PlateModes, h: float, qa: np.ndarray, va: np.ndarray,
+                 qb: np.ndarray, vb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Modal forces (N) at both ends of the linear force that takes (qa, va) to (qb, vb) in h s.
+
+    Zero (free motion from the earlier state) for modes with Theta h > 1.5 pi.
+    """
+    c = step_coefficients(modes, h)
+    dq = qb - c.qq * qa - c.qv * va
+    dv = vb - c.vq * qa - c.vv * va
+    determinant = c.q0 * c.v1 - c.q1 * c.v0
+    held = modes.damped_omega * h <= _FREE_PHASE
+    safe = np.where(held, determinant, 1.0)
+    f0 = np.where(held, (c.v1 * dq - c.q1 * dv) / safe, 0.0)
+    f1 = np.where(held, (c.q0 * dv - c.v0 * dq) / safe, 0.0)
+    return f0, f1
+
+
+@lru_cache(maxsize=64)
+def _exponentials(lam_bytes: bytes, frequency: float, u0: float,
+                  u1: float) -> tuple[np.ndarray, np.ndarray]:
+    lam = np.frombuffer(lam_bytes, dtype=complex)
+    length = u1 - u0
+    count = _gauss_count(frequency * length)
+    x, w = np.polynomial.legendre.leggauss(count)
+    u = np.append(u0 + 0.5 * length * (x + 1.0), u1)
+    nodes = np.exp(np.multiply.outer(lam, u))
+    weights = 0.5 * length * w
+    nodes.setflags(write=False)
+    weights.setflags(write=False)
+    return nodes, weights
+
+
+def _gauss_count(phase: float) -> int:
+    """Gauss-Legendre nodes that integrate exp(i phase x) on [0, 1] to _QUADRATURE_TOLERANCE.
+
+    Error bound phase^(2G) (G!)^4 / ((2G + 1) ((2G)!)^3) for the 2G-th derivative.
+    """
+    if phase <= 0.0:
+        return 1
+    log_phase = math.log(phase)
+    for count in range(1, 64):
+        log_error = (2 * count * log_phase + 4 * math.lgamma(count + 1)
+                     - math.log(2 * count + 1) - 3 * math.lgamma(2 * count + 1))
+        if log_error < math.log(_QUADRATURE_TOLERANCE):
+            return count
+    return 64
+
+
+def _check_positive(name: str, value: float, unit: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating) \
+            or not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
