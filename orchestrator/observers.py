@@ -129,6 +129,30 @@ class MemoryObserver(Observer):
         return self.values[:, self.names.index(name)]
 
 
+class ProgressObserver(Observer):
+    """A progress bar on stderr: simulated time, its rate and the time left."""
+
+    def __init__(self, stop_time: float, steps: int = 200) -> None:
+        super().__init__((), stop_time / steps)
+        self.stop_time = stop_time
+        self._bar = None
+
+    def _open(self) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=self.stop_time, unit="s", unit_scale=True, desc="simulated",
+                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s "
+                         "[{elapsed}<{remaining}, {rate_fmt}]")
+
+    def _record(self, time: float, row: np.ndarray) -> None:
+        self._bar.update(time - self._bar.n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
 class CsvObserver(Observer):
     """Writes samples to a CSV file as FMPy does, at full double precision."""
 

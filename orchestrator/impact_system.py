@@ -1,0 +1,49 @@
+"""The impact system: SphereContact, ModalPlate and AcousticRadiator, connected.
+
+Components are named ``contact``, ``plate`` and ``radiator``. The contact and the
+plate are coupled both ways (the plate's prediction of its contact point for the
+coming step, the contact force at the step's end); the plate's acoustic modes feed
+the radiator. The system is also what ``impactnoise export-ssp`` writes as SSP.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fmus.build import ensure_fmus
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+
+from .multirate import PLATE_INPUTS, PREDICTION
+from .scenario import COMPONENTS, Scenario
+from .ssp import Component, Connection, System
+
+
+def impact_connections() -> list[Connection]:
+    """Every connection of the impact system."""
+    connections = [Connection("plate", out, "contact", into)
+                   for out, into in zip(PREDICTION, PLATE_INPUTS, strict=True)]
+    connections.append(Connection("contact", "contact_force", "plate", "contact_force"))
+    for name in ("modal_displacement", "modal_velocity"):
+        connections += [Connection("plate", f"{name}[{k}]", "radiator", f"{name}[{k}]")
+                        for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]
+    return connections
+
+
+def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
+                  base_step: float | None = None) -> System:
+    """The system of a scenario; ``base_step`` (s) for a fixed-step master, in which case
+    the radiator gets the macro step as its step size hint and the plate predicts for
+    ``base_step``."""
+    fmus = ensure_fmus() if fmus is None else fmus
+    components = []
+    for name, model in COMPONENTS.items():
+        parameters = dict(scenario.parameters[name])
+        hint = None
+        if base_step is not None and name == "plate":
+            parameters["prediction_step"] = base_step
+        if base_step is not None and name == "radiator":
+            hint = scenario.run["macro_step"]
+        components.append(Component(name, fmus[model], parameters, hint))
+    return System(scenario.name, components, impact_connections(),
+                  base_step_size=base_step or scenario.run["macro_step"],
+                  stop_time=scenario.run["stop_time"])

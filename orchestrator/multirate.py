@@ -1,0 +1,148 @@
+"""The impact algorithm: fine sub-steps through a contact, macro steps otherwise.
+
+A system holds a *contact* slave (SphereContact) and a *plate* slave (ModalPlate)
+coupled both ways, and any number of slow slaves (radiator, controller) stepped at
+the macro step H. While the sphere is in contact, or its free flight reaches the
+plate within the coming macro step, the contact and the plate are sub-stepped
+together at the fine step h (Gauss-Seidel: the contact solves its step implicitly
+through the plate's prediction for that step, then the plate takes the contact
+force at the step's end). Otherwise they take one exact step of H. A coarse step
+that ends in contact all the same is rolled back (FMU state) and redone finely, so
+a contact that begins anywhere inside a macro step is never stepped over.
+
+The slow slaves take the macro step as in a Jacobi scheme: their inputs are the
+values at the start of the step (the radiator's output at t + H depends only on
+its inputs up to t + H - 28 ms, so nothing is lost), and so are the pair's inputs
+from them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .algorithms import Algorithm, SystemInstance
+from .errors import SystemStructureError
+
+PREDICTION = ("contact_free_displacement", "contact_free_velocity", "contact_compliance",
+              "contact_velocity_compliance")
+PLATE_INPUTS = ("plate_free_displacement", "plate_free_velocity", "plate_compliance",
+                "plate_velocity_compliance")
+
+
+@dataclass
+class StepCounts:
+    """How the run went: macro steps taken coarse and fine, sub-steps, rollbacks."""
+
+    coarse: int = 0
+    fine: int = 0
+    sub_steps: int = 0
+    rollbacks: int = 0
+
+
+class ImpactAlgorithm(Algorithm):
+    """Macro step H [s] for all, fine step h [s] for contact and plate near contact.
+
+    ``always_fine`` sub-steps the contact and the plate at h for the whole run (the
+    reference for the multi-rate scheme). ``lookahead`` is the time to contact [s]
+    below which a coarse step saves the pair's FMU state for a possible rollback.
+    """
+
+    def __init__(self, macro_step: float = 2e-4, fine_step: float = 1e-6,
+                 contact: str = "contact", plate: str = "plate", always_fine: bool = False,
+                 lookahead: float | None = None) -> None:
+        super().__init__()
+        ratio = macro_step / fine_step
+        if not (fine_step > 0 and macro_step > 0 and abs(ratio - round(ratio)) < 1e-9):
+            raise ValueError(f"macro_step {macro_step!r} s must be a positive whole multiple "
+                             f"of fine_step {fine_step!r} s")
+        self.macro_step = macro_step
+        self.fine_step = fine_step
+        self.sub_steps = round(ratio)
+        self.contact_name = contact
+        self.plate_name = plate
+        self.always_fine = always_fine
+        self.lookahead = 10 * macro_step if lookahead is None else lookahead
+        self.counts = StepCounts()
+
+    def setup(self, system: SystemInstance, start_time: float, stop_time: float) -> None:
+        for name in (self.contact_name, self.plate_name):
+            if name not in system.slaves:
+                raise SystemStructureError(f"impact algorithm: the system has no component "
+                                           f"{name!r} (components: {sorted(system.slaves)})")
+        self.contact = system.slaves[self.contact_name]
+        self.plate = system.slaves[self.plate_name]
+        self._prediction = self.plate.handle(PREDICTION)
+        self._plate_inputs = self.contact.handle(PLATE_INPUTS)
+        self._force_out = self.contact.handle(["contact_force"])
+        self._force_in = self.plate.handle(["contact_force"])
+        self._state = self.contact.handle(["time_to_contact"])
+        self._touching = self.contact.handle(["in_contact"])
+        self._pair = (self.contact_name, self.plate_name)
+        self._slow = [name for name in system.slaves if name not in self._pair]
+        self._start = start_time
+        self._stop = stop_time
+        self._n = 0
+        self._prediction_step: float | None = None
+        self.counts = StepCounts()
+
+    def step(self, system: SystemInstance, time: float) -> float:
+        end = min(self._start + (self._n + 1) * self.macro_step, self._stop)
+        h = end - time
+        system.write_inputs()  # every input from the outputs at the start of the step
+        if self.always_fine or self._contact_ahead(h):
+            self._fine(time, end)
+        elif not self._coarse(time, h):
+            self.counts.rollbacks += 1
+            self._fine(time, end)
+        for name in self._slow:
+            system.slaves[name].do_step(time, h)
+        system.read_outputs()
+        self._n += 1
+        return end
+
+    def _contact_ahead(self, h: float) -> bool:
+        touching = bool(self._touching.get()[0])
+        return touching or self._state.get()[0] <= h
+
+    def _pair_step(self, time: float, h: float) -> None:
+        """One Gauss-Seidel step of contact and plate over h, the contact implicit."""
+        if h != self._prediction_step:
+            self.plate.set("prediction_step", h)
+            self._prediction_step = h
+        self._plate_inputs.set(self._prediction.get())
+        self.contact.do_step(time, h)
+        self._force_in.set(self._force_out.get())
+        self.plate.do_step(time, h)
+
+    def _fine(self, time: float, end: float) -> None:
+        self.counts.fine += 1
+        n = max(1, round((end - time) / self.fine_step))
+        for k in range(n):
+            t = time + k * self.fine_step
+            t_next = end if k == n - 1 else time + (k + 1) * self.fine_step
+            self._pair_step(t, t_next - t)
+            self.counts.sub_steps += 1
+            if k < n - 1:
+                self.notify(t_next)
+
+    def _coarse(self, time: float, h: float) -> bool:
+        """One exact step of h; False (and nothing done) if it would end in contact."""
+        near = self._state.get()[0] < self.lookahead
+        states = (self.contact.get_state(), self.plate.get_state()) if near else None
+        try:
+            self._pair_step(time, h)
+            if not self._touching.get()[0]:
+                self.counts.coarse += 1
+                return True
+            if states is None:
+                raise SystemStructureError(
+                    f"impact algorithm: a contact began inside the coarse step at t = {time!r} s"
+                    f" with no saved state; lower the lookahead ({self.lookahead!r} s)")
+            self.contact.set_state(states[0])
+            self.plate.set_state(states[1])
+            self._prediction_step = None  # the restored plate has its old prediction_step
+            return False
+        finally:
+            if states is not None:
+                self.contact.free_state(states[0])
+                self.plate.free_state(states[1])

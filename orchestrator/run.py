@@ -1,0 +1,117 @@
+"""Run a scenario: the impact system under the impact algorithm, recorded and summarised.
+
+Two series are recorded. ``contact``: the contact and plate at every communication
+point and fine sub-step (1 us through a contact, the macro step otherwise).
+``acoustics``: radiated power, energy and the pressure at chosen receivers every
+``output_interval``. With an output folder, each goes to CSV and Dymola MAT, and the
+folder also gets summary.json, scenario.toml (every parameter: replays the run
+exactly) and the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time as wallclock
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmus.physics.impact import summarize_contact
+from fmus.physics.radiation import ENERGY_REFERENCE, level
+
+from .impact_system import impact_system
+from .multirate import ImpactAlgorithm, StepCounts
+from .observers import CsvObserver, MatObserver, MemoryObserver, Observer, ProgressObserver
+from .scenario import Scenario
+
+CONTACT_VARIABLES = ("contact.contact_force", "contact.hertz_force", "contact.viscous_force",
+                     "contact.indentation", "contact.sphere_position", "contact.sphere_velocity",
+                     "plate.impact_displacement", "plate.impact_velocity")
+
+
+@dataclass
+class RunResult:
+    """What a run produced: the two recorded series and the headline figures."""
+
+    scenario: Scenario
+    contact: MemoryObserver
+    acoustics: MemoryObserver
+    summary: dict
+    folder: Path | None = None
+    files: list[Path] = field(default_factory=list)
+
+
+def acoustic_variables(scenario: Scenario) -> tuple[str, ...]:
+    pressures = tuple(f"radiator.pressure[{r}]" for r in scenario.run["receivers"])
+    return ("radiator.power", "radiator.energy", "radiator.power_level",
+            "radiator.energy_level", *pressures)
+
+
+def run_scenario(scenario: Scenario, folder: str | Path | None = None,
+                 progress: bool = False, algorithm: ImpactAlgorithm | None = None) -> RunResult:
+    """Run ``scenario``; with ``folder`` write its results there (created)."""
+    run = scenario.run
+    algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
+    system = impact_system(scenario)
+    acoustic = acoustic_variables(scenario)
+    if folder is not None:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "scenario.toml").write_text(scenario.resolved())
+        contact = MatObserver(folder / "contact.mat", CONTACT_VARIABLES)
+        acoustics = MatObserver(folder / "acoustics.mat", acoustic, run["output_interval"])
+        observers: list[Observer] = [
+            contact, acoustics, CsvObserver(folder / "contact.csv", CONTACT_VARIABLES),
+            CsvObserver(folder / "acoustics.csv", acoustic, run["output_interval"])]
+    else:
+        contact = MemoryObserver(CONTACT_VARIABLES)
+        acoustics = MemoryObserver(acoustic, run["output_interval"])
+        observers = [contact, acoustics]
+    if progress:
+        observers.append(ProgressObserver(run["stop_time"]))
+    start = wallclock.perf_counter()
+    try:
+        algorithm.run(system, run["stop_time"], observers)
+    finally:  # a failed run still leaves the figures of what it computed
+        summary = summarize(scenario, contact, acoustics, algorithm.counts,
+                            wallclock.perf_counter() - start)
+        if folder is not None:
+            (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    result = RunResult(scenario, contact, acoustics, summary, folder)
+    if folder is not None:
+        result.files = sorted(folder.iterdir())
+        if run["figures"]:
+            from .figures import plot_run
+            result.files += plot_run(result, folder)
+    return result
+
+
+def summarize(scenario: Scenario, contact: MemoryObserver, acoustics: MemoryObserver,
+              counts: StepCounts, wall_time: float) -> dict:
+    """Headline figures of a run (SI units; what was not reached is null)."""
+    summary: dict = {"scenario": scenario.name, "wall_time_s": wall_time,
+                     "steps": asdict(counts)}
+    if len(contact.time):
+        force = contact["contact.contact_force"]
+        onsets = np.count_nonzero((force[1:] > 0.0) & (force[:-1] <= 0.0)) + int(force[0] > 0)
+        summary["impacts"] = int(onsets)
+        summary["simulated_time_s"] = float(contact.time[-1])
+        try:
+            first = summarize_contact(contact.time, force, contact["contact.indentation"],
+                                      contact["contact.sphere_velocity"])
+            summary.update(contact_duration_s=first.duration, peak_contact_force_n=first.peak_force,
+                           peak_indentation_m=first.peak_indentation,
+                           impact_velocity_m_s=first.impact_velocity,
+                           rebound_velocity_m_s=first.rebound_velocity)
+        except ValueError:
+            summary.update(contact_duration_s=None, peak_contact_force_n=None)
+    if len(acoustics.time):
+        energy = float(acoustics["radiator.energy"][-1])
+        summary["radiated_energy_j"] = energy
+        summary["radiated_energy_db_re_1pj"] = level(energy, ENERGY_REFERENCE)
+        power = acoustics["radiator.power"]
+        summary["peak_radiated_power_w"] = float(power.max())
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in summary.items()}
