@@ -86,6 +86,21 @@ class _Block:
     values: Callable[[], np.ndarray]
 
 
+def _runs(vrs: list[int], blocks: dict[int, _Block]):
+    """Split ``vrs`` into (i, j, block): vrs[i:j] consecutive inside one block, or a
+    single reference outside any block (block None)."""
+    i, n = 0, len(vrs)
+    while i < n:
+        block = blocks.get(vrs[i])
+        j = i + 1
+        if block is not None:
+            end = block.first + block.size
+            while j < n and vrs[j] == vrs[j - 1] + 1 and vrs[j] < end:
+                j += 1
+        yield i, j, block
+        i = j
+
+
 class PhysicsSlave(Fmi2Slave):
     """Base class: declare variables with ``parameter``/``input``/``output``/
     ``output_block``; implement ``start`` (build the model from the parameters),
@@ -101,6 +116,7 @@ class PhysicsSlave(Fmi2Slave):
         self._tunable: list[str] = []  # parameters and inputs: saved with the FMU state
         self._block_of: dict[int, _Block] = {}  # value reference -> its array output
         self._input_arrays: dict[str, np.ndarray] = {}
+        self._input_block_of: dict[int, _Block] = {}  # value reference -> its array input
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self.started = False
         self.failed = False
@@ -146,6 +162,9 @@ class PhysicsSlave(Fmi2Slave):
 
     def input_block(self, name: str, unit: str, description: str, array: np.ndarray) -> None:
         """Inputs name[1] .. name[len(array)] stored in ``array`` (saved with the state)."""
+        block = _Block(len(self.vars), array.size, lambda: array)
+        self._input_block_of.update(dict.fromkeys(range(block.first, block.first + block.size),
+                                                  block))
         for i in range(array.size):
             self._declare(Real(f"{name}[{i + 1}]", causality=Fmi2Causality.input,
                                description=f"{description} [{i + 1}]", start=0.0,
@@ -261,20 +280,22 @@ class PhysicsSlave(Fmi2Slave):
         """Values of ``vrs``; a run of consecutive references into one array output is
         one slice of one array evaluation."""
         out: list[float] = []
-        i, n = 0, len(vrs)
-        while i < n:
-            block = self._block_of.get(vrs[i])
+        for i, j, block in _runs(vrs, self._block_of):
             if block is None:
                 out.append(float(self.vars[vrs[i]].getter()))
-                i += 1
-                continue
-            j, end = i + 1, block.first + block.size
-            while j < n and vrs[j] == vrs[j - 1] + 1 and vrs[j] < end:
-                j += 1
-            offset = vrs[i] - block.first
-            out.extend(block.values()[offset:offset + j - i].tolist())
-            i = j
+            else:
+                offset = vrs[i] - block.first
+                out.extend(block.values()[offset:offset + j - i].tolist())
         return out
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """Set ``vrs``; a run of consecutive references into one array input is one slice."""
+        for i, j, block in _runs(vrs, self._input_block_of):
+            if block is None:
+                self.vars[vrs[i]].setter(values[i])
+            else:
+                offset = vrs[i] - block.first
+                block.values()[offset:offset + j - i] = values[i:j]
 
     def _get_fmu_state(self) -> dict:
         return {

@@ -58,6 +58,7 @@ class ModalPlate(PhysicsSlave):
         self.input("prediction_step", 1e-6, "s",
                    "Length of the coming step for the contact prediction outputs")
         self.dynamics: PlateDynamics | None = None
+        self._acoustic_modes: int | None = None
         self._prediction_key: tuple | None = None
         self._prediction = (0.0, 0.0, 0.0, 0.0)
         self._zeros = np.zeros(ACOUSTIC_MODE_SLOTS)
@@ -157,8 +158,10 @@ class ModalPlate(PhysicsSlave):
     def _acoustic_count(self) -> int:
         if self.dynamics is None:
             return 0
-        limit = 2.0 * math.pi * self.acoustic_frequency_limit
-        return int(np.count_nonzero(self.dynamics.modes.omega < limit))
+        if self._acoustic_modes is None:
+            limit = 2.0 * math.pi * self.acoustic_frequency_limit
+            self._acoustic_modes = int(np.count_nonzero(self.dynamics.modes.omega < limit))
+        return self._acoustic_modes
 
     def _acoustic(self, which: str) -> np.ndarray:
         out = self._zeros.copy()

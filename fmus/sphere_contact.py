@@ -6,7 +6,8 @@ sphere's position is that of its lowest point from the undeformed plate surface,
 is solved implicitly against the plate's end-of-step deflection w_free + compliance * F
 (inputs from the ModalPlate FMU for a step of the same length), by HHT-alpha and
 Newton-Raphson (fmus/physics/contact.py). After ``max_impacts`` contacts have ended
-the sphere is caught: it no longer moves or touches the plate.
+the sphere is caught at the top of its rebound: it rises in free flight, stops at
+its apex and stays there, never touching the plate again.
 """
 
 from __future__ import annotations
@@ -107,6 +108,7 @@ class SphereContact(PhysicsSlave):
 
     def advance(self, time: float, step: float) -> None:
         if self.caught:
+            self._rise_to_apex(step)
             return
         was_touching = self.force.total > 0.0
         self.state, self.force = self.integrator.step(
@@ -118,6 +120,18 @@ class SphereContact(PhysicsSlave):
         self.impacts += touching and not was_touching
         if was_touching and not touching and self.impacts == self.max_impacts:
             self.caught = True
+            self.force = contact_force(0.0, 0.0, 1.0, 0.0)
+
+    def _rise_to_apex(self, step: float) -> None:
+        """Free flight of a caught sphere until its apex, then at rest there."""
+        s, g = self.state, self.gravity
+        if s.velocity < 0.0:
+            rise = min(step, -s.velocity / g) if g > 0.0 else step
+            self.state = SphereState(s.position + s.velocity * rise + 0.5 * g * rise * rise,
+                                     s.velocity + g * rise if rise < step else 0.0, 0.0)
+        else:
+            self.state = SphereState(s.position, 0.0, 0.0)
+        self.indentation = self.state.position - self.plate_free_displacement
 
     def model_state(self) -> dict:
         return {"state": self.state, "force": self.force, "indentation": self.indentation,

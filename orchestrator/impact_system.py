@@ -30,20 +30,26 @@ def impact_connections() -> list[Connection]:
 
 
 def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
-                  base_step: float | None = None) -> System:
-    """The system of a scenario; ``base_step`` (s) for a fixed-step master, in which case
-    the radiator gets the macro step as its step size hint and the plate predicts for
-    ``base_step``."""
+                  base_step: float | None = None,
+                  components: tuple[str, ...] = tuple(COMPONENTS)) -> System:
+    """The system of a scenario, of the named ``components`` (all three by default).
+
+    ``base_step`` (s) is for a fixed-step master: the plate predicts for that step and
+    the radiator gets the macro step as its step size hint.
+    """
     fmus = ensure_fmus() if fmus is None else fmus
-    components = []
-    for name, model in COMPONENTS.items():
+    chosen = []
+    for name in components:
+        model = COMPONENTS[name]
         parameters = dict(scenario.parameters[name])
         hint = None
         if base_step is not None and name == "plate":
             parameters["prediction_step"] = base_step
         if base_step is not None and name == "radiator":
             hint = scenario.run["macro_step"]
-        components.append(Component(name, fmus[model], parameters, hint))
-    return System(scenario.name, components, impact_connections(),
+        chosen.append(Component(name, fmus[model], parameters, hint))
+    connections = [c for c in impact_connections()
+                   if c.start_component in components and c.end_component in components]
+    return System(scenario.name, chosen, connections,
                   base_step_size=base_step or scenario.run["macro_step"],
                   stop_time=scenario.run["stop_time"])

@@ -45,11 +45,13 @@ class ImpactAlgorithm(Algorithm):
     ``always_fine`` sub-steps the contact and the plate at h for the whole run (the
     reference for the multi-rate scheme). ``lookahead`` is the time to contact [s]
     below which a coarse step saves the pair's FMU state for a possible rollback.
+    ``predict=False`` ignores the free-flight prediction and finds every contact by
+    rollback alone (the safety net, exercised in the tests).
     """
 
     def __init__(self, macro_step: float = 2e-4, fine_step: float = 1e-6,
                  contact: str = "contact", plate: str = "plate", always_fine: bool = False,
-                 lookahead: float | None = None) -> None:
+                 lookahead: float | None = None, predict: bool = True) -> None:
         super().__init__()
         ratio = macro_step / fine_step
         if not (fine_step > 0 and macro_step > 0 and abs(ratio - round(ratio)) < 1e-9):
@@ -62,6 +64,7 @@ class ImpactAlgorithm(Algorithm):
         self.plate_name = plate
         self.always_fine = always_fine
         self.lookahead = 10 * macro_step if lookahead is None else lookahead
+        self.predict = predict
         self.counts = StepCounts()
 
     def setup(self, system: SystemInstance, start_time: float, stop_time: float) -> None:
@@ -101,8 +104,9 @@ class ImpactAlgorithm(Algorithm):
         return end
 
     def _contact_ahead(self, h: float) -> bool:
-        touching = bool(self._touching.get()[0])
-        return touching or self._state.get()[0] <= h
+        if self._touching.get()[0]:
+            return True
+        return self.predict and self._state.get()[0] <= h
 
     def _pair_step(self, time: float, h: float) -> None:
         """One Gauss-Seidel step of contact and plate over h, the contact implicit."""

@@ -21,6 +21,7 @@ import numpy as np
 from fmus.physics.impact import summarize_contact
 from fmus.physics.radiation import ENERGY_REFERENCE, level
 
+from .figures import plot_run
 from .impact_system import impact_system
 from .multirate import ImpactAlgorithm, StepCounts
 from .observers import CsvObserver, MatObserver, MemoryObserver, Observer, ProgressObserver
@@ -74,17 +75,15 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
     start = wallclock.perf_counter()
     try:
         algorithm.run(system, run["stop_time"], observers)
-    finally:  # a failed run still leaves the figures of what it computed
+    finally:  # a failed run still leaves the summary and figures of what it computed
         summary = summarize(scenario, contact, acoustics, algorithm.counts,
                             wallclock.perf_counter() - start)
+        result = RunResult(scenario, contact, acoustics, summary, folder)
         if folder is not None:
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    result = RunResult(scenario, contact, acoustics, summary, folder)
-    if folder is not None:
-        result.files = sorted(folder.iterdir())
-        if run["figures"]:
-            from .figures import plot_run
-            result.files += plot_run(result, folder)
+            if run["figures"]:
+                plot_run(result, folder)
+            result.files = sorted(folder.iterdir())
     return result
 
 

@@ -92,12 +92,14 @@ def summarize_contact(time: np.ndarray, force: np.ndarray, indentation: np.ndarr
     def crossing(values: np.ndarray, i: int) -> float:  # zero between samples i and i + 1
         return time[i] + (time[i + 1] - time[i]) * values[i] / (values[i] - values[i + 1])
 
+    def at(i: int, t: float) -> float:  # velocity interpolated between samples i and i + 1
+        return velocity[i] + (t - time[i]) / (time[i + 1] - time[i]) * (velocity[i + 1]
+                                                                        - velocity[i])
+
     start = crossing(indentation, first - 1) if first > 0 else time[0]
     end = crossing(indentation if indentation[last + 1] <= 0.0 else force, last)
-    impact = velocity[first - 1] if first > 0 else velocity[0]
-    # Velocity at separation, interpolated like the end time.
-    frac = (end - time[last]) / (time[last + 1] - time[last])
-    rebound = -(velocity[last] + frac * (velocity[last + 1] - velocity[last]))
+    impact = velocity[first - 1] if first > 0 else velocity[0]  # the last free-flight sample
+    rebound = -at(last, end)
     window = slice(first, last + 1)
     return ContactSummary(float(force[window].max()), float(indentation[window].max()),
                           float(end - start), float(rebound), float(impact))

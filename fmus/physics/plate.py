@@ -158,6 +158,8 @@ class PlateDynamics:
         self.q = np.zeros(modes.count)  # modal displacement, m
         self.v = np.zeros(modes.count)  # modal velocity, m/s
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
+        self._steps: dict[float, StepCoefficients] = {}
+        self._predictors: dict[tuple[float, int], tuple[np.ndarray, ...]] = {}
 
     def modal_force(self, forces: np.ndarray) -> np.ndarray:
         """Modal forces f_k (N) of point forces (N)."""
@@ -169,15 +171,31 @@ class PlateDynamics:
         return (self.modal_force(self.forces) / m.modal_mass - 2.0 * m.decay * self.v
                 - m.omega**2 * self.q)
 
+    def coefficients(self, h: float) -> StepCoefficients:
+        """The step of ``h`` s, computed once per step size."""
+        c = self._steps.get(h)
+        if c is None:
+            if len(self._steps) >= 16:
+                self._steps.clear()
+                self._predictors.clear()
+            c = self._steps[h] = step_coefficients(self.modes, h)
+        return c
+
     def step(self, h: float, forces_end: np.ndarray) -> None:
         """Advance by ``h`` s with forces linear from their last values to ``forces_end``."""
-        c = step_coefficients(self.modes, h)
-        f0 = self.modal_force(self.forces)
-        f1 = self.modal_force(forces_end)
+        c = self.coefficients(h)
         q, v = self.q, self.v
-        self.q = c.qq * q + c.qv * v + c.q0 * f0 + c.q1 * f1
-        self.v = c.vq * q + c.vv * v + c.v0 * f0 + c.v1 * f1
+        self.q = c.qq * q + c.qv * v
+        self.v = c.vq * q + c.vv * v
+        if self.forces.any():
+            f0 = self.modal_force(self.forces)
+            self.q += c.q0 * f0
+            self.v += c.v0 * f0
         self.forces = np.array(forces_end, dtype=float)
+        if self.forces.any():
+            f1 = self.modal_force(self.forces)
+            self.q += c.q1 * f1
+            self.v += c.v1 * f1
 
     def displacement(self, point: int) -> float:
         """Deflection (m, downward) at the ``point``-th force point."""
@@ -196,16 +214,25 @@ class PlateDynamics:
         derivatives with respect to that end force (m/N, m/(s*N)). The true end
         deflection is w_free + compliance * F_end, which is exact for this step.
         """
-        c = step_coefficients(self.modes, h)
+        from_q, from_v, from_f0, from_f1 = self._predictor(h, point)
         end = np.array(forces_end, dtype=float)
         end[point] = 0.0
-        f0 = self.modal_force(self.forces)
-        f1 = self.modal_force(end)
-        phi = self.point_shapes[point]
-        q_free = c.qq * self.q + c.qv * self.v + c.q0 * f0 + c.q1 * f1
-        v_free = c.vq * self.q + c.vv * self.v + c.v0 * f0 + c.v1 * f1
-        return (float(phi @ q_free), float(phi @ v_free),
-                float(phi @ (c.q1 * phi)), float(phi @ (c.v1 * phi)))
+        free = from_q @ self.q + from_v @ self.v + from_f0 @ self.forces + from_f1 @ end
+        return float(free[0]), float(free[1]), float(from_f1[0, point]), float(from_f1[1, point])
+
+    def _predictor(self, h: float, point: int) -> tuple[np.ndarray, ...]:
+        """Rows mapping the state (K,) and point forces (P,) to the end-of-step deflection
+        and velocity at ``point``: (2, K), (2, K), (2, P), (2, P)."""
+        key = (h, point)
+        if key not in self._predictors:
+            c = self.coefficients(h)
+            phi = self.point_shapes[point]
+            shapes = self.point_shapes.T  # (K, P)
+            self._predictors[key] = (
+                np.array([phi * c.qq, phi * c.vq]), np.array([phi * c.qv, phi * c.vv]),
+                np.array([phi * c.q0, phi * c.v0]) @ shapes,
+                np.array([phi * c.q1, phi * c.v1]) @ shapes)
+        return self._predictors[key]
 
 
 def _phi_functions(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

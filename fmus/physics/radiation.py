@@ -41,7 +41,9 @@ the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
 
 a dense product only for the modes that were forced within the last J samples.
 Innovations below the round-off of the interval fit (1e3 eps / min(1, Theta T)^3 of
-|A|, about 5e-11 for the lowest mode at T = 0.2 ms) are set to zero. Within a grid
+the largest |A| of all modes, about 5e-11 for the lowest mode at T = 0.2 ms) are set
+to zero: a mode that is not excited (a nodal line through the impact point) only
+carries round-off and must not count as forced. Within a grid
 interval p_r is a sum of damped exponentials; its square is integrated by
 Gauss-Legendre with enough nodes for a relative error below 1e-12.
 
@@ -301,7 +303,8 @@ class Radiator:
                 amplitude = np.sum(self._amplitude_map * state, axis=1)
                 free = self._amplitude * self._free_step
                 innovation = amplitude - free
-                negligible = np.abs(innovation) <= self._innovation_tolerance * np.abs(amplitude)
+                scale = np.max(np.abs(amplitude))  # the largest mode sets the pressure scale
+                negligible = np.abs(innovation) <= self._innovation_tolerance * scale
                 self._history[(n - 1) % self._history_length] = np.where(negligible, 0.0,
                                                                          innovation)
                 self._amplitude = np.where(negligible, free, amplitude)

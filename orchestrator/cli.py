@@ -1,0 +1,143 @@
+"""The ``impactnoise`` command: build and validate the FMUs, run and export scenarios.
+
+Exit status: 0 on success, 1 when ``validate`` finds problems, 2 on bad input (a
+bad scenario, argument or file, or a failed co-simulation), reported as one line
+``impactnoise: error: <message>`` on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from fmpy.validation import validate_fmu
+
+from fmus.build import ensure_fmus
+
+from .errors import CosimError
+from .impact_system import impact_system
+from .run import run_scenario
+from .scenario import load_scenario
+from .ssp import write_ssp
+
+PROG = "impactnoise"
+FINE_STEP = object()  # --fixed-step without H: the scenario's fine step
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default sys.argv[1:]); return the exit status."""
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help, or a usage error argparse has reported
+        return int(stop.code or 0)
+    try:
+        return args.command(args)
+    except (CosimError, FileNotFoundError, ValueError) as error:  # ScenarioError is a ValueError
+        message = "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Co-simulation of the impact noise of a sphere dropped on a "
+                               "baffled plate (FMI 2.0 co-simulation FMUs).")
+    commands = parser.add_subparsers(required=True, metavar="COMMAND")
+
+    build = commands.add_parser("build-fmus", help="build the FMUs and print their paths")
+    build.add_argument("--force", action=argparse.BooleanOptionalAction, default=True,
+                       help="rebuild every FMU (default); --no-force rebuilds only missing "
+                            "or stale ones")
+    build.set_defaults(command=_build_fmus)
+
+    run = commands.add_parser("run", help="run a scenario and write its results")
+    run.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (.toml)")
+    run.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
+                     help="results folder (default: runs/<scenario name>)")
+    run.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(command=_run)
+
+    export = commands.add_parser("export-ssp", help="write a scenario's system as SSP 1.0")
+    export.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (.toml)")
+    export.add_argument("output", type=Path, metavar="OUTPUT.ssp", help="SSP archive to write")
+    export.add_argument("--fixed-step", nargs="?", const=FINE_STEP, type=_step, metavar="H",
+                        help="base step H [s] for a fixed-step importer such as libcosim "
+                             "(without H: the scenario's fine_step)")
+    export.set_defaults(command=_export_ssp)
+
+    validate = commands.add_parser("validate", help="check FMUs with fmpy's validator")
+    validate.add_argument("fmus", nargs="*", type=Path, metavar="FMU",
+                          help="FMU files (default: the project's FMUs, built if needed)")
+    validate.set_defaults(command=_validate)
+    return parser
+
+
+def _step(text: str) -> float:
+    """A step size [s]: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"step must be a number > 0 (s), got {text!r}")
+    return value
+
+
+def _build_fmus(args: argparse.Namespace) -> int:
+    for path in ensure_fmus(force=args.force).values():
+        print(path)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.no_figures:
+        scenario.run["figures"] = False
+    folder = args.output or Path("runs") / scenario.name
+    result = run_scenario(scenario, folder, progress=not args.quiet)
+    for label, value in _summary_lines(result.summary):
+        print(f"{label:<18}{value}")
+    print(f"{'output':<18}{folder}")
+    return 0
+
+
+def _summary_lines(summary: dict) -> list[tuple[str, str]]:
+    def show(key: str, scale: float, form: str) -> str:
+        value = summary.get(key)
+        return "n/a" if value is None else format(value * scale, form)
+
+    energy = (show("radiated_energy_j", 1.0, ".4g") + " J ("
+              + show("radiated_energy_db_re_1pj", 1.0, ".1f") + " dB re 1 pJ)")
+    return [("scenario", str(summary["scenario"])),
+            ("impacts", str(summary.get("impacts", 0))),
+            ("contact duration", show("contact_duration_s", 1e6, ".1f") + " us"),
+            ("peak force", show("peak_contact_force_n", 1.0, ".1f") + " N"),
+            ("rebound velocity", show("rebound_velocity_m_s", 1.0, ".4f") + " m/s"),
+            ("radiated energy", energy),
+            ("wall time", show("wall_time_s", 1.0, ".1f") + " s")]
+
+
+def _export_ssp(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    step = scenario.run["fine_step"] if args.fixed_step is FINE_STEP else args.fixed_step
+    print(write_ssp(impact_system(scenario, base_step=step), args.output))
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    paths = args.fmus or list(ensure_fmus().values())
+    failed = False
+    for path in paths:
+        if not path.is_file():
+            raise FileNotFoundError(f"no such FMU: {path}")
+        problems = validate_fmu(str(path))
+        failed = failed or bool(problems)
+        print(f"{path}: " + ("OK" if not problems else f"{len(problems)} problem(s)"))
+        for problem in problems:
+            print(f"  {problem}")
+    return 1 if failed else 0

@@ -1,0 +1,124 @@
+"""The impact algorithm against the monolithic reference, and the SSP in libcosim."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
+from fmus.physics.materials import impact_speed
+from orchestrator.algorithms import FixedStepAlgorithm
+from orchestrator.impact_system import impact_system
+from orchestrator.interop import run_in_libcosim
+from orchestrator.multirate import ImpactAlgorithm
+from orchestrator.observers import MemoryObserver
+from orchestrator.run import CONTACT_VARIABLES
+from orchestrator.scenario import scenario_from_dict
+from orchestrator.ssp import write_ssp
+
+
+def first_contact(observer: MemoryObserver):
+    return summarize_contact(observer.time, observer["contact.contact_force"],
+                             observer["contact.indentation"], observer["contact.sphere_velocity"])
+
+
+def run_pair(contact: dict, stop_time: float, **algorithm) -> tuple:
+    """Contact and plate alone under the impact algorithm; (summary, algorithm)."""
+    scenario = scenario_from_dict({"contact": contact})
+    observer = MemoryObserver(CONTACT_VARIABLES)
+    impact = ImpactAlgorithm(**algorithm)
+    impact.run(impact_system(scenario, components=("contact", "plate")), stop_time, [observer])
+    return first_contact(observer), impact
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The monolithic solver from first touch, 5,748 modes, c = 12 N s/m."""
+    history = simulate_contact(ImpactSetup(), 1e-3)
+    return summarize_contact(history.time, history.force, history.indentation,
+                             history.sphere_velocity)
+
+
+def test_multirate_cosimulation_matches_the_monolithic_reference(reference):
+    ours, impact = run_pair({"drop_height": 0.05}, 0.1025)
+    assert ours.peak_force == pytest.approx(reference.peak_force, rel=2e-3)
+    assert ours.duration == pytest.approx(reference.duration, rel=5e-3)
+    assert ours.rebound_velocity == pytest.approx(reference.rebound_velocity, rel=5e-3)
+    assert ours.impact_velocity == pytest.approx(impact_speed(0.05), rel=1e-5)  # g * 1 us
+    # coarse steps in free flight, fine ones only around the contact
+    assert impact.counts.coarse > 490 and impact.counts.fine <= 4
+
+
+def test_a_contact_anywhere_inside_a_macro_step_is_caught():
+    """Start heights that move the first touch across one 0.2 ms macro step, at one
+    impact speed (no gravity, so the speed does not change with the height)."""
+    v0 = impact_speed(0.05)
+    peaks = []
+    for k in range(20):
+        touch = 0.02 + k * 1e-5 + 3.7e-7
+        ours, impact = run_pair({"drop_height": v0 * touch, "initial_velocity": v0,
+                                 "gravity": 0.0}, touch + 6e-4)
+        peaks.append(ours.peak_force)
+        assert impact.counts.rollbacks == 0
+    peaks = np.array(peaks)
+    assert (peaks.max() - peaks.min()) / peaks.mean() < 1e-3
+
+
+def test_rollback_alone_catches_the_contact(reference):
+    """Without the free-flight prediction, the coarse step that lands in contact is
+    rolled back by FMU state and redone at 1 us: the same contact."""
+    predicted, _ = run_pair({"drop_height": 0.05}, 0.1025)
+    rolled, impact = run_pair({"drop_height": 0.05}, 0.1025, predict=False,
+                              lookahead=math.inf)
+    assert impact.counts.rollbacks == 1
+    assert rolled.peak_force == pytest.approx(predicted.peak_force, rel=1e-12)
+    assert rolled.duration == pytest.approx(predicted.duration, rel=1e-12)
+
+
+def test_radiated_energy_equals_the_fixed_fine_run():
+    """Multi-rate against contact and plate at 1 us throughout: same energy to 0.1 %."""
+    scenario = scenario_from_dict({"contact": {"drop_height": 1e-4, "initial_velocity": 0.99},
+                                   "run": {"stop_time": 0.045}})
+    energies = []
+    for always_fine in (False, True):
+        observer = MemoryObserver(["radiator.energy"])
+        ImpactAlgorithm(always_fine=always_fine).run(impact_system(scenario), 0.045, [observer])
+        energies.append(observer["radiator.energy"][-1])
+    assert energies[0] > 0
+    assert energies[0] == pytest.approx(energies[1], rel=1e-3)
+
+
+def compare_with_libcosim(tmp_path, stop: float, names: list[str]) -> MemoryObserver:
+    """Export the impact system as SSP for a fixed 1 us step (radiator every 0.2 ms),
+    run it in libcosim and in our Jacobi master; every sample agrees to 1e-9."""
+    scenario = scenario_from_dict({"contact": {"drop_height": 2e-5, "initial_velocity": 0.99}})
+    system = impact_system(scenario, base_step=1e-6)
+    path = write_ssp(system, tmp_path / "impact.ssp")
+    theirs = run_in_libcosim(path, stop, 1e-6, names)
+    memory = MemoryObserver(names)
+    FixedStepAlgorithm(scheme="jacobi").run(system, stop, [memory])
+    ours_ns = {round(t * 1e9): row for row, t in enumerate(memory.time)}
+    for name in names:
+        t_theirs, values = theirs[name]
+        assert len(t_theirs) >= 3
+        rows = [ours_ns[round(t * 1e9)] for t in t_theirs]
+        np.testing.assert_allclose(memory[name][rows], values, rtol=1e-9,
+                                   atol=1e-9 * np.abs(values).max())
+    return memory
+
+
+def test_exported_ssp_runs_in_libcosim_like_our_jacobi(tmp_path):
+    memory = compare_with_libcosim(tmp_path, 6e-4, [
+        "contact.contact_force", "contact.sphere_velocity", "plate.impact_displacement",
+        "plate.modal_velocity[1]", "radiator.energy"])
+    assert memory["contact.contact_force"].max() > 1000.0  # a real contact happened
+
+
+@pytest.mark.slow
+def test_exported_ssp_radiates_in_libcosim_like_our_jacobi(tmp_path):
+    """Long enough (35 ms) for the sound to reach the receivers 10 m away."""
+    memory = compare_with_libcosim(tmp_path, 0.035, [
+        "plate.impact_displacement", "radiator.energy", "radiator.pressure[1]"])
+    assert memory["radiator.energy"][-1] > 0.0
