@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import stat
-import time
 import zipfile
 
 import numpy as np
@@ -150,19 +149,3 @@ def test_symlink_entry_refused(fmus, tmp_path):
     with pytest.raises(FmuFileError, match="unsafe archive entry 'resources/link' refused"):
         Slave(path, "x")
 
-
-def test_set_step_get_cost(fmus):
-    """set + doStep + get through cached handles: ~10 us a call (loose bound for CI)."""
-    with Slave(fmus["Mass"], "mass") as s:
-        s.initialize()
-        force, out = s.handle(["F"]), s.handle(["x", "v"])
-        n, t, h = 5000, 0.0, 1e-3
-        start = time.perf_counter()
-        for _ in range(n):
-            force.set()
-            s.do_step(t, h)
-            t += h
-            out.get()
-        per_call_us = (time.perf_counter() - start) / n * 1e6
-    print(f"set+doStep+get: {per_call_us:.1f} us")
-    assert per_call_us < 60.0

@@ -1,11 +1,13 @@
 """Rayleigh radiation with retarded time: physical facts a wrong implementation breaks."""
 
 import math
+from functools import cache
 
 import numpy as np
 import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 
+from fmus.physics.impact import ImpactSetup, simulate_contact
 from fmus.physics.materials import Air, Plate
 from fmus.physics.plate import PlateDynamics, PlateModes, plate_modes
 from fmus.physics.radiation import LEVEL_FLOOR, Radiator, level, plate_elements
@@ -275,16 +277,21 @@ def test_receivers_and_inputs_are_validated(modes):
 
 
 # ------------------------------------------------------ impact energy: 0.2 ms vs fine
+@cache
 def contact_force_history() -> tuple[np.ndarray, np.ndarray]:
     """Contact force (N, downward) at the impact point on a 1 us grid covering the contact.
 
-    Stand-in for the contact solver: a half-sine of 464.5 us and 1716 N (the Zener
-    infinite-plate figures of a centre impact) that starts 73.3 us into a 0.2 ms step.
-    Zero before the first and after the last sample.
+    The monolithic reference's centre impact (Hertz + viscous, c = 12 N s/m, plate modes
+    up to 500 kHz; peak ~1710 N, ~461 us), its first touch placed 73.3 us into a 0.2 ms
+    step. Zero before the first and after the last sample.
     """
-    start, duration, peak = 5 * MACRO + 73.3e-6, 464.5e-6, 1716.0
-    times = np.arange(math.floor(start / SUB), math.ceil((start + duration) / SUB) + 1) * SUB
-    return times, peak * np.sin(math.pi * np.clip((times - start) / duration, 0.0, 1.0))
+    start = 5 * MACRO + 73.3e-6
+    contact = simulate_contact(ImpactSetup(), 1e-3)
+    last = int(np.flatnonzero(contact.force > 0.0)[-1]) + 1  # the first zero after separation
+    times = np.arange(math.floor(start / SUB), math.ceil((start + contact.time[last]) / SUB)
+                      + 1) * SUB
+    return times, np.interp(times - start, contact.time[:last + 1], contact.force[:last + 1],
+                            left=0.0, right=0.0)
 
 
 def plate_run(modes: PlateModes, duration: float, fine_until: float = 0.0):
@@ -413,14 +420,16 @@ def decibels(energy: float, reference: float) -> float:
 def test_impact_energy_at_0p2_ms_matches_the_fine_time_base(impact):
     assert impact["join_error"] < 1e-3  # the reference's window and tail agree
     assert abs(decibels(impact["radiator"], impact["reference"])) < 0.5
-    assert abs(decibels(impact["radiator"], impact["reference"])) < 0.1  # measured 0.03
+    assert abs(decibels(impact["radiator"], impact["reference"])) < 0.1  # measured +0.035
 
 
 def test_impact_energy_with_1us_steps_off_the_sample_grid(impact):
-    assert abs(decibels(impact["offset"], impact["reference"])) < 0.1
+    assert abs(decibels(impact["offset"], impact["reference"])) < 0.1  # measured +0.037
 
 
 def test_naive_sampling_at_0p2_ms_is_worse(impact):
+    """Delays on the 0.2 ms grid of accelerations sampled at 0.2 ms: linear interpolation
+    loses 0.67 dB, the nearest sample 0.29 dB (measured with the contact solver's force)."""
     error = abs(decibels(impact["radiator"], impact["reference"]))
     linear = decibels(impact["linear"], impact["reference"])
     held = decibels(impact["held"], impact["reference"])

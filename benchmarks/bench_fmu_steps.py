@@ -1,0 +1,157 @@
+"""Cost of one doStep, and of a set + doStep + get of the coupling variables, per FMU.
+
+Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.slave
+(fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms steps. The baseline,
+timed in the same run, is the cheapest call into a pythonfmu FMU: fmi2GetReal of one
+variable through a cached handle. Figures are medians of single calls, in microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fmus.build import ensure_fmu  # noqa: E402
+from fmus.physics.materials import Plate  # noqa: E402
+from fmus.physics.plate import PlateDynamics, plate_modes  # noqa: E402
+from orchestrator.slave import Handle, Slave  # noqa: E402
+
+STEPS = (1e-6, 2e-4)  # s
+CALLS = {1e-6: 2000, 2e-4: 1000}  # timed calls per case and step size
+PLATE_PREDICTION = ["contact_free_displacement", "contact_free_velocity", "contact_compliance",
+                    "contact_velocity_compliance"]
+SPHERE_INPUTS = ["plate_free_displacement", "plate_free_velocity", "plate_compliance",
+                 "plate_velocity_compliance"]
+SPHERE_OUTPUTS = ["contact_force", "indentation", "sphere_velocity"]
+ACOUSTIC = 24  # acoustic modes
+MODAL = [f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
+         for k in range(1, ACOUSTIC + 1)]
+
+
+@dataclass
+class Case:
+    """One FMU in one regime: the inputs written (rows cycled), the outputs read, and
+    optionally a state rolled back to (untimed) every ``span`` steps."""
+
+    label: str
+    slave: Slave
+    inputs: Handle
+    rows: np.ndarray
+    outputs: Handle
+    rollback: object | None = None
+    span: int = 0
+    time: float = 0.0
+
+    def measure(self, h: float, calls: int) -> tuple[float, float]:
+        """Median us of do_step alone and of set + do_step + get."""
+        step, trip = np.empty(calls), np.empty(calls)
+        start_time = self.time
+        for i in range(calls):
+            if self.rollback is not None and i % self.span == 0:
+                self.slave.set_state(self.rollback)
+                self.time = start_time
+            t0 = time.perf_counter()
+            self.inputs.set(self.rows[i % len(self.rows)])
+            t1 = time.perf_counter()
+            self.slave.do_step(self.time, h)
+            t2 = time.perf_counter()
+            self.outputs.get()
+            t3 = time.perf_counter()
+            self.time += h
+            step[i], trip[i] = t2 - t1, t3 - t0
+        return float(np.median(step) * 1e6), float(np.median(trip) * 1e6)
+
+
+def median_us(call, calls: int = 5000) -> float:
+    spent = np.empty(calls)
+    for i in range(calls):
+        start = time.perf_counter()
+        call()
+        spent[i] = time.perf_counter() - start
+    return float(np.median(spent) * 1e6)
+
+
+def open_slave(model: str, name: str, **parameters) -> Slave:
+    slave = Slave(ensure_fmu(model), name)
+    slave.set_values(parameters)
+    slave.initialize(0.0)
+    return slave
+
+
+def sphere_cases(plate: Slave, h: float) -> list[Case]:
+    """The sphere in free flight (1 m drop) and in contact (from first touch, rolled
+    back while the contact lasts), fed the resting plate's prediction for step h."""
+    plate.set("prediction_step", h)
+    prediction = plate.handle(PLATE_PREDICTION).get().copy()[None, :]
+    flying = open_slave("SphereContact", f"flight{h:g}", drop_height=1.0)
+    touching = open_slave("SphereContact", f"contact{h:g}", drop_height=0.0,
+                          initial_velocity=math.sqrt(2 * 9.81 * 0.05))
+    return [
+        Case("SphereContact, free flight", flying, flying.handle(SPHERE_INPUTS), prediction,
+             flying.handle(SPHERE_OUTPUTS)),
+        Case("SphereContact, in contact", touching, touching.handle(SPHERE_INPUTS), prediction,
+             touching.handle(SPHERE_OUTPUTS), touching.get_state(), max(1, round(3e-4 / h))),
+    ]
+
+
+def radiator_case(h: float) -> Case:
+    """513 receivers fed a plate (24 modes) under a random force at the impact point,
+    after 30 ms of warm-up so the sound has reached every receiver."""
+    modes = plate_modes(Plate(), 2.0 * math.pi * 2500.0)
+    plate = PlateDynamics(modes, [(0.4, 0.35)])
+    force = np.random.default_rng(1).standard_normal(CALLS[h] + 150)
+    rows = []
+    for f in force:
+        rows.append(np.concatenate([plate.q, plate.v]))
+        plate.step(h if len(rows) > 150 else 2e-4, [f])
+    radiator = open_slave("AcousticRadiator", f"radiator{h:g}")
+    inputs = radiator.handle(MODAL)
+    warm_up = Case("warm-up", radiator, inputs, np.array(rows[:150]), inputs)
+    warm_up.measure(2e-4, 150)
+    names = [f"pressure[{k}]" for k in range(1, 514)] + ["power", "energy"]
+    return Case("AcousticRadiator, 513 receivers", radiator, inputs, np.array(rows[150:]),
+                radiator.handle(names), time=warm_up.time)
+
+
+def main() -> None:
+    plate = open_slave("ModalPlate", "plate")
+    assert plate.get("mode_count") == 5748
+    one = plate.handle(["impact_displacement"])
+    baseline = median_us(one.get)
+    by_name = median_us(lambda: plate.get("impact_displacement"))
+    print(f"baseline: fmi2GetReal of 1 variable through a handle {baseline:.2f} us "
+          f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x)")
+    forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
+    plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
+                      plate.handle(PLATE_PREDICTION + MODAL))
+    rows = []
+    for h in STEPS:
+        plate.set("prediction_step", h)
+        for case in [*sphere_cases(plate, h), plate_case, radiator_case(h)]:
+            step, trip = case.measure(h, CALLS[h])
+            rows.append((case.label, h, step, trip, len(case.inputs), len(case.outputs)))
+            if case.rollback is not None:
+                case.slave.free_state(case.rollback)
+            if case is not plate_case:
+                case.slave.close()
+    plate.close()
+    print(f"{'FMU':34s} {'step':>6} {'doStep us':>10} {'x base':>7} "
+          f"{'set+step+get us':>16} {'x base':>7}  set/get")
+    for label, h, step, trip, n_in, n_out in rows:
+        print(f"{label:34s} {format_step(h):>6} {step:10.1f} {step / baseline:7.1f} "
+              f"{trip:16.1f} {trip / baseline:7.1f}  {n_in}/{n_out}")
+
+
+def format_step(h: float) -> str:
+    return f"{h * 1e6:g} us" if h < 1e-4 else f"{h * 1e3:g} ms"
+
+
+if __name__ == "__main__":
+    main()

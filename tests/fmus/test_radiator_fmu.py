@@ -1,0 +1,183 @@
+"""The AcousticRadiator FMU through fmpy: radiation physics, rest, state, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.physics.materials import Plate
+from fmus.physics.plate import PlateModes, plate_modes
+from orchestrator.errors import SimulationError
+from orchestrator.slave import Slave
+from tests.physics.test_radiation import MACRO, WALLACE_11, free_vibration_inputs
+
+MODEL = "AcousticRadiator"
+SLOTS = 24  # modal inputs modal_displacement[1..24], modal_velocity[1..24]
+Q = [f"modal_displacement[{k}]" for k in range(1, SLOTS + 1)]
+V = [f"modal_velocity[{k}]" for k in range(1, SLOTS + 1)]
+
+
+@pytest.fixture(scope="module")
+def shared(fmu):
+    """One default radiator (24 modes, 513 receivers) for the module, and its initial state."""
+    slave = Slave(fmu(MODEL), "radiator")
+    slave.initialize(0.0)
+    initial = slave.get_state()
+    yield slave, initial
+    slave.free_state(initial)
+    slave.close()
+
+
+@pytest.fixture
+def radiator(shared) -> Slave:
+    """The shared radiator, rolled back to t = 0 with the plate at rest."""
+    slave, initial = shared
+    slave.set_state(initial)
+    return slave
+
+
+@pytest.fixture(scope="module")
+def modes() -> PlateModes:
+    return plate_modes(Plate(), 2.0 * math.pi * 2500.0)
+
+
+def receiver_names(slave: Slave, prefix: str) -> list[str]:
+    return [f"{prefix}[{k}]" for k in range(1, slave.get("receiver_count") + 1)]
+
+
+def feed(slave: Slave, inputs: list[tuple[float, np.ndarray, np.ndarray]], outputs: list[str],
+         t: float = 0.0) -> tuple[np.ndarray, float]:
+    """Set each (h, q, v) at the start of its step and step; the outputs after every
+    step (one row each) and the end time."""
+    q, v, out = slave.handle(Q), slave.handle(V), slave.handle(outputs)
+    rows = []
+    for h, qk, vk in inputs:
+        q.set(qk)
+        v.set(vk)
+        slave.do_step(t, h)
+        t += h
+        rows.append(out.get().copy())
+    return np.array(rows), t
+
+
+# ------------------------------------------------------------------ radiation efficiency
+@pytest.mark.parametrize("ka", sorted(WALLACE_11))
+def test_radiation_efficiency_of_mode_11_matches_wallace(radiator, ka):
+    """sigma = W / (rho0 c0 S <v^2>) from the FMU's 513 receiver pressures.
+
+    Mode 1 is (1, 1); q_1 = A sin(omega t) is fed at the start of each step of T / 40
+    (T the period), the other modes rest. W is the mean of sum_r dA_r p_r^2 / (rho0 c0),
+    dA_r = 2 pi R^2 / 513, over whole periods once the sound from the whole plate has
+    arrived (~31 ms); <v^2> = (A omega)^2 / 2 * 1/4 (the mean square of phi_11 is 1/4).
+    """
+    get = radiator.get
+    rho0, c0, length_x, length_y = (get(n) for n in ("air_density", "sound_speed",
+                                                     "length_x", "length_y"))
+    names = receiver_names(radiator, "pressure")
+    area = 2.0 * math.pi * get("receiver_radius") ** 2 / len(names)
+    omega = ka * c0 / length_x
+    period, per_period, amplitude = 2.0 * math.pi / omega, 40, 1e-6
+    h = period / per_period
+    settled = math.ceil(0.035 / period) * per_period  # steps before the average starts
+    averaged = math.ceil(0.03 / period) * per_period  # whole periods, at least one
+    drive = radiator.handle(["modal_displacement[1]", "modal_velocity[1]"])
+    pressure, power = radiator.handle(names), radiator.handle(["power", "energy"])
+    from_pressures, reported = [], []
+    for i in range(settled + averaged):
+        t = i * h
+        drive.set([amplitude * math.sin(omega * t), amplitude * omega * math.cos(omega * t)])
+        radiator.do_step(t, h)
+        if i == settled - 1:
+            energy_before = power.get()[1]
+        if i >= settled:
+            from_pressures.append(area * np.sum(pressure.get() ** 2) / (rho0 * c0))
+            reported.append(power.get()[0])
+    mean_power = float(np.mean(from_pressures))
+    np.testing.assert_allclose(reported, from_pressures, rtol=1e-12)
+    assert power.get()[1] - energy_before == pytest.approx(mean_power * averaged * h, rel=1e-3)
+    mean_square_velocity = (amplitude * omega) ** 2 / 2.0 / 4.0
+    sigma = mean_power / (rho0 * c0 * length_x * length_y * mean_square_velocity)
+    assert sigma == pytest.approx(WALLACE_11[ka], rel=0.03)  # measured within 1.3 %
+
+
+# --------------------------------------------------------------------- rest and energy
+def test_plate_at_rest_radiates_exactly_zero(radiator):
+    outputs = radiator.handle([*receiver_names(radiator, "pressure"), "power", "energy"])
+    t = 0.0
+    for h in [MACRO] * 100 + [1e-6] * 50 + [5e-3] * 8 + [37e-6] * 20 + [MACRO] * 10:
+        radiator.do_step(t, h)
+        t += h
+    assert t > 0.06  # past the sound's travel time
+    assert np.all(outputs.get() == 0.0)
+    assert radiator.get("power_level") == radiator.get("energy_level") == -300.0
+
+
+def test_energy_is_nonnegative_and_nondecreasing(radiator, modes):
+    steps = [MACRO] * 150 + [1e-6] * 30 + [MACRO] * 100
+    rows, _ = feed(radiator, list(free_vibration_inputs(modes, steps)), ["energy", "power"])
+    energy, power = rows.T
+    assert energy[-1] > 0.0 and power.max() > 0.0
+    assert np.all(energy >= 0.0) and np.all(power >= 0.0)
+    assert np.all(np.diff(energy) >= 0.0)
+
+
+def test_state_restore_gives_bit_identical_steps(radiator, modes):
+    """Save at 30 ms (the sound has arrived), step past, restore: the same outputs again."""
+    steps = [MACRO] * 150 + [MACRO, 1e-6, 37e-6, MACRO, 2 * MACRO] * 2
+    inputs = list(free_vibration_inputs(modes, steps))
+    outputs = [*receiver_names(radiator, "pressure"), "power", "energy"]
+    _, t = feed(radiator, inputs[:150], ["energy"])
+    state = radiator.get_state()
+    first, _ = feed(radiator, inputs[150:], outputs, t)
+    radiator.set_state(state)
+    second, _ = feed(radiator, inputs[150:], outputs, t)
+    radiator.free_state(state)
+    assert np.all(first[:, -1] > 0.0) and np.any(first[:, :-2] != 0.0)
+    np.testing.assert_array_equal(first, second)
+
+
+# ------------------------------------------------------------------ calculated parameters
+def test_mode_frequencies_match_the_plate_fmu(radiator, open_slave):
+    plate = open_slave("ModalPlate")
+    names = [f"acoustic_mode_frequency[{k}]" for k in range(1, SLOTS + 1)]
+    ours = radiator.handle(names).get().copy()
+    assert np.array_equal(ours, plate.handle(names).get())
+    assert ours[:6] == pytest.approx([135.84, 312.54, 366.64, 543.34, 607.05, 751.30], abs=0.01)
+
+
+def test_receivers_lie_on_the_hemisphere_above_the_plate_centre(radiator):
+    x, y, z = (radiator.handle(receiver_names(radiator, f"receiver_{a}")).get().copy()
+               for a in "xyz")
+    assert x.size == 513 and np.all(z > 0.0)
+    radius = np.sqrt((x - 0.4) ** 2 + (y - 0.35) ** 2 + z**2)
+    np.testing.assert_allclose(radius, radiator.get("receiver_radius"), rtol=1e-12)
+    assert radiator.get("receiver_radius") == 10.0
+
+
+# --------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("name, value", [
+    ("receiver_count", 0),
+    ("receiver_count", 600),
+    ("receiver_radius", 0.0),
+    ("sound_speed", -340.0),
+    ("air_density", math.nan),
+    ("element_size", 0.0),
+    ("acoustic_frequency_limit", 1.0),
+])
+def test_bad_parameters_return_fmi2error_naming_the_parameter(open_slave, name, value):
+    slave = open_slave(MODEL, initialize=False, **{name: value})
+    with pytest.raises(SimulationError) as info:
+        slave.initialize(0.0)
+    assert info.value.status == 3  # fmi2Error, not fmi2Fatal
+    assert name in str(info.value)
+
+
+@pytest.mark.parametrize("h", [0.0, -2e-4, math.nan])
+def test_bad_step_size_returns_fmi2error(open_slave, h):
+    slave = open_slave(MODEL, acoustic_frequency_limit=200.0, receiver_count=4)  # 1 mode: fast
+    with pytest.raises(SimulationError) as info:
+        slave.do_step(0.0, h)
+    assert info.value.status == 3
+    assert "step size" in str(info.value)
