@@ -279,6 +279,8 @@ class PhysicsSlave(Fmi2Slave):
     def get_real(self, vrs: list[int]) -> list[float]:
         """Values of ``vrs``; a run of consecutive references into one array output is
         one slice of one array evaluation."""
+        if len(vrs) == 1 and vrs[0] not in self._block_of:
+            return [float(self.vars[vrs[0]].getter())]
         out: list[float] = []
         for i, j, block in _runs(vrs, self._block_of):
             if block is None:

@@ -29,7 +29,8 @@ def run_in_libcosim(ssp: str | Path, stop_time: float, base_step: float,
 
     log_output_level(CosimLogLevel.WARNING)
     execution = CosimExecution.from_ssp_file(str(ssp))
-    series = CosimObserver.create_time_series()
+    steps = int(round(stop_time / base_step)) + 1
+    series = CosimObserver.create_time_series(buffer_size=steps)  # keep every sample
     execution.add_observer(series)
     handles = []
     for qualified in variables:
@@ -40,7 +41,6 @@ def run_in_libcosim(ssp: str | Path, stop_time: float, base_step: float,
         handles.append((qualified, index, refs[variable]))
     if not execution.simulate_until(int(round(stop_time * 1e9))):
         raise RuntimeError(f"libcosim failed to simulate {ssp} to {stop_time} s")
-    steps = int(round(stop_time / base_step)) + 1
     out = {}
     for qualified, index, ref in handles:
         t_ns, _, values = series.time_series_real_samples(index, ref, 0, steps)

@@ -1,0 +1,107 @@
+"""A 1 s impact run (impact at (0.4, 0.35), dropped from 5 cm): our multi-rate master
+against fixed 1 us stepping, in our own master and in libcosim, on the same system.
+
+Baseline: libcosimpy (the C++ Open Simulation Platform master) running the exported
+.ssp with contact and plate at a fixed 1 us and the radiator every 0.2 ms. Also: our
+fixed-step Jacobi master on the same .ssp at the same steps. Accuracy: the first
+contact against the monolithic reference solver (fmus/physics/impact.py) started at
+first touch, and the radiated energy against the multi-rate run.
+
+    python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
+
+``--fixed-stop`` shortens the two fixed-1-us runs (they take about a minute of wall
+time per simulated second); their wall times are then scaled to 1 s, said so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from fmus.build import ensure_fmus
+from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
+from orchestrator.algorithms import FixedStepAlgorithm
+from orchestrator.impact_system import impact_system
+from orchestrator.interop import run_in_libcosim
+from orchestrator.observers import MemoryObserver
+from orchestrator.run import CONTACT_VARIABLES, run_scenario
+from orchestrator.scenario import load_scenario
+from orchestrator.ssp import write_ssp
+
+SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "impact_position_1.toml"
+FINE = 1e-6
+
+
+def contact_figures(time_s, force, indentation, velocity) -> tuple[float, float, float]:
+    c = summarize_contact(time_s, force, indentation, velocity)
+    return c.peak_force, c.duration, c.rebound_velocity
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stop", type=float, default=1.0, help="simulated time, s")
+    parser.add_argument("--fixed-stop", type=float, default=None,
+                        help="simulated time of the fixed 1 us runs, s (default --stop)")
+    args = parser.parse_args()
+    fixed_stop = args.fixed_stop or args.stop
+    ensure_fmus()
+    scenario = load_scenario(SCENARIO)
+    scenario.run.update(stop_time=args.stop, figures=False)
+
+    history = simulate_contact(ImpactSetup(), 1e-3)
+    reference = contact_figures(history.time, history.force, history.indentation,
+                                history.sphere_velocity)
+
+    start = time.perf_counter()
+    ours = run_scenario(scenario)
+    ours_wall = time.perf_counter() - start
+    ours_contact = contact_figures(ours.contact.time, ours.contact["contact.contact_force"],
+                                   ours.contact["contact.indentation"],
+                                   ours.contact["contact.sphere_velocity"])
+    energy = ours.summary["radiated_energy_j"]
+
+    system = impact_system(scenario, base_step=FINE)
+    names = ["contact.contact_force", "contact.indentation", "contact.sphere_velocity",
+             "radiator.energy"]
+    with tempfile.TemporaryDirectory() as temp:
+        ssp = write_ssp(system, Path(temp) / "impact.ssp")
+        start = time.perf_counter()
+        theirs = run_in_libcosim(ssp, fixed_stop, FINE, names[:3])
+        libcosim_wall = time.perf_counter() - start
+    libcosim_contact = contact_figures(theirs[names[0]][0], theirs[names[0]][1],
+                                       theirs[names[1]][1], theirs[names[2]][1])
+
+    memory = MemoryObserver([*CONTACT_VARIABLES[:1], *names[1:]])
+    start = time.perf_counter()
+    FixedStepAlgorithm(scheme="jacobi").run(system, fixed_stop, [memory])
+    fixed_wall = time.perf_counter() - start
+    fixed_contact = contact_figures(memory.time, memory["contact.contact_force"],
+                                    memory["contact.indentation"],
+                                    memory["contact.sphere_velocity"])
+
+    scale = args.stop / fixed_stop
+    print(f"1 s impact run at (0.4, 0.35), dropped from 5 cm; simulated {args.stop:g} s"
+          + (f" (fixed-1-us runs: {fixed_stop:g} s, wall times scaled x{scale:g})"
+             if scale != 1 else ""))
+    print(f"{'run':<44}{'wall s':>9}{'vs libcosim':>13}{'peak N':>10}{'err':>9}"
+          f"{'t_c us':>9}{'err':>9}{'rebound':>9}{'err':>9}")
+    rows = [
+        ("monolithic reference (numpy, from touch)", None, reference),
+        ("libcosim, contact+plate fixed 1 us (baseline)", libcosim_wall * scale,
+         libcosim_contact),
+        ("our Jacobi master, fixed 1 us", fixed_wall * scale, fixed_contact),
+        ("our multi-rate master, 1 us / 0.2 ms", ours_wall, ours_contact),
+    ]
+    for label, wall, (peak, duration, rebound) in rows:
+        wall_text = f"{wall:9.2f}{libcosim_wall * scale / wall:12.1f}x" if wall else " " * 22
+        print(f"{label:<44}{wall_text}{peak:10.2f}{peak / reference[0] - 1:+9.2%}"
+              f"{duration * 1e6:9.2f}{duration / reference[1] - 1:+9.2%}"
+              f"{rebound:9.4f}{rebound / reference[2] - 1:+9.2%}")
+    print(f"multi-rate: {ours.summary['steps']}; radiated energy {energy:.6g} J "
+          f"({ours.summary['radiated_energy_db_re_1pj']:.2f} dB re 1 pJ)")
+
+
+if __name__ == "__main__":
+    main()
