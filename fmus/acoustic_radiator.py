@@ -17,9 +17,9 @@ import math
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave, Range
-from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
-from fmus.physics.materials import Air, Plate
+from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, declare_plate, declared_plate
+from fmus.physics.materials import Air
 from fmus.physics.plate import plate_modes
 from fmus.physics.radiation import Radiator
 from fmus.physics.receivers import hemisphere
@@ -34,17 +34,10 @@ class AcousticRadiator(PhysicsSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
-        d, air = Plate(), Air()
+        air = Air()
+        declare_plate(self, "The thesis's physics: bending stiffness with (1 - nu) and no "
+                            "retarded time")
         p = self.parameter
-        p("length_x", d.length_x, "m", "Plate length along x", POSITIVE)
-        p("length_y", d.length_y, "m", "Plate length along y", POSITIVE)
-        p("thickness", d.thickness, "m", "Plate thickness h", POSITIVE)
-        p("density", d.density, "kg/m3", "Plate density", POSITIVE)
-        p("youngs_modulus", d.youngs_modulus, "Pa", "Plate Young's modulus", POSITIVE)
-        p("poisson_ratio", d.poisson_ratio, "1", "Plate Poisson's ratio", Range(-1.0, 0.5))
-        p("loss_factor", d.loss_factor, "1", "Structural loss factor eta", Range(0.0, 2.0))
-        self.flag("thesis_literal", False,
-                  "The thesis's physics: bending stiffness with (1 - nu) and no retarded time")
         p("acoustic_frequency_limit", 2.5e3, "Hz",
           f"Radiating modes: those below this frequency (at most {ACOUSTIC_MODE_SLOTS})",
           POSITIVE)
@@ -94,10 +87,7 @@ class AcousticRadiator(PhysicsSlave):
         return []
 
     def start(self) -> None:
-        plate = Plate(self.length_x, self.length_y, self.thickness, self.density,
-                      self.youngs_modulus, self.poisson_ratio, self.loss_factor,
-                      bool(self.thesis_literal))
-        modes = plate_modes(plate, 2.0 * math.pi * self.acoustic_frequency_limit)
+        modes = plate_modes(declared_plate(self), 2.0 * math.pi * self.acoustic_frequency_limit)
         if not 1 <= modes.count <= ACOUSTIC_MODE_SLOTS:
             raise FmuError(f"parameter acoustic_frequency_limit = "
                            f"{self.acoustic_frequency_limit!r} Hz selects {modes.count} modes;"

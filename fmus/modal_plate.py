@@ -25,23 +25,38 @@ from fmus.physics.plate import PlateDynamics, plate_modes
 ACOUSTIC_MODE_SLOTS = 24  # modal outputs for the radiator, fixed when the FMU is built
 
 
+def declare_plate(slave: PhysicsSlave, thesis_literal: str) -> None:
+    """Declare the plate's geometry and material as parameters of ``slave`` (ModalPlate,
+    and AcousticRadiator, which rebuilds the same mode set); ``thesis_literal`` describes
+    what that flag changes in this FMU."""
+    d = Plate()
+    p = slave.parameter
+    p("length_x", d.length_x, "m", "Plate length along x", POSITIVE)
+    p("length_y", d.length_y, "m", "Plate length along y", POSITIVE)
+    p("thickness", d.thickness, "m", "Plate thickness h", POSITIVE)
+    p("density", d.density, "kg/m3", "Plate density", POSITIVE)
+    p("youngs_modulus", d.youngs_modulus, "Pa", "Plate Young's modulus", POSITIVE)
+    p("poisson_ratio", d.poisson_ratio, "1", "Plate Poisson's ratio", Range(-1.0, 0.5))
+    p("loss_factor", d.loss_factor, "1", "Structural loss factor eta", Range(0.0, 2.0))
+    slave.flag("thesis_literal", False, thesis_literal)
+
+
+def declared_plate(slave: PhysicsSlave) -> Plate:
+    """The Plate of the parameters ``declare_plate`` declared on ``slave``."""
+    return Plate(slave.length_x, slave.length_y, slave.thickness, slave.density,
+                 slave.youngs_modulus, slave.poisson_ratio, slave.loss_factor,
+                 bool(slave.thesis_literal))
+
+
 class ModalPlate(PhysicsSlave):
     description = "Simply supported Kirchhoff plate by exact modal superposition (SI units)"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 0.01, 1e-6)
-        d = Plate()
+        declare_plate(self, "Use the thesis's bending stiffness E h^3/(12 (1 - nu)) instead "
+                            "of (1 - nu^2)")
         p = self.parameter
-        p("length_x", d.length_x, "m", "Plate length along x", POSITIVE)
-        p("length_y", d.length_y, "m", "Plate length along y", POSITIVE)
-        p("thickness", d.thickness, "m", "Plate thickness h", POSITIVE)
-        p("density", d.density, "kg/m3", "Plate density", POSITIVE)
-        p("youngs_modulus", d.youngs_modulus, "Pa", "Plate Young's modulus", POSITIVE)
-        p("poisson_ratio", d.poisson_ratio, "1", "Plate Poisson's ratio", Range(-1.0, 0.5))
-        p("loss_factor", d.loss_factor, "1", "Structural loss factor eta", Range(0.0, 2.0))
-        self.flag("thesis_literal", False,
-                  "Use the thesis's bending stiffness E h^3/(12 (1 - nu)) instead of (1 - nu^2)")
         p("impact_x", 0.4, "m", "Impact (contact) point x", POSITIVE)
         p("impact_y", 0.35, "m", "Impact (contact) point y", POSITIVE)
         p("control_x", 0.6, "m", "Active force point x", POSITIVE)
@@ -99,16 +114,11 @@ class ModalPlate(PhysicsSlave):
                    lambda: self._acoustic_count())
 
     # -- model --------------------------------------------------------------------
-    def plate(self) -> Plate:
-        return Plate(self.length_x, self.length_y, self.thickness, self.density,
-                     self.youngs_modulus, self.poisson_ratio, self.loss_factor,
-                     bool(self.thesis_literal))
-
     def check(self) -> list[str]:
         problems = []
         for name in ("impact", "control"):
             x, y = getattr(self, f"{name}_x"), getattr(self, f"{name}_y")
-            if not self.plate().contains(x, y):
+            if not declared_plate(self).contains(x, y):
                 problems.append(f"parameters {name}_x, {name}_y = ({x!r}, {y!r}) m must lie "
                                 f"inside the plate (0, {self.length_x:g}) x (0, {self.length_y:g})")
         if self.acoustic_frequency_limit > self.mode_frequency_limit:
@@ -118,7 +128,7 @@ class ModalPlate(PhysicsSlave):
         return problems
 
     def start(self) -> None:
-        modes = plate_modes(self.plate(), 2.0 * math.pi * self.mode_frequency_limit)
+        modes = plate_modes(declared_plate(self), 2.0 * math.pi * self.mode_frequency_limit)
         if modes.count == 0:
             raise FmuError(f"parameter mode_frequency_limit = {self.mode_frequency_limit!r} Hz "
                              f"keeps no mode: the lowest is above it")
