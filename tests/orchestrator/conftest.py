@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from pythonfmu.builder import FmuBuilder
 
+from fmus.build import build_dir
+from fmus.shim import install_error_shim
 from orchestrator.ssp import Component, Connection, System
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
@@ -19,9 +21,9 @@ M, K, C, X0, V0 = 1.0, 10.0, 0.5, 1.0, 0.0
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Model identifier -> built .fmu path."""
+    """Model identifier -> built .fmu path (Faulty with the error shim, as ours are)."""
     dest = tmp_path_factory.mktemp("fmus")
-    return {
+    paths = {
         name: Path(
             FmuBuilder.build_FMU(
                 FIXTURES / script,
@@ -32,6 +34,8 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         )
         for name, script in SOURCES.items()
     }
+    install_error_shim(paths["Faulty"], build_dir() / "shim", failure_flag=0)
+    return paths
 
 
 @pytest.fixture

@@ -10,6 +10,7 @@ import scipy.io
 
 from orchestrator.algorithms import FixedStepAlgorithm, SystemInstance
 from orchestrator.errors import SimulationError
+from orchestrator.interop import run_in_libcosim
 from orchestrator.observers import CsvObserver, MatObserver, MemoryObserver
 from orchestrator.ssp import Component, System, write_ssp
 
@@ -44,42 +45,18 @@ def test_gauss_seidel_beats_jacobi(msd_system, msd_exact):
 
 
 def test_libcosim_runs_our_ssp_and_agrees(msd_system, tmp_path):
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.WARNING)
     path = write_ssp(msd_system, tmp_path / "msd.ssp")
     n_steps, h = 500, msd_system.base_step_size
-    execution = CosimExecution.from_ssp_file(str(path))
-    series = CosimObserver.create_time_series()
-    execution.add_observer(series)
-    names = ["x", "v"]
-    index = execution.slave_index_from_instance_name("mass")
-    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
-    for name in names:
-        series.start_time_series(index, refs[name], CosimVariableType.REAL)
-    assert execution.simulate_until(int(round(n_steps * h * 1e9)))
-    theirs = {}
-    for name in names:
-        t_ns, _, values = series.time_series_real_samples(index, refs[name], 0, n_steps + 1)
-        theirs[name] = dict(zip(t_ns, values, strict=True))
-
-    memory = MemoryObserver([f"mass.{n}" for n in names])
+    names = ["mass.x", "mass.v"]
+    theirs = run_in_libcosim(path, n_steps * h, h, names)
+    memory = MemoryObserver(names)
     FixedStepAlgorithm(scheme="jacobi").run(msd_system, n_steps * h, [memory])
-    ours, reference = [], []
-    for k, t in enumerate(memory.time):
-        t_ns = int(round(t * 1e9))
-        for column, name in enumerate(names):
-            if t_ns in theirs[name]:
-                ours.append(memory.values[k, column])
-                reference.append(theirs[name][t_ns])
-    assert len(ours) >= 2 * n_steps
-    ours, reference = np.array(ours), np.array(reference)
-    worst = np.max(np.abs(ours - reference) / np.maximum(np.abs(reference), 1e-3))
-    print(f"libcosim vs ours: {len(ours)} samples, worst relative difference {worst:.2e}")
-    np.testing.assert_allclose(ours, reference, rtol=1e-9, atol=1e-12)
+    ours_ns = {round(t * 1e9): row for row, t in enumerate(memory.time)}
+    for name in names:
+        t_theirs, values = theirs[name]
+        assert len(t_theirs) == n_steps  # libcosim leaves out the final instant
+        rows = [ours_ns[round(t * 1e9)] for t in t_theirs]
+        np.testing.assert_allclose(memory[name][rows], values, rtol=1e-9, atol=1e-12)
 
 
 @pytest.fixture
@@ -100,7 +77,7 @@ def test_failure_mid_run_names_component_call_time_and_keeps_results(faulty_syst
     err = info.value
     assert (err.component, err.call) == ("bad", "fmi2DoStep")
     assert err.time == pytest.approx(0.25)
-    assert str(err).startswith("bad: fmi2DoStep returned fmi2Discard at t=0.25")
+    assert str(err).startswith("bad: fmi2DoStep returned fmi2Error at t=0.25")
     assert "deliberate failure" in str(err)
     assert all(s._component is None for s in instance.slaves.values())
 

@@ -77,17 +77,32 @@ def test_rollback_alone_catches_the_contact(reference):
     assert rolled.duration == pytest.approx(predicted.duration, rel=1e-12)
 
 
-def test_radiated_energy_equals_the_fixed_fine_run():
-    """Multi-rate against contact and plate at 1 us throughout: same energy to 0.1 %."""
-    scenario = scenario_from_dict({"contact": {"drop_height": 1e-4, "initial_velocity": 0.99},
-                                   "run": {"stop_time": 0.045}})
+def radiated_energies(scenario) -> list[float]:
+    """Radiated energy (J) under the multi-rate algorithm and with contact and plate at a
+    fixed 1 us throughout."""
     energies = []
     for always_fine in (False, True):
         observer = MemoryObserver(["radiator.energy"])
-        ImpactAlgorithm(always_fine=always_fine).run(impact_system(scenario), 0.045, [observer])
+        ImpactAlgorithm(always_fine=always_fine).run(impact_system(scenario),
+                                                     scenario.run["stop_time"], [observer])
         energies.append(observer["radiator.energy"][-1])
-    assert energies[0] > 0
-    assert energies[0] == pytest.approx(energies[1], rel=1e-3)
+    return energies
+
+
+def test_radiated_energy_equals_the_fixed_fine_run():
+    """A short record (the sphere starts just above the plate): same energy to 0.1 %."""
+    scenario = scenario_from_dict({"contact": {"drop_height": 1e-4, "initial_velocity": 0.99},
+                                   "run": {"stop_time": 0.045}})
+    multirate, fine = radiated_energies(scenario)
+    assert multirate > 0
+    assert multirate == pytest.approx(fine, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_radiated_energy_of_the_default_impact_equals_the_fixed_fine_run():
+    """The default impact, dropped from 5 cm, over a 1 s record."""
+    multirate, fine = radiated_energies(scenario_from_dict({}))
+    assert multirate == pytest.approx(fine, rel=1e-3)
 
 
 def compare_with_libcosim(tmp_path, stop: float, names: list[str]) -> MemoryObserver:

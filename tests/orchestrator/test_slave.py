@@ -79,17 +79,18 @@ def test_fmi_error_names_component_call_time_and_log(fmus):
         "bad",
         "fmi2DoStep",
         0.30000000000000004,
-        2,
+        3,
     )
-    assert "bad: fmi2DoStep returned fmi2Discard at t=0.30000000000000004 s" in str(err)
+    assert "bad: fmi2DoStep returned fmi2Error at t=0.30000000000000004 s" in str(err)
     assert "deliberate failure at t=0.3" in str(err)
 
 
-def test_fmu_exception_is_fatal_with_traceback_in_log(fmus):
+def test_fmu_exception_is_an_error_with_traceback_in_log(fmus):
+    """The error shim answers fmi2Error, not fmi2Fatal, for an exception in the slave."""
     with Slave(fmus["Faulty"], "bad") as s:
         s.set_values({"fail_time": 0.0, "use_exception": True})
         s.initialize(0.0)
-        with pytest.raises(SimulationError, match="bad: fmi2DoStep returned fmi2Fatal at t=0.0 s"):
+        with pytest.raises(SimulationError, match="bad: fmi2DoStep returned fmi2Error at t=0.0 s"):
             s.do_step(0.0, 0.1)
         assert "RuntimeError" in s.log[-1]
 
