@@ -57,7 +57,7 @@ def test_a_contact_anywhere_inside_a_macro_step_is_caught():
     v0 = impact_speed(0.05)
     peaks = []
     for k in range(20):
-        touch = 0.02 + k * 1e-5 + 3.7e-7
+        touch = 0.02 + k * 1.013e-5 + 3.7e-7  # across the macro step and the 1 us step
         ours, impact = run_pair({"drop_height": v0 * touch, "initial_velocity": v0,
                                  "gravity": 0.0}, touch + 6e-4)
         peaks.append(ours.peak_force)
