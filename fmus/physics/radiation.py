@@ -386,14 +386,16 @@ class Radiator:
         mode_index = np.arange(k_count)
         for start in range(0, r_count, _RECEIVER_CHUNK):
             rows = slice(start, min(start + _RECEIVER_CHUNK, r_count))
-            values = (scale[rows, :, None] * shapes[None]
-                      * np.exp(-self._lam * (fraction[rows, :, None] * T)))  # (c, I, K)
-            local = np.arange(values.shape[0])[:, None, None]
-            index = (local * k_count + mode_index) * count_j + bins[rows, :, None]
-            size = values.shape[0] * k_count * count_j
-            flat = (np.bincount(index.ravel(), values.real.ravel(), size)
-                    + 1j * np.bincount(index.ravel(), values.imag.ravel(), size))
-            kernel[rows] = flat.reshape(values.shape[0], k_count, count_j)
+            tau = fraction[rows, :, None] * T  # (c, I, 1)
+            # scale * phi * exp(-lambda tau), lambda = -delta + i Theta, in real arithmetic
+            magnitude = scale[rows, :, None] * shapes[None] * np.exp(m.decay * tau)  # (c, I, K)
+            phase = m.damped_omega * tau
+            local = np.arange(magnitude.shape[0])[:, None, None]
+            index = ((local * k_count + mode_index) * count_j + bins[rows, :, None]).ravel()
+            size = magnitude.shape[0] * k_count * count_j
+            flat = (np.bincount(index, (magnitude * np.cos(phase)).ravel(), size)
+                    - 1j * np.bincount(index, (magnitude * np.sin(phase)).ravel(), size))
+            kernel[rows] = flat.reshape(magnitude.shape[0], k_count, count_j)
         return bulk, np.ascontiguousarray(kernel.transpose(1, 0, 2))
 
 
