@@ -5,7 +5,7 @@ Baseline: libcosimpy (the C++ Open Simulation Platform master) running the expor
 .ssp with contact and plate at a fixed 1 us and the radiator every 0.2 ms. Also: our
 fixed-step Jacobi master on the same .ssp at the same steps. Accuracy: the first
 contact against the monolithic reference solver (fmus/physics/impact.py) started at
-first touch, and the radiated energy against the multi-rate run.
+first touch. (tests/ hold the multi-rate run's radiated energy to the fixed-1-us one.)
 
     python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
 
@@ -26,7 +26,7 @@ from orchestrator.algorithms import FixedStepAlgorithm
 from orchestrator.impact_system import impact_system
 from orchestrator.interop import run_in_libcosim
 from orchestrator.observers import MemoryObserver
-from orchestrator.run import CONTACT_VARIABLES, run_scenario
+from orchestrator.run import run_scenario
 from orchestrator.scenario import load_scenario
 from orchestrator.ssp import write_ssp
 
@@ -63,17 +63,16 @@ def main() -> None:
     energy = ours.summary["radiated_energy_j"]
 
     system = impact_system(scenario, base_step=FINE)
-    names = ["contact.contact_force", "contact.indentation", "contact.sphere_velocity",
-             "radiator.energy"]
+    names = ["contact.contact_force", "contact.indentation", "contact.sphere_velocity"]
     with tempfile.TemporaryDirectory() as temp:
         ssp = write_ssp(system, Path(temp) / "impact.ssp")
         start = time.perf_counter()
-        theirs = run_in_libcosim(ssp, fixed_stop, FINE, names[:3])
+        theirs = run_in_libcosim(ssp, fixed_stop, FINE, names)
         libcosim_wall = time.perf_counter() - start
     libcosim_contact = contact_figures(theirs[names[0]][0], theirs[names[0]][1],
                                        theirs[names[1]][1], theirs[names[2]][1])
 
-    memory = MemoryObserver([*CONTACT_VARIABLES[:1], *names[1:]])
+    memory = MemoryObserver(names)
     start = time.perf_counter()
     FixedStepAlgorithm(scheme="jacobi").run(system, fixed_stop, [memory])
     fixed_wall = time.perf_counter() - start

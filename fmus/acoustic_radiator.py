@@ -17,7 +17,7 @@ import math
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave
+from fmus.fmi_slave import POSITIVE, PhysicsSlave
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, declare_plate, declared_plate
 from fmus.physics.materials import Air
 from fmus.physics.plate import plate_modes
@@ -81,17 +81,31 @@ class AcousticRadiator(PhysicsSlave):
                               causality="calculatedParameter")
 
     def check(self) -> list[str]:
+        problems = []
         if self.receiver_count > RECEIVER_SLOTS:
-            return [f"parameter receiver_count = {self.receiver_count!r} exceeds the "
-                    f"{RECEIVER_SLOTS} receivers this FMU publishes"]
-        return []
+            problems.append(f"parameter receiver_count = {self.receiver_count!r} exceeds the "
+                            f"{RECEIVER_SLOTS} receivers this FMU publishes")
+        count = plate_modes(declared_plate(self), 2.0 * math.pi * self.acoustic_frequency_limit
+                            ).count
+        if not 1 <= count <= ACOUSTIC_MODE_SLOTS:
+            problems.append(f"parameter acoustic_frequency_limit = "
+                            f"{self.acoustic_frequency_limit!r} Hz selects {count} modes; "
+                            f"allowed 1 to {ACOUSTIC_MODE_SLOTS}")
+        if self.max_step() < self.sample_period:
+            problems.append(f"parameter receiver_radius = {self.receiver_radius!r} m must exceed "
+                            f"the plate's half diagonal by 2 sample periods of sound travel, "
+                            f"{2 * self.sound_speed * self.sample_period:g} m")
+        return problems
+
+    def max_step(self) -> float:
+        """A safe upper bound (s) on the communication step: the outputs at t + h need no
+        input after t while the sound takes longer than h + T to reach any receiver."""
+        half_diagonal = 0.5 * math.hypot(self.length_x, self.length_y)
+        travel = (self.receiver_radius - half_diagonal) / self.sound_speed
+        return (math.floor(travel / self.sample_period) - 1) * self.sample_period
 
     def start(self) -> None:
         modes = plate_modes(declared_plate(self), 2.0 * math.pi * self.acoustic_frequency_limit)
-        if not 1 <= modes.count <= ACOUSTIC_MODE_SLOTS:
-            raise FmuError(f"parameter acoustic_frequency_limit = "
-                           f"{self.acoustic_frequency_limit!r} Hz selects {modes.count} modes;"
-                           f" allowed 1 to {ACOUSTIC_MODE_SLOTS}")
         receivers = hemisphere(int(self.receiver_count), self.receiver_radius,
                                (0.5 * self.length_x, 0.5 * self.length_y, 0.0))
         self.radiator = Radiator(

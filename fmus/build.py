@@ -8,6 +8,7 @@ $IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -43,15 +44,26 @@ def _newest_source() -> float:
     return max(f.stat().st_mtime for f in files)
 
 
+def _stage_package(folder: Path) -> Path:
+    """A copy of what the slaves import at run time: the slave modules and physics/."""
+    staged = folder / "fmus"
+    shutil.copytree(PACKAGE / "physics", staged / "physics",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("__init__.py", "fmi_slave.py", *(s.name for s in SLAVES.values())):
+        shutil.copy2(PACKAGE / name, staged / name)
+    return staged
+
+
 def build_fmu(model: str) -> Path:
-    """Build one FMU and return its path."""
+    """Build one FMU and return its path (Linux x86-64: the error shim is built for it)."""
     dest = fmu_path(model)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="impactnoise_fmu_") as temp:
-        built = FmuBuilder.build_FMU(SLAVES[model], dest=temp, project_files=[PACKAGE],
-                                     **OPTIONS)
-        install_error_shim(Path(built), build_dir() / "shim", failure_flag=FAILED_FLAG)
-        Path(built).replace(dest)
+        package = _stage_package(Path(temp) / "stage")
+        built = Path(FmuBuilder.build_FMU(SLAVES[model], dest=temp, project_files=[package],
+                                          **OPTIONS))
+        install_error_shim(built, build_dir() / "shim", failure_flag=FAILED_FLAG)
+        built.replace(dest)
     return dest
 
 

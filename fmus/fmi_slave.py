@@ -117,6 +117,7 @@ class PhysicsSlave(Fmi2Slave):
         self._block_of: dict[int, _Block] = {}  # value reference -> its array output
         self._input_arrays: dict[str, np.ndarray] = {}
         self._input_block_of: dict[int, _Block] = {}  # value reference -> its array input
+        self._feedthrough: dict[str, tuple[str, ...]] = {}  # output -> inputs it reads
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self.started = False
         self.failed = False
@@ -172,10 +173,13 @@ class PhysicsSlave(Fmi2Slave):
                                setter=lambda value, i=i: array.__setitem__(i, value)), unit)
         self._input_arrays[name] = array
 
-    def output(self, name: str, unit: str, description: str,
-               getter: Callable[[], float]) -> None:
+    def output(self, name: str, unit: str, description: str, getter: Callable[[], float],
+               depends_on: tuple[str, ...] = ()) -> None:
+        """A Real output; ``depends_on`` names the inputs it depends on directly (without a
+        step between): written as its ``dependencies`` in the model structure."""
         self._declare(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
                            description=description, getter=getter), unit)
+        self._feedthrough[name] = depends_on
 
     def boolean_output(self, name: str, description: str, getter: Callable[[], bool]) -> None:
         self._declare(Boolean(name, causality=Fmi2Causality.output,
@@ -332,6 +336,11 @@ class PhysicsSlave(Fmi2Slave):
         position = [c.tag for c in children].index("CoSimulation") + 1
         root.insert(position, definitions)
         structure = root.find("ModelStructure")
+        index = {var.name: vr + 1 for vr, var in self.vars.items()}
+        for unknown in structure.iter("Unknown"):  # the Outputs: computed in doStep, so
+            name = self.vars[int(unknown.get("index")) - 1].name  # they read no input
+            inputs = self._feedthrough.get(name, ())  # directly unless declared
+            unknown.set("dependencies", " ".join(str(index[i]) for i in inputs))
         if self._calculated:
             unknowns = SubElement(structure, "InitialUnknowns")
             for vr in sorted(self._calculated):

@@ -23,6 +23,7 @@ from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateDynamics, plate_modes
 
 ACOUSTIC_MODE_SLOTS = 24  # modal outputs for the radiator, fixed when the FMU is built
+PREDICTION_INPUTS = ("prediction_step", "active_force")  # what the contact prediction reads
 
 
 def declare_plate(slave: PhysicsSlave, thesis_literal: str) -> None:
@@ -88,16 +89,16 @@ class ModalPlate(PhysicsSlave):
           lambda: self._point(1, "v"))
         o("contact_free_displacement", "m",
           "Impact-point deflection at the end of the coming step if the contact force "
-          "ends it at zero", lambda: self.prediction()[0])
+          "ends it at zero", lambda: self.prediction()[0], PREDICTION_INPUTS)
         o("contact_free_velocity", "m/s",
           "Impact-point velocity at the end of the coming step if the contact force "
-          "ends it at zero", lambda: self.prediction()[1])
+          "ends it at zero", lambda: self.prediction()[1], PREDICTION_INPUTS)
         o("contact_compliance", "m/N",
           "Derivative of the end-of-step impact-point deflection by the end contact force",
-          lambda: self.prediction()[2])
+          lambda: self.prediction()[2], PREDICTION_INPUTS)
         o("contact_velocity_compliance", "m/(N.s)",
           "Derivative of the end-of-step impact-point velocity by the end contact force",
-          lambda: self.prediction()[3])
+          lambda: self.prediction()[3], PREDICTION_INPUTS)
         n = ACOUSTIC_MODE_SLOTS
         self.output_block("modal_displacement", n, "m",
                           "Modal displacement q_k of acoustic mode k", lambda: self._acoustic("q"))
@@ -125,21 +126,22 @@ class ModalPlate(PhysicsSlave):
             problems.append(f"parameter acoustic_frequency_limit = "
                             f"{self.acoustic_frequency_limit!r} Hz must not exceed "
                             f"mode_frequency_limit = {self.mode_frequency_limit!r} Hz")
+        plate = declared_plate(self)
+        if plate_modes(plate, 2.0 * math.pi * self.mode_frequency_limit).count == 0:
+            problems.append(f"parameter mode_frequency_limit = {self.mode_frequency_limit!r} Hz"
+                            f" keeps no mode: the lowest is above it")
+        count = plate_modes(plate, 2.0 * math.pi * self.acoustic_frequency_limit).count
+        if count > ACOUSTIC_MODE_SLOTS:
+            problems.append(f"parameter acoustic_frequency_limit = "
+                            f"{self.acoustic_frequency_limit!r} Hz selects {count} modes; this "
+                            f"FMU publishes at most {ACOUSTIC_MODE_SLOTS}")
         return problems
 
     def start(self) -> None:
         modes = plate_modes(declared_plate(self), 2.0 * math.pi * self.mode_frequency_limit)
-        if modes.count == 0:
-            raise FmuError(f"parameter mode_frequency_limit = {self.mode_frequency_limit!r} Hz "
-                             f"keeps no mode: the lowest is above it")
         self.dynamics = PlateDynamics(
             modes, [(self.impact_x, self.impact_y), (self.control_x, self.control_y)])
         self.dynamics.forces = np.array([self.contact_force, self.active_force])
-        count = self._acoustic_count()
-        if count > ACOUSTIC_MODE_SLOTS:
-            raise FmuError(f"parameter acoustic_frequency_limit = "
-                             f"{self.acoustic_frequency_limit!r} Hz selects {count} modes; this "
-                             f"FMU publishes at most {ACOUSTIC_MODE_SLOTS}")
 
     def advance(self, time: float, step: float) -> None:
         self.dynamics.step(step, np.array([self.contact_force, self.active_force]))

@@ -69,8 +69,9 @@ def install_error_shim(fmu_path: Path, work_dir: Path, failure_flag: int | None 
 
     ``binaries/linux64/<modelIdentifier>.so`` is stored as
     ``binaries/linux64/pythonfmu-export.so`` and the shim compiled in ``work_dir`` takes its
-    place; every other entry is copied unchanged.  Only linux64 is handled: binaries for
-    other platforms stay pythonfmu's own.  Installing twice only refreshes the shim.
+    place; every other entry is copied unchanged.  Only linux64 is handled.  With a
+    ``failure_flag`` the binaries of other platforms are left out: pythonfmu's own would
+    report a latched failure as success.  Installing twice only refreshes the shim.
     """
     shim = compile_shim(work_dir).read_bytes()
     with zipfile.ZipFile(fmu_path) as src:
@@ -89,6 +90,9 @@ def install_error_shim(fmu_path: Path, work_dir: Path, failure_flag: int | None 
                 for info in src.infolist():
                     if info.filename in (inner_name, FLAG_FILE_NAME):
                         continue  # already shimmed: written again below
+                    if (failure_flag is not None and info.filename.startswith("binaries/")
+                            and not info.filename.startswith(f"binaries/{PLATFORM}/")):
+                        continue
                     data = src.read(info)
                     if info.filename == outer_name:
                         inner = src.read(inner_name) if inner_name in names else data

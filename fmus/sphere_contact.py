@@ -38,7 +38,7 @@ class SphereContact(PhysicsSlave):
           POSITIVE)
         p("plate_poisson_ratio", pl.poisson_ratio, "1", "Plate Poisson's ratio (for E*)",
           Range(-1.0, 0.5))
-        p("drop_height", 0.05, "m", "Height of the sphere's lowest point at t = 0, at rest",
+        p("drop_height", 0.05, "m", "Height of the sphere's lowest point above the plate at t = 0",
           NONNEGATIVE)
         p("initial_velocity", 0.0, "m/s", "Downward velocity of the sphere at t = 0",
           Range(-100.0, 100.0, True))
@@ -79,7 +79,8 @@ class SphereContact(PhysicsSlave):
         o("time_to_contact", "s",
           "Free-flight time until the sphere reaches the plate (0 in contact)",
           lambda: math.inf if self.caught or not self.integrator
-          else self.integrator.time_to_contact(self.state, self.plate_free_displacement))
+          else self.integrator.time_to_contact(self.state, self.plate_free_displacement),
+          ("plate_free_displacement",))
         self.boolean_output("in_contact", "True while the contact force is positive",
                             lambda: self.force.total > 0.0)
         self.boolean_output("caught", "True once the sphere is caught after max_impacts impacts",
@@ -127,8 +128,9 @@ class SphereContact(PhysicsSlave):
         s, g = self.state, self.gravity
         if s.velocity < 0.0:
             rise = min(step, -s.velocity / g) if g > 0.0 else step
+            apex = rise < step
             self.state = SphereState(s.position + s.velocity * rise + 0.5 * g * rise * rise,
-                                     s.velocity + g * rise if rise < step else 0.0, 0.0)
+                                     0.0 if apex else s.velocity + g * rise, 0.0)
         else:
             self.state = SphereState(s.position, 0.0, 0.0)
         self.indentation = self.state.position - self.plate_free_displacement

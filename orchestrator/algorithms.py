@@ -14,7 +14,6 @@ with ``Slave.get_state``/``set_state`` and call ``self.notify(t)`` at sub-steps.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Sequence
 from contextlib import ExitStack
@@ -164,6 +163,8 @@ class Algorithm(ABC):
             while not self.finished(t, stop_time):
                 t = self.step(instance, t)
                 self.notify(t)
+            for observer in observers:
+                observer.observe(t, final=True)
             return t
 
     def notify(self, time: float) -> None:
@@ -216,9 +217,10 @@ class FixedStepAlgorithm(Algorithm):
             )
         order = list(self.order or system.slaves)
         unknown = set(order) ^ set(system.slaves)
-        if unknown:
+        if unknown or len(order) != len(set(order)):
             raise SystemStructureError(
-                f"Gauss-Seidel order {order} does not list the components {sorted(system.slaves)}"
+                f"Gauss-Seidel order {order} must list each of the components "
+                f"{sorted(system.slaves)} once"
             )
         self._h = h
         self._start = start_time
@@ -230,7 +232,7 @@ class FixedStepAlgorithm(Algorithm):
         }
 
     def _time(self, n: int) -> float:
-        return min(self._start + n * self._h, self._stop)
+        return end_of_step(self._start + n * self._h, self._stop, self._h)
 
     def step(self, system: SystemInstance, time: float) -> float:
         n = self._n
@@ -251,8 +253,18 @@ class FixedStepAlgorithm(Algorithm):
         return self._time(n + 1)
 
 
+def end_of_step(end: float, stop_time: float, step: float) -> float:
+    """The end [s] of a step that would end at ``end``: ``stop_time`` if it is past it or
+    closer than 1e-9 of a step (no sliver of a last step)."""
+    return stop_time if end > stop_time - 1e-9 * step else end
+
+
 def _decimation(hint: float | None, h: float) -> int:
     """Steps of h per step of a slave with step size hint [s] (at least 1)."""
     if hint is None:
         return 1
-    return max(1, math.floor(hint / h + 1e-9))
+    factor = round(hint / h)
+    if factor < 1 or abs(hint / h - factor) > 1e-9 * max(1, factor):
+        raise SystemStructureError(f"step size hint {hint!r} s is not a whole multiple of the "
+                                   f"base step {h!r} s")
+    return factor

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ModelError
 from .ssp import split_name
 
 
@@ -37,6 +38,8 @@ def run_in_libcosim(ssp: str | Path, stop_time: float, base_step: float,
         component, variable = split_name(qualified)
         index = execution.slave_index_from_instance_name(component)
         refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+        if variable not in refs:
+            raise ModelError(f"libcosim: component {component!r} has no variable {variable!r}")
         series.start_time_series(index, refs[variable], CosimVariableType.REAL)
         handles.append((qualified, index, refs[variable]))
     if not execution.simulate_until(int(round(stop_time * 1e9))):

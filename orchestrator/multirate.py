@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .algorithms import Algorithm, SystemInstance
+from .algorithms import Algorithm, SystemInstance, end_of_step
 from .errors import SystemStructureError
 
 PREDICTION = ("contact_free_displacement", "contact_free_velocity", "contact_compliance",
@@ -89,7 +89,8 @@ class ImpactAlgorithm(Algorithm):
         self.counts = StepCounts()
 
     def step(self, system: SystemInstance, time: float) -> float:
-        end = min(self._start + (self._n + 1) * self.macro_step, self._stop)
+        end = end_of_step(self._start + (self._n + 1) * self.macro_step, self._stop,
+                          self.macro_step)
         h = end - time
         system.write_inputs()  # every input from the outputs at the start of the step
         if self.always_fine or self._contact_ahead(h):
@@ -108,15 +109,15 @@ class ImpactAlgorithm(Algorithm):
             return True
         return self.predict and self._state.get()[0] <= h
 
-    def _pair_step(self, time: float, h: float) -> None:
+    def _pair_step(self, time: float, h: float, may_roll_back: bool = False) -> None:
         """One Gauss-Seidel step of contact and plate over h, the contact implicit."""
         if h != self._prediction_step:
             self.plate.set("prediction_step", h)
             self._prediction_step = h
         self._plate_inputs.set(self._prediction.get())
-        self.contact.do_step(time, h)
+        self.contact.do_step(time, h, may_roll_back)
         self._force_in.set(self._force_out.get())
-        self.plate.do_step(time, h)
+        self.plate.do_step(time, h, may_roll_back)
 
     def _fine(self, time: float, end: float) -> None:
         self.counts.fine += 1
@@ -134,14 +135,14 @@ class ImpactAlgorithm(Algorithm):
         near = self._state.get()[0] < self.lookahead
         states = (self.contact.get_state(), self.plate.get_state()) if near else None
         try:
-            self._pair_step(time, h)
+            self._pair_step(time, h, may_roll_back=states is not None)
             if not self._touching.get()[0]:
                 self.counts.coarse += 1
                 return True
             if states is None:
                 raise SystemStructureError(
                     f"impact algorithm: a contact began inside the coarse step at t = {time!r} s"
-                    f" with no saved state; lower the lookahead ({self.lookahead!r} s)")
+                    f" with no saved state; raise the lookahead ({self.lookahead!r} s)")
             self.contact.set_state(states[0])
             self.plate.set_state(states[1])
             self._prediction_step = None  # the restored plate has its old prediction_step

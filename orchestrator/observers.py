@@ -65,9 +65,10 @@ class Observer(ABC):
         self._open()
         self.observe(time)
 
-    def observe(self, time: float) -> None:
-        """Sample at time [s] if the interval is due (and time is new)."""
-        if time < self._next or (self._last is not None and time <= self._last):
+    def observe(self, time: float, final: bool = False) -> None:
+        """Sample at time [s] if the interval is due (and time is new); ``final``
+        samples the end of the run whatever the interval."""
+        if (time < self._next and not final) or (self._last is not None and time <= self._last):
             return
         for handle, columns in self._reads:
             self._row[columns] = handle.get()
@@ -103,6 +104,10 @@ class Observer(ABC):
 
 class MemoryObserver(Observer):
     """Keeps the samples in memory: ``time`` (n,), ``values`` (n, m), ``self[name]``."""
+
+    def __init__(self, variables: Sequence[str], interval: float | None = None) -> None:
+        super().__init__(variables, interval)
+        self._open()  # empty, readable even if the run fails before it starts
 
     def _open(self) -> None:
         self._times: list[float] = []

@@ -90,15 +90,19 @@ class Parameter:
         return None
 
 
-@cache
-def component_parameters(table: str) -> dict[str, Parameter]:
-    """The parameters of a component's FMU, read from its slave class (no FMU built)."""
+def slave_class(table: str) -> type:
+    """The pythonfmu slave class of a component (the FMU's source)."""
     from fmus.acoustic_radiator import AcousticRadiator
     from fmus.modal_plate import ModalPlate
     from fmus.sphere_contact import SphereContact
 
-    slave = {"contact": SphereContact, "plate": ModalPlate,
-             "radiator": AcousticRadiator}[table](instance_name="scenario")
+    return {"contact": SphereContact, "plate": ModalPlate, "radiator": AcousticRadiator}[table]
+
+
+@cache
+def component_parameters(table: str) -> dict[str, Parameter]:
+    """The parameters of a component's FMU, read from its slave class (no FMU built)."""
+    slave = slave_class(table)(instance_name="scenario")
     parameters = {}
     for var in slave.vars.values():
         if var.causality is None or var.causality.name != "parameter":
@@ -179,11 +183,29 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     for (table, key), copies in SHARED.items():
         for target, target_key in copies:
             parameters[target][target_key] = parameters[table][key]
+    _check_combinations(parameters, run, where)
     count = parameters["radiator"]["receiver_count"]
     if max(run["receivers"]) > count:
         raise ScenarioError(f"{where}[run] receivers = {run['receivers']!r} must be at most "
                             f"[radiator] receiver_count = {count}")
     return Scenario(run, parameters, source, data)
+
+
+def _check_combinations(parameters: dict, run: dict, where: str) -> None:
+    """What each FMU would refuse at initialisation, and steps the radiator cannot take."""
+    slaves = {}
+    for table in COMPONENTS:
+        slave = slaves[table] = slave_class(table)(instance_name="scenario")
+        for key, value in parameters[table].items():
+            setattr(slave, key, value)
+        problems = slave.check()
+        if problems:
+            raise ScenarioError(f"{where}[{table}] " + "; ".join(problems))
+    longest = slaves["radiator"].max_step()
+    if run["macro_step"] > longest:
+        raise ScenarioError(f"{where}[run] macro_step = {run['macro_step']!r} s must not exceed "
+                            f"{longest:g} s, the sound's travel time to the nearest receiver "
+                            f"less one sample period")
 
 
 def _check_run(run: dict, where: str) -> None:
@@ -193,6 +215,11 @@ def _check_run(run: dict, where: str) -> None:
                 math.isfinite(value) and value > 0):
             raise ScenarioError(f"{where}[run] {key} = {value!r} must be a number > 0 (s)")
         run[key] = float(value)
+    intervals = run["output_interval"] / run["macro_step"]
+    if abs(intervals - round(intervals)) > 1e-9 or intervals < 0.5:
+        raise ScenarioError(f"{where}[run] output_interval = {run['output_interval']!r} s must be "
+                            f"a whole multiple of macro_step = {run['macro_step']!r} s (the "
+                            f"radiator's outputs exist at macro steps)")
     ratio = run["macro_step"] / run["fine_step"]
     if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
         raise ScenarioError(f"{where}[run] macro_step = {run['macro_step']!r} s must be a whole "

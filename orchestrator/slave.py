@@ -274,10 +274,14 @@ class Slave:
         self.enter_initialization_mode()
         self.exit_initialization_mode()
 
-    def do_step(self, t: float, h: float) -> None:
-        """fmi2DoStep from t over h [s]; raises SimulationError unless OK/Warning."""
+    def do_step(self, t: float, h: float, may_roll_back: bool = False) -> None:
+        """fmi2DoStep from t over h [s]; raises SimulationError unless OK/Warning.
+
+        ``may_roll_back`` tells the FMU that a state from before t may be set again
+        (noSetFMUStatePriorToCurrentPoint = false).
+        """
         self.time = t
-        status = self._dll.fmi2DoStep(self._component, t, h, 1)
+        status = self._dll.fmi2DoStep(self._component, t, h, 0 if may_roll_back else 1)
         if status > _WARNING:
             self._fail("fmi2DoStep", status)
         self.time = t + h

@@ -20,6 +20,7 @@ import zipfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from urllib.parse import quote, unquote
 
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
@@ -229,7 +230,7 @@ def _parse_ssd(path: Path) -> System:
     for el in _require(sys_el, "ssd:Elements", path).findall("ssd:Component", _NS):
         comp = Component(
             name=el.get("name", ""),
-            source=(path.parent / el.get("source", "")).resolve(),
+            source=(path.parent / unquote(el.get("source", ""))).resolve(),
             parameters=_parse_parameters(el),
             step_size_hint=_osp_value(el, "osp:StepSizeHint", "value"),
         )
@@ -372,7 +373,7 @@ def _to_xml(system: System, sources: dict[str, str]) -> ET.Element:
             _tag("ssd", "Component"),
             {
                 "name": comp.name,
-                "source": sources[comp.name],
+                "source": quote(sources[comp.name]),
                 "type": "application/x-fmu-sharedlibrary",
             },
         )

@@ -430,13 +430,32 @@ static fmi2Status latched(Instance *self, const char *function, fmi2Status statu
     return failed ? fmi2Error : status;
 }
 
+/* The file path of a file: URI, percent-escapes decoded; 0 if it does not fit. */
+static int uri_to_path(const char *uri, char *path, size_t size)
+{
+    if (strncmp(uri, "file://", 7) == 0) uri += 7;
+    else if (strncmp(uri, "file:", 5) == 0) uri += 5;
+    size_t n = 0;
+    for (const char *in = uri; *in; ++in) {
+        unsigned code;
+        if (in[0] == '%' && in[1] && in[2] && sscanf(in + 1, "%2x", &code) == 1) {
+            if (n + 1 >= size) return 0;
+            path[n++] = (char)code;
+            in += 2;
+        } else {
+            if (n + 1 >= size) return 0;
+            path[n++] = *in;
+        }
+    }
+    path[n] = '\0';
+    return 1;
+}
+
 /* Read the failure flag's value reference from the FMU's resources, if it has one. */
 static void read_flag(Instance *self)
 {
-    const char *location = self->resources;
-    if (strncmp(location, "file://", 7) == 0) location += 7;
-    else if (strncmp(location, "file:", 5) == 0) location += 5;
-    char path[4096];
+    char location[4096], path[4096];
+    if (!uri_to_path(self->resources, location, sizeof location)) return;
     if (snprintf(path, sizeof path, "%s/%s", location, FLAG_FILE_NAME) >= (int)sizeof path)
         return;
     FILE *file = fopen(path, "r");

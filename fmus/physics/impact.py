@@ -78,7 +78,7 @@ def summarize_contact(time: np.ndarray, force: np.ndarray, indentation: np.ndarr
 
     The start is interpolated where the indentation crosses zero; so is the end, or,
     where viscous damping pulls the force to zero before the indentation (clipping),
-    where the force does.
+    where the force, extrapolated from its last two positive samples, does.
     """
     touching = force > 0.0
     if not touching.any():
@@ -97,7 +97,12 @@ def summarize_contact(time: np.ndarray, force: np.ndarray, indentation: np.ndarr
                                                                         - velocity[i])
 
     start = crossing(indentation, first - 1) if first > 0 else time[0]
-    end = crossing(indentation if indentation[last + 1] <= 0.0 else force, last)
+    if indentation[last + 1] <= 0.0:
+        end = crossing(indentation, last)
+    else:  # clipped: the recorded force is 0 at last + 1, whatever the unclipped one was
+        falling = force[last - 1] - force[last]
+        reach = force[last] * (time[last] - time[last - 1]) / falling if falling > 0.0 else 0.0
+        end = min(time[last] + reach, time[last + 1])
     impact = velocity[first - 1] if first > 0 else velocity[0]  # the last free-flight sample
     rebound = -at(last, end)
     window = slice(first, last + 1)

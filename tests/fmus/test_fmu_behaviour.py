@@ -165,3 +165,37 @@ def test_bad_step_size_returns_fmi2error(open_slave, model, h):
         slave.do_step(0.0, h)
     assert info.value.status == 3
     assert "step size" in str(info.value)
+
+
+def test_caught_sphere_rises_to_its_apex(open_slave):
+    """After its one impact (c = 0, rigid plate) the sphere rises to v^2/(2 g) and stays."""
+    v0 = impact_speed(0.05)
+    contact = open_slave("SphereContact", drop_height=0.0, initial_velocity=v0,
+                         contact_damping=0.0)
+    t = 0.0
+    for _ in range(600):
+        contact.do_step(t, 1e-6)
+        t += 1e-6
+    assert contact.get("caught")
+    for _ in range(700):  # 0.14 s: past the apex at 0.1 s
+        contact.do_step(t, 2e-4)
+        t += 2e-4
+    assert contact.get("sphere_velocity") == 0.0
+    assert contact.get("sphere_position") == pytest.approx(-v0**2 / (2 * 9.81), rel=2e-3)
+    assert contact.get("contact_force") == 0.0 and contact.get("indentation") < -0.04
+
+
+def test_error_shim_finds_its_flag_in_a_path_with_spaces(fmu, tmp_path, monkeypatch):
+    import tempfile
+
+    from orchestrator.slave import Slave
+
+    folder = tmp_path / "with space"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    with Slave(fmu("ModalPlate"), "plate") as slave:
+        assert " " in str(slave._tmpdir)
+        slave.set("thickness", 0.0)
+        with pytest.raises(SimulationError) as info:
+            slave.initialize(0.0)
+    assert info.value.status == 3

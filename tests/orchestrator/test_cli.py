@@ -74,6 +74,10 @@ def test_written_scenario_replays_the_run_exactly(short_run, tmp_path, capsys):
     ("plate", "thickness = -0.01", "[plate] thickness = -0.01 is outside the allowed range"),
     ("contact", "drop_hieght = 0.05", "[contact] unknown parameter 'drop_hieght'"),
     ("run", "stop_time = 0", "[run] stop_time"),
+    ("plate", "impact_x = 0.9", "[plate] parameters impact_x, impact_y = (0.9, 0.35) m must lie"),
+    ("plate", "acoustic_frequency_limit = 5000.0", "selects 50 modes"),
+    ("radiator", "receiver_radius = 0.05", "[radiator] parameter receiver_radius = 0.05 m"),
+    ("run", "output_interval = 3e-4", "must be a whole multiple of macro_step"),
 ])
 def test_bad_scenario_exits_2_with_one_line(tmp_path, capsys, table, line, expected):
     path = write(tmp_path, f"[{table}]\n{line}\n")

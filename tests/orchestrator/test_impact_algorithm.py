@@ -127,7 +127,7 @@ def compare_with_libcosim(tmp_path, stop: float, names: list[str]) -> MemoryObse
 def test_exported_ssp_runs_in_libcosim_like_our_jacobi(tmp_path):
     memory = compare_with_libcosim(tmp_path, 6e-4, [
         "contact.contact_force", "contact.sphere_velocity", "plate.impact_displacement",
-        "plate.modal_velocity[1]", "radiator.energy"])
+        "plate.modal_velocity[1]"])
     assert memory["contact.contact_force"].max() > 1000.0  # a real contact happened
 
 

@@ -64,3 +64,10 @@ def test_interval_sampling(msd_system):
     FixedStepAlgorithm().run(msd_system, 0.1, [every, sparse])
     np.testing.assert_allclose(sparse.time, np.linspace(0.0, 0.1, 11), atol=1e-12)
     np.testing.assert_array_equal(sparse["mass.x"], every["mass.x"][::10])
+
+
+def test_the_stop_time_is_always_sampled(msd_system):
+    """An interval longer than the run still records the final state."""
+    memory = MemoryObserver(["mass.x"], interval=1.0)
+    FixedStepAlgorithm(step_size=1e-3).run(msd_system, 0.0105, [memory])
+    assert list(memory.time) == pytest.approx([0.0, 0.0105])

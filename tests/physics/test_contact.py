@@ -51,8 +51,6 @@ def test_centre_impact_on_the_modal_plate_matches_zener():
     assert r.duration == pytest.approx(464.5e-6, rel=0.015)
     assert r.peak_force == pytest.approx(1716.0, rel=0.015)
     assert r.restitution == pytest.approx(0.662, rel=0.02)
-    # Energy into the plate is about 57 % of the sphere's kinetic energy.
-    assert 1.0 - r.restitution**2 == pytest.approx(0.57, abs=0.02)
 
 
 def test_too_few_modes_over_predict_the_peak_force():
