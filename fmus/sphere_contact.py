@@ -8,6 +8,14 @@ is solved implicitly against the plate's end-of-step deflection w_free + complia
 Newton-Raphson (fmus/physics/contact.py). After ``max_impacts`` contacts have ended
 the sphere is caught at the top of its rebound: it rises in free flight, stops at
 its apex and stays there, never touching the plate again.
+
+Periodic drops: with ``drop_period`` T > 0 (s) the sphere is released again at every
+t = k T, k = 1, 2, ...: at the start of the step that begins then (to 1e-9 T) it is
+put back in its state at t = 0 (position -drop_height, velocity initial_velocity),
+no longer caught, and ``max_impacts`` counts afresh; ``impact_count`` keeps counting
+every impact since t = 0. A release while the sphere touches the plate, or a step
+that passes a release time, is an error: the importer must put a communication point
+at every k T. ``time_to_contact`` counts the coming release.
 """
 
 from __future__ import annotations
@@ -16,7 +24,7 @@ import math
 
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import NONNEGATIVE, POSITIVE, PhysicsSlave, Range
+from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range
 from fmus.physics.contact import ContactIntegrator, SphereState, contact_force
 from fmus.physics.materials import GRAVITY, Plate, Sphere, contact_stiffness
 
@@ -47,8 +55,10 @@ class SphereContact(PhysicsSlave):
         p("newton_tolerance", 1e-10, "1", "Relative tolerance of the contact force iteration",
           Range(0.0, 1e-2))
         p("gravity", GRAVITY, "m/s2", "Acceleration of gravity", NONNEGATIVE)
-        self.integer("max_impacts", 1,
-                     "Impacts after which the sphere is caught and leaves the plate (0: never)")
+        self.integer("max_impacts", 1, "Impacts after which the sphere is caught and leaves "
+                     "the plate, in each drop period (0: never)")
+        p("drop_period", 0.0, "s", "Period of the drops: the sphere is released again from "
+          "its state at t = 0 at every multiple of it (0: dropped once)", NONNEGATIVE)
         i = self.input
         i("plate_free_displacement", 0.0, "m",
           "Plate deflection at the contact point at step end with zero end contact force")
@@ -61,7 +71,10 @@ class SphereContact(PhysicsSlave):
         self.state = SphereState(-self.drop_height, 0.0, self.gravity)
         self.force = contact_force(0.0, 0.0, 1.0, 0.0)
         self.indentation = -self.drop_height
-        self.impacts = 0  # contacts begun so far
+        self.impacts = 0  # contacts begun since t = 0
+        self.period_impacts = 0  # contacts begun since the last release
+        self.releases = 0  # k of the last release at t = k * drop_period (0: the drop at t = 0)
+        self.time = 0.0  # s, end of the last step (the start time before the first)
         self.caught = False
         o = self.output
         o("contact_force", "N", "Total contact force, pushing the plate down",
@@ -76,16 +89,14 @@ class SphereContact(PhysicsSlave):
           lambda: self.state.position)
         o("sphere_velocity", "m/s", "Downward velocity of the sphere",
           lambda: self.state.velocity)
-        o("time_to_contact", "s",
-          "Free-flight time until the sphere reaches the plate (0 in contact)",
-          lambda: math.inf if self.caught or not self.integrator
-          else self.integrator.time_to_contact(self.state, self.plate_free_displacement),
+        o("time_to_contact", "s", "Free-flight time until the sphere reaches the plate, "
+          "counting the next release (0 in contact)", self._time_to_contact,
           ("plate_free_displacement",))
         self.boolean_output("in_contact", "True while the contact force is positive",
                             lambda: self.force.total > 0.0)
-        self.boolean_output("caught", "True once the sphere is caught after max_impacts impacts",
-                            lambda: self.caught)
-        self.integer_output("impact_count", "Number of contacts begun so far",
+        self.boolean_output("caught", "True once the sphere is caught after max_impacts "
+                            "impacts, until the next release", lambda: self.caught)
+        self.integer_output("impact_count", "Number of contacts begun since t = 0",
                             lambda: self.impacts)
         self.calculated_parameter("sphere_mass", "kg", "Sphere mass",
                                   lambda: self.sphere().mass)
@@ -100,17 +111,53 @@ class SphereContact(PhysicsSlave):
         return Plate(youngs_modulus=self.plate_youngs_modulus,
                      poisson_ratio=self.plate_poisson_ratio)
 
+    def setup_experiment(self, start_time: float, stop_time: float | None,
+                         tolerance: float | None) -> None:
+        """Record the start time (s): releases are at multiples of drop_period from t = 0."""
+        self.time = start_time
+
     def start(self) -> None:
         self.integrator = ContactIntegrator(
             self.sphere().mass, contact_stiffness(self.sphere(), self.plate()),
             self.contact_damping, self.hht_alpha, self.newton_tolerance, self.gravity)
-        self.state = self.integrator.initial_state(-self.drop_height, self.initial_velocity)
+        self.state = self._dropped()
         self.indentation = -self.drop_height
 
+    def _dropped(self) -> SphereState:
+        """The sphere's state at t = 0 and at every release."""
+        return self.integrator.initial_state(-self.drop_height, self.initial_velocity)
+
     def advance(self, time: float, step: float) -> None:
+        self._release_if_due(time, step)
         if self.caught:
             self._rise_to_apex(step)
+        else:
+            self._step_sphere(step)
+        self.time = time + step
+
+    def _release_if_due(self, time: float, step: float) -> None:
+        """Release the sphere if a release time k * drop_period is due at ``time`` (to 1e-9
+        of the period); FmuError if it touches the plate then or the step passes one."""
+        period = self.drop_period
+        if period == 0.0:
             return
+        slack = 1e-9 * period
+        k = math.floor((time + slack) / period)  # the last release time at or before ``time``
+        if time + step > (k + 1) * period + slack:
+            raise FmuError(f"the step to t = {time + step!r} s passes the release at "
+                           f"t = {(k + 1) * period!r} s (drop_period = {period!r} s): every "
+                           f"multiple of drop_period must be a communication point")
+        if k <= self.releases:
+            return
+        if self.force.total > 0.0:
+            raise FmuError(f"drop_period = {period!r} s: the sphere still touches the plate at "
+                           f"the release at t = {time!r} s; it must have left the plate by then "
+                           f"(a longer drop_period, or max_impacts that catches it)")
+        self.releases, self.period_impacts, self.caught = k, 0, False
+        self.state = self._dropped()
+
+    def _step_sphere(self, step: float) -> None:
+        """One HHT step against the plate; caught when the max_impacts-th contact ends."""
         was_touching = self.force.total > 0.0
         self.state, self.force = self.integrator.step(
             self.state, step, self.plate_free_displacement, self.plate_free_velocity,
@@ -118,10 +165,26 @@ class SphereContact(PhysicsSlave):
         self.indentation = self.state.position - (
             self.plate_free_displacement + self.plate_compliance * self.force.total)
         touching = self.force.total > 0.0
-        self.impacts += touching and not was_touching
-        if was_touching and not touching and self.impacts == self.max_impacts:
+        onset = touching and not was_touching
+        self.impacts += onset
+        self.period_impacts += onset
+        if was_touching and not touching and self.period_impacts == self.max_impacts:
             self.caught = True
             self.force = contact_force(0.0, 0.0, 1.0, 0.0)
+
+    def _time_to_contact(self) -> float:
+        """Time (s) until free flight reaches the plate held at its present deflection, the
+        next release included: 0 in contact, inf if never."""
+        if not self.integrator:
+            return math.inf
+        w = self.plate_free_displacement
+        flight = math.inf if self.caught else self.integrator.time_to_contact(self.state, w)
+        if self.drop_period == 0.0:
+            return flight
+        wait = max(0.0, (self.releases + 1) * self.drop_period - self.time)  # to the release
+        if flight <= wait:
+            return flight
+        return wait + self.integrator.time_to_contact(self._dropped(), w)
 
     def _rise_to_apex(self, step: float) -> None:
         """Free flight of a caught sphere until its apex, then at rest there."""
@@ -137,9 +200,11 @@ class SphereContact(PhysicsSlave):
 
     def model_state(self) -> dict:
         return {"state": self.state, "force": self.force, "indentation": self.indentation,
-                "impacts": self.impacts, "caught": self.caught}
+                "impacts": self.impacts, "period_impacts": self.period_impacts,
+                "releases": self.releases, "time": self.time, "caught": self.caught}
 
     def restore_model_state(self, state: dict) -> None:
         self.state, self.force = state["state"], state["force"]
         self.indentation, self.impacts = state["indentation"], state["impacts"]
-        self.caught = state["caught"]
+        self.period_impacts, self.releases = state["period_impacts"], state["releases"]
+        self.time, self.caught = state["time"], state["caught"]

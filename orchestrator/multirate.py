@@ -13,12 +13,17 @@ a contact that begins anywhere inside a macro step is never stepped over.
 The slow slaves take the macro step as in a Jacobi scheme: their inputs are the
 values at the start of the step (the radiator's output at t + H depends only on
 its inputs up to t + H - 28 ms, so nothing is lost), and so are the pair's inputs
-from them.
+from them. The plate reads its forces as end-of-step values, linear over the step;
+through fine sub-steps its inputs from slow slaves (the active force) are ramped
+linearly from their last macro step's values to the new ones, so a force is the
+same first-order hold whether its macro step is taken coarse or fine.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from .algorithms import Algorithm, SystemInstance, end_of_step
 from .errors import SystemStructureError
@@ -82,6 +87,11 @@ class ImpactAlgorithm(Algorithm):
         self._touching = self.contact.handle(["in_contact"])
         self._pair = (self.contact_name, self.plate_name)
         self._slow = [name for name in system.slaves if name not in self._pair]
+        held = sorted({c.end_variable for c in system.system.connections
+                       if c.end_component == self.plate_name and c.start_component in self._slow
+                       and self.plate.variable(c.end_variable).type == "Real"})
+        self._held = self.plate.handle(held) if held else None
+        self._held_start = self._held.get().copy() if held else None
         self._start = start_time
         self._stop = stop_time
         self._n = 0
@@ -93,11 +103,13 @@ class ImpactAlgorithm(Algorithm):
                           self.macro_step)
         h = end - time
         system.write_inputs()  # every input from the outputs at the start of the step
+        held_end = self._held.get().copy() if self._held is not None else None
         if self.always_fine or self._contact_ahead(h):
-            self._fine(time, end)
+            self._fine(time, end, held_end)
         elif not self._coarse(time, h):
             self.counts.rollbacks += 1
-            self._fine(time, end)
+            self._fine(time, end, held_end)
+        self._held_start = held_end
         for name in self._slow:
             system.slaves[name].do_step(time, h)
         system.read_outputs()
@@ -119,12 +131,15 @@ class ImpactAlgorithm(Algorithm):
         self._force_in.set(self._force_out.get())
         self.plate.do_step(time, h, may_roll_back)
 
-    def _fine(self, time: float, end: float) -> None:
+    def _fine(self, time: float, end: float, held_end: np.ndarray | None) -> None:
         self.counts.fine += 1
         n = max(1, round((end - time) / self.fine_step))
         for k in range(n):
             t = time + k * self.fine_step
             t_next = end if k == n - 1 else time + (k + 1) * self.fine_step
+            if held_end is not None:  # the slow inputs' first-order hold over the macro step
+                fraction = (t_next - time) / (end - time)
+                self._held.set(self._held_start + fraction * (held_end - self._held_start))
             self._pair_step(t, t_next - t)
             self.counts.sub_steps += 1
             if k < n - 1:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import time as wallclock
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -51,9 +52,11 @@ def acoustic_variables(scenario: Scenario) -> tuple[str, ...]:
 
 
 def run_scenario(scenario: Scenario, folder: str | Path | None = None,
-                 progress: bool = False, algorithm: ImpactAlgorithm | None = None) -> RunResult:
-    """Run ``scenario``; with ``folder`` write its results there (created)."""
-    run = scenario.run
+                 progress: bool = False, algorithm: ImpactAlgorithm | None = None,
+                 observers: Sequence[Observer] = ()) -> RunResult:
+    """Run ``scenario``; with ``folder`` write its results there (created). Extra
+    ``observers`` record what else a caller needs."""
+    run, extra = scenario.run, observers
     algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
     system = impact_system(scenario)
     acoustic = acoustic_variables(scenario)
@@ -70,6 +73,7 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
         contact = MemoryObserver(CONTACT_VARIABLES)
         acoustics = MemoryObserver(acoustic, run["output_interval"])
         observers = [contact, acoustics]
+    observers += [*extra]
     if progress:
         observers.append(ProgressObserver(run["stop_time"]))
     start = wallclock.perf_counter()

@@ -421,7 +421,7 @@ def _exponentials(lam_bytes: bytes, frequency: float, u0: float,
                   u1: float) -> tuple[np.ndarray, np.ndarray]:
     lam = np.frombuffer(lam_bytes, dtype=complex)
     length = u1 - u0
-    count = _gauss_count(frequency * length)
+    count = gauss_count(frequency * length)
     x, w = np.polynomial.legendre.leggauss(count)
     u = np.append(u0 + 0.5 * length * (x + 1.0), u1)
     nodes = np.exp(np.multiply.outer(lam, u))
@@ -431,7 +431,7 @@ def _exponentials(lam_bytes: bytes, frequency: float, u0: float,
     return nodes, weights
 
 
-def _gauss_count(phase: float) -> int:
+def gauss_count(phase: float) -> int:
     """Gauss-Legendre nodes that integrate exp(i phase x) on [0, 1] to _QUADRATURE_TOLERANCE.
 
     Error bound phase^(2G) (G!)^4 / ((2G + 1) ((2G)!)^3) for the 2G-th derivative.

@@ -1,0 +1,174 @@
+"""The thesis's LMS force identification (its eqs. 2.43 to 2.46), in two forms.
+
+The update of one iteration (one period of the periodic excitation) is steepest
+descent on the radiated energy,
+
+    x <- x - alpha g,   g_j = sum_c w_c sum_n e_c(n) h_c(n - j) = (T x + b)_j = dE/dx_j / 2,
+
+the gradient summed over receivers with their area weights (the thesis averages over
+its equal-area receivers: the same direction, and alpha g is the same). The step is
+a fraction of the bound of eq. 2.46, alpha_max = 1 / (N sum_c w_c sum_i h_c(i)^2) =
+1 / trace(T) in N^2/J; with the thesis's unweighted sampled sum the same alpha g
+comes from its alpha = fraction * R / (N sum_r sum_i h_r(i)^2) in N^2/Pa^2
+(``thesis_alpha``). Samples before ``first`` are held at zero (the force starts
+at the impact, or a detection latency later).
+
+Two settings:
+- ``PeriodicLms`` and ``periodic_lms``: the record repeats every N samples, as
+  played by the LMS controller FMU over periodic impacts; the errors of each period
+  are what the receivers hear then (the tails of earlier periods included), the
+  gradient is the circular one of the periodic steady state (paths folded to one
+  period). ``periodic_lms(..., explicit=True)`` is the thesis's own time-domain form
+  (explicit convolution and correlation sums), the default the fast (FFT) form with
+  the same iterates.
+- ``steepest_descent``: the same update on the quadratic form of one whole event
+  (the sound dies away within the record), fast for full-size studies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .quadratic import Channels, QuadraticForm, fold
+
+
+@dataclass(frozen=True)
+class Iterates:
+    """Records (k+1, N) in N, energy (k+1,) in J and per receiver (k+1, R), of iterations
+    0..k; ``alpha`` the step in N^2/J; ``primary_energy`` (R,) J, the uncontrolled."""
+
+    records: np.ndarray
+    energy: np.ndarray
+    receiver_energy: np.ndarray
+    alpha: float
+    primary_energy: np.ndarray
+
+    @property
+    def relative_error(self) -> np.ndarray:
+        """Energy per receiver over its uncontrolled energy, (k+1, R), dimensionless."""
+        return self.receiver_energy / self.primary_energy
+
+    @property
+    def reduction_db(self) -> np.ndarray:
+        """10 log10(E_k / E_uncontrolled) per iteration, dB (negative: quieter)."""
+        return 10.0 * np.log10(self.energy / np.sum(self.primary_energy))
+
+
+def check_fraction(step_fraction: float) -> None:
+    """Refuse a step outside (0, 1] of the eq. 2.46 bound."""
+    if not (0.0 < step_fraction <= 1.0):
+        raise ValueError(f"LMS step_fraction = {step_fraction!r} must be in (0, 1]: a "
+                         f"fraction of the stability bound of the thesis's eq. 2.46")
+
+
+def thesis_alpha(alpha: float, weights: np.ndarray, receivers: int) -> float:
+    """The thesis's alpha (N^2/Pa^2, receiver-averaged unweighted gradient) that makes the
+    same update as ``alpha`` (N^2/J) with equal channel ``weights`` (J/Pa^2)."""
+    return alpha * float(np.mean(weights)) * receivers
+
+
+class PeriodicLms:
+    """The update at the end of each period, for a record of ``length`` samples.
+
+    ``path`` (C, L) Pa/N and ``weights`` (C,) J/Pa^2 of the channels the errors come
+    from; the path is folded to one period."""
+
+    def __init__(self, path: np.ndarray, weights: np.ndarray, length: int,
+                 step_fraction: float, first: int = 1) -> None:
+        check_fraction(step_fraction)
+        if not 0 <= first < length:
+            raise ValueError(f"first sample {first} must be in [0, {length})")
+        self.length = int(length)
+        self.first = int(first)
+        self.path = fold(np.atleast_2d(np.asarray(path, dtype=float)), self.length)
+        self.weights = np.asarray(weights, dtype=float)
+        trace = self.length * float(self.weights @ np.sum(self.path**2, axis=1))
+        if not trace > 0.0:
+            raise ValueError("secondary paths are zero: the control force reaches no receiver")
+        self.alpha = step_fraction / trace
+        self._spectrum = self.weights[:, None] * np.fft.rfft(self.path).conj()
+
+    def gradient(self, errors: np.ndarray) -> np.ndarray:
+        """g_j = sum_c w_c sum_n e_c(n) h_c((n - j) mod N), from one period's errors (C, N)."""
+        return np.fft.irfft(np.sum(np.fft.rfft(errors) * self._spectrum, axis=0), self.length)
+
+    def explicit_gradient(self, errors: np.ndarray) -> np.ndarray:
+        """The same gradient by the explicit sums of the thesis's eq. 2.45."""
+        g = np.zeros(self.length)
+        n = np.arange(self.length)
+        for w, e, h in zip(self.weights, errors, self.path, strict=True):
+            for j in range(self.length):
+                g[j] += w * np.dot(e, h[(n - j) % self.length])
+        return g
+
+    def update(self, record: np.ndarray, errors: np.ndarray, explicit: bool = False) -> np.ndarray:
+        """The next record (N,) in N after a period with ``errors`` (C, N) in Pa."""
+        g = self.explicit_gradient(errors) if explicit else self.gradient(errors)
+        new = np.asarray(record, dtype=float) - self.alpha * g
+        new[:self.first] = 0.0
+        return new
+
+
+def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction: float,
+                 first: int = 1, record: np.ndarray | None = None,
+                 explicit: bool = False) -> Iterates:
+    """The LMS over a periodic repetition: the primary event of ``channels`` recurs every
+    ``length`` samples and period k plays record k; ``iterations`` updates.
+
+    Energies are those of each period's errors (J)."""
+    lms = PeriodicLms(channels.path, channels.weights, length, step_fraction, first)
+    x = np.zeros(length) if record is None else np.array(record, dtype=float)
+    x[:first] = 0.0
+    periods = iterations + 1
+    horizon = periods * length
+    primary = np.zeros((channels.primary.shape[0], horizon))
+    for k in range(periods):  # every period's event, with its tail into later periods
+        span = min(channels.primary.shape[1], horizon - k * length)
+        primary[:, k * length:k * length + span] += channels.primary[:, :span]
+    played = np.zeros(horizon)
+    records, energies, per_receiver = [], [], []
+    for k in range(periods):
+        played[k * length:(k + 1) * length] = x
+        window = slice(k * length, (k + 1) * length)
+        if explicit:
+            errors = primary[:, window] + np.stack([np.convolve(h, played)[window]
+                                                    for h in channels.path])
+        else:
+            size = horizon + channels.path.shape[1]
+            response = np.fft.irfft(np.fft.rfft(channels.path, size)
+                                    * np.fft.rfft(played, size), size)
+            errors = primary[:, window] + response[:, window]
+        receiver_energy = np.bincount(channels.receiver, channels.weights
+                                      * np.sum(errors**2, axis=1), minlength=channels.receivers)
+        records.append(x.copy())
+        energies.append(receiver_energy.sum())
+        per_receiver.append(receiver_energy)
+        if k < iterations:
+            x = lms.update(x, errors, explicit)
+    steady = fold(channels.primary, length)
+    primary_energy = np.bincount(channels.receiver, channels.weights * np.sum(steady**2, axis=1),
+                                 minlength=channels.receivers)
+    return Iterates(np.array(records), np.array(energies), np.array(per_receiver), lms.alpha,
+                    primary_energy)
+
+
+def steepest_descent(form: QuadraticForm, iterations: int, step_fraction: float,
+                     first: int = 1, record: np.ndarray | None = None) -> Iterates:
+    """The thesis's LMS on the energy of one whole event, ``iterations`` updates of
+    x <- x - alpha (T x + b) with alpha = step_fraction / trace(T)."""
+    check_fraction(step_fraction)
+    alpha = step_fraction * form.step_bound()
+    b = form.b.sum(axis=0)
+    x = np.zeros(form.length) if record is None else np.array(record, dtype=float)
+    x[:first] = 0.0
+    records, per_receiver = [], []
+    for k in range(iterations + 1):
+        records.append(x.copy())
+        per_receiver.append(form.receiver_energy(x))
+        if k < iterations:
+            x = x - alpha * (form.matvec(x) + b)
+            x[:first] = 0.0
+    per_receiver = np.array(per_receiver)
+    return Iterates(np.array(records), per_receiver.sum(axis=1), per_receiver, alpha, form.e0)

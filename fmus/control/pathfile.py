@@ -1,0 +1,90 @@
+"""Secondary-path files: what the LMS controller knows of the system it controls.
+
+A path file (.npz) holds the sampled secondary paths from the control point to a set
+of receivers, identified by co-simulation, and the system they belong to:
+
+- ``path`` (R, L) Pa/N: receiver pressure at grid point m after a unit hat force
+  (linear up over one sample period, down over the next) centred at grid point 0;
+- ``receivers`` (R,): receiver numbers, 1-based, as the radiator numbers its outputs;
+- ``weights`` (R,) J/Pa^2: dA_r T / (rho0 c0), the weight of each sampled pressure in
+  the radiated energy;
+- ``sample_period`` s, ``control_point`` (x, y) m, ``plate`` (the eight plate
+  parameters of ``PLATE_KEYS``), ``receiver_radius`` m, ``sound_speed`` m/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+PLATE_KEYS = ("length_x", "length_y", "thickness", "density", "youngs_modulus",
+              "poisson_ratio", "loss_factor", "thesis_literal")
+_RELATIVE = 1e-9  # parameters agree to this relative tolerance
+
+
+@dataclass(frozen=True)
+class PathModel:
+    """The content of a path file (see the module docstring for units)."""
+
+    path: np.ndarray
+    receivers: np.ndarray
+    weights: np.ndarray
+    sample_period: float
+    control_point: tuple[float, float]
+    plate: dict[str, float]
+    receiver_radius: float
+    sound_speed: float
+
+    def save(self, file: str | Path) -> Path:
+        """Write the model as .npz; returns the path."""
+        file = Path(file)
+        np.savez(file, path=self.path, receivers=self.receivers, weights=self.weights,
+                 sample_period=self.sample_period, control_point=np.array(self.control_point),
+                 plate=np.array([float(self.plate[k]) for k in PLATE_KEYS]),
+                 receiver_radius=self.receiver_radius, sound_speed=self.sound_speed)
+        return file if file.suffix == ".npz" else file.with_suffix(file.suffix + ".npz")
+
+    @classmethod
+    def load(cls, file: str | Path) -> PathModel:
+        """Read a path file; ValueError naming the file and what is wrong."""
+        names = [f.name for f in fields(cls)]
+        try:
+            with np.load(file) as data:
+                missing = [n for n in names if n not in data.files]
+                if missing:
+                    raise ValueError(f"path file {file}: missing {missing}")
+                raw = {n: data[n] for n in names}
+        except (OSError, EOFError) as error:
+            raise ValueError(f"path file {file}: cannot be read ({error})") from None
+        path = np.asarray(raw["path"], dtype=float)
+        receivers = np.asarray(raw["receivers"]).astype(int)
+        weights = np.asarray(raw["weights"], dtype=float)
+        if path.ndim != 2 or path.shape[0] != receivers.size or weights.shape != receivers.shape:
+            raise ValueError(f"path file {file}: path has shape {path.shape}, receivers "
+                             f"{receivers.shape}, weights {weights.shape}; expected (R, L), "
+                             f"(R,), (R,)")
+        plate = np.asarray(raw["plate"], dtype=float)
+        if plate.shape != (len(PLATE_KEYS),):
+            raise ValueError(f"path file {file}: plate has shape {plate.shape}, expected "
+                             f"({len(PLATE_KEYS)},)")
+        return cls(path, receivers, weights, float(raw["sample_period"]),
+                   tuple(float(v) for v in raw["control_point"]),
+                   dict(zip(PLATE_KEYS, plate.tolist(), strict=True)),
+                   float(raw["receiver_radius"]), float(raw["sound_speed"]))
+
+    def mismatches(self, sample_period: float, control_point: tuple[float, float],
+                   plate: dict[str, float], receiver_radius: float,
+                   sound_speed: float) -> list[str]:
+        """What differs between this model and the system described by the arguments."""
+        expected = {"sample_period": sample_period, "control_x": control_point[0],
+                    "control_y": control_point[1], "receiver_radius": receiver_radius,
+                    "sound_speed": sound_speed, **{k: float(plate[k]) for k in PLATE_KEYS}}
+        stored = {"sample_period": self.sample_period, "control_x": self.control_point[0],
+                  "control_y": self.control_point[1], "receiver_radius": self.receiver_radius,
+                  "sound_speed": self.sound_speed, **self.plate}
+        return [f"{name} = {stored[name]!r} in the path file, {value!r} in this system"
+                for name, value in expected.items()
+                if not math.isclose(stored[name], value, rel_tol=_RELATIVE, abs_tol=0.0)]

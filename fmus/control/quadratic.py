@@ -1,0 +1,181 @@
+"""The radiated energy as a function of the active-force record: channels and quadratic form.
+
+On a uniform grid t_n = t_0 + n T the active force is a record x_j, j = 0..N-1 (N),
+linear between grid points: a sum of hat functions centred at t_j (the plate's
+first-order hold). A *channel* c is one pressure signal sampled once per grid
+interval: receiver r(c) at time t_n + u_c, with u_c a Gauss node of the interval
+(the radiator's own quadrature) or the grid point itself (the thesis's sampled sum,
+its eq. 2.31). With a weight w_c per channel the radiated energy is
+
+    E(x) = sum_c w_c sum_n e_c(n)^2,   e_c(n) = d_c(n) + sum_j h_c(n - j) x_j,
+
+d_c the primary (uncontrolled) pressure in Pa, h_c(m) the secondary path in Pa/N:
+channel c at interval m after a unit hat force centred at grid point 0 (zero for
+m < 0). w_c = dA_r w_g / (rho0 c0) with Gauss weights w_g (s) gives the energy in J
+of the continuous-time integral; w_c = dA_r T / (rho0 c0) the sampled sum.
+
+Horizon. The sums over n run over every sample the records hold (``Channels``): the
+energy of the whole event, so the records must be long enough for the sound to
+have died away. Then E(x) = e0 + 2 b.x + x'Tx with T symmetric Toeplitz (the
+channels' weighted path autocorrelation) and b their path-primary correlation; the
+form is kept per receiver, so each receiver's energy is cheap for every iterate.
+``periodic=True`` folds primary and paths to one period of N samples (the record
+repeats, the thesis's periodic trick): the convolutions become circular and T is
+circulant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.fft import next_fast_len
+from scipy.linalg import matmul_toeplitz
+
+_CHUNK = 64  # channels transformed at once
+
+
+@dataclass(frozen=True)
+class Channels:
+    """Primary pressures (C, M) in Pa, secondary paths (C, L) in Pa/N, weights (C,) in
+    J/Pa^2 and the receiver (0-based) of each channel (C,)."""
+
+    primary: np.ndarray
+    path: np.ndarray
+    weights: np.ndarray
+    receiver: np.ndarray
+
+    def __post_init__(self) -> None:
+        count = np.shape(self.primary)[0]
+        for name in ("path", "weights", "receiver"):
+            if np.shape(getattr(self, name))[0] != count:
+                raise ValueError(f"channels: {name} has {np.shape(getattr(self, name))[0]} "
+                                 f"channels, primary has {count}")
+        if np.ndim(self.primary) != 2 or np.ndim(self.path) != 2:
+            raise ValueError("channels: primary and path must be 2-D (channels, samples)")
+
+    @property
+    def receivers(self) -> int:
+        """Number of receivers (groups of channels)."""
+        return int(np.max(self.receiver)) + 1
+
+    def errors(self, x: np.ndarray) -> np.ndarray:
+        """e_c(n) = d_c(n) + (h_c * x)(n) over the whole horizon, (C, H) in Pa (explicit)."""
+        x = np.asarray(x, dtype=float)
+        horizon = max(self.primary.shape[1], self.path.shape[1] + x.size - 1)
+        e = np.zeros((self.primary.shape[0], horizon))
+        e[:, :self.primary.shape[1]] = self.primary
+        for c, h in enumerate(self.path):
+            e[c, :h.size + x.size - 1] += np.convolve(h, x)
+        return e
+
+    def receiver_energy(self, x: np.ndarray) -> np.ndarray:
+        """Energy per receiver (R,) in J, by explicit time-domain sums."""
+        per_channel = self.weights * np.sum(self.errors(x) ** 2, axis=1)
+        return np.bincount(self.receiver, per_channel, minlength=self.receivers)
+
+    def energy(self, x: np.ndarray) -> float:
+        """Radiated energy E(x) in J, by explicit time-domain sums."""
+        return float(np.sum(self.receiver_energy(x)))
+
+
+@dataclass(frozen=True)
+class QuadraticForm:
+    """E(x) = e0 + 2 b.x + x'Tx, kept per receiver: ``r`` (R, N) the first column of each
+    receiver's T (J/N^2), ``b`` (R, N) in J/N, ``e0`` (R,) in J. ``periodic``: T circulant."""
+
+    r: np.ndarray
+    b: np.ndarray
+    e0: np.ndarray
+    periodic: bool = False
+
+    @classmethod
+    def from_channels(cls, channels: Channels, length: int,
+                      periodic: bool = False) -> QuadraticForm:
+        """The form of a record of ``length`` samples (N) on ``channels``."""
+        if length < 1:
+            raise ValueError(f"record length must be >= 1 sample, got {length}")
+        d, h = channels.primary, channels.path
+        if periodic:
+            d, h = fold(d, length), fold(h, length)
+            size = length
+        else:
+            size = _fft_size(max(d.shape[1], h.shape[1] + length - 1))
+        count = channels.receivers
+        r = np.zeros((count, length))
+        b = np.zeros((count, length))
+        for start in range(0, d.shape[0], _CHUNK):
+            rows = slice(start, start + _CHUNK)
+            w = channels.weights[rows, None]
+            hf = np.fft.rfft(h[rows], size)
+            df = np.fft.rfft(d[rows], size)
+            group = channels.receiver[rows]
+            np.add.at(r, group, w * np.fft.irfft(hf * hf.conj(), size)[:, :length])
+            np.add.at(b, group, w * np.fft.irfft(df * hf.conj(), size)[:, :length])
+        e0 = np.bincount(channels.receiver, channels.weights * np.sum(d * d, axis=1),
+                         minlength=count)
+        return cls(r, b, e0, periodic)
+
+    @property
+    def length(self) -> int:
+        """Record length N (samples)."""
+        return self.r.shape[1]
+
+    @property
+    def total(self) -> QuadraticForm:
+        """The form of the total energy (all receivers summed)."""
+        return QuadraticForm(self.r.sum(axis=0, keepdims=True), self.b.sum(axis=0, keepdims=True),
+                             self.e0.sum(keepdims=True), self.periodic)
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """T x (J/N) for the total energy."""
+        return toeplitz_product(self.r.sum(axis=0), x, self.periodic)
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """dE/dx = 2 (T x + b) in J/N."""
+        return 2.0 * (self.matvec(x) + self.b.sum(axis=0))
+
+    def receiver_energy(self, x: np.ndarray) -> np.ndarray:
+        """Energy per receiver (R,) in J: e0 + 2 b.x + x'Tx through x's autocorrelation."""
+        x = np.asarray(x, dtype=float)
+        n = self.length
+        if self.periodic:
+            xf = np.fft.rfft(x)
+            lag_weight = np.fft.irfft(xf * xf.conj(), n)  # circular sum_j x_j x_(j+tau)
+        else:
+            size = _fft_size(2 * n)
+            xf = np.fft.rfft(x, size)
+            lag_weight = np.fft.irfft(xf * xf.conj(), size)[:n]
+            lag_weight[1:] *= 2.0
+        return self.e0 + 2.0 * (self.b @ x) + self.r @ lag_weight
+
+    def energy(self, x: np.ndarray) -> float:
+        """Radiated energy E(x) in J."""
+        return float(np.sum(self.receiver_energy(x)))
+
+    def step_bound(self) -> float:
+        """The LMS step bound of the thesis's eq. 2.46 in this form: 1 / trace(T), in N^2/J.
+
+        With the update x <- x - alpha (T x + b) every alpha below it is stable, since
+        lambda_max(T) <= trace(T) (the true limit is 2 / lambda_max(T))."""
+        return 1.0 / (self.length * float(self.r.sum(axis=0)[0]))
+
+
+def toeplitz_product(column: np.ndarray, x: np.ndarray, periodic: bool = False) -> np.ndarray:
+    """T x for the symmetric Toeplitz (or, ``periodic``, circulant) T of first ``column``."""
+    if periodic:
+        return np.fft.irfft(np.fft.rfft(column) * np.fft.rfft(x), column.size)
+    return matmul_toeplitz(column, np.asarray(x, dtype=float))
+
+
+def fold(records: np.ndarray, period: int) -> np.ndarray:
+    """Records (C, M) folded to one period (C, period): the sum of their period-long blocks."""
+    blocks = -(-records.shape[1] // period)
+    padded = np.zeros((records.shape[0], blocks * period))
+    padded[:, :records.shape[1]] = records
+    return padded.reshape(records.shape[0], blocks, period).sum(axis=1)
+
+
+def _fft_size(n: int) -> int:
+    """A fast FFT length >= n."""
+    return next_fast_len(n, real=True)

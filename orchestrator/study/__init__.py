@@ -1,0 +1,1 @@
+"""The thesis study: paths, identification, verification, learning, report."""

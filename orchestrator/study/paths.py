@@ -1,0 +1,193 @@
+"""The control problem's paths, identified by co-simulation through the FMUs.
+
+- Primary: the acoustic modes' states at every macro grid point t_n = n T of the
+  uncontrolled impact co-simulation (the ModalPlate FMU's outputs), radiated by the
+  AcousticRadiator FMU.
+- Secondary: the ModalPlate FMU alone, driven at the control point by a unit hat
+  force centred at grid point 1 (its ``active_force`` input, an end-of-step value:
+  1 N at t_1, 0 elsewhere), then radiated the same way. The plate keeps only its
+  acoustic modes here: every mode moves independently, so they move exactly as in
+  the full plate.
+- Radiation: the radiator FMU is stepped to every Gauss-Legendre node of every grid
+  interval and its pressures read there, so a channel (receiver, node) carries the
+  continuous-time pressure at that node, and the weighted sum of squares is the
+  radiator's own energy integral (``DESIGN.md`` section 6). The radiator uses only
+  the modal states at grid points (between them each mode moves under the linear
+  force that joins them), so the inputs at the nodes inside an interval are held.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fmus.build import ensure_fmu
+from fmus.control.pathfile import PLATE_KEYS, PathModel
+from fmus.control.quadratic import Channels
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+from fmus.physics.radiation import gauss_count
+from fmus.physics.receivers import hemisphere
+
+from ..observers import MemoryObserver
+from ..run import RunResult, run_scenario
+from ..scenario import Scenario
+from ..slave import Slave
+
+MODAL_OUTPUTS = tuple(f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
+                      for k in range(1, ACOUSTIC_MODE_SLOTS + 1))
+
+
+@dataclass(frozen=True)
+class ModalHistory:
+    """Acoustic modal displacement and velocity (n+1, 24) in m and m/s at t_n = n T."""
+
+    sample_period: float
+    q: np.ndarray
+    v: np.ndarray
+
+    @property
+    def intervals(self) -> int:
+        return self.q.shape[0] - 1
+
+
+@dataclass(frozen=True)
+class Pressures:
+    """Radiated pressures of a modal history: ``nodes`` (R, n, G) Pa at t_n + ``offsets``
+    (G,) s with quadrature ``node_weights`` (G,) s; ``grid`` (R, n+1) Pa at t_n;
+    receiver ``areas`` (R,) m^2 and ``positions`` (R, 3) m; air ``impedance`` Pa s/m;
+    ``energy`` J, the radiator FMU's own output at the end."""
+
+    nodes: np.ndarray
+    offsets: np.ndarray
+    node_weights: np.ndarray
+    grid: np.ndarray
+    areas: np.ndarray
+    positions: np.ndarray
+    impedance: float
+    energy: float
+
+    def quadrature_energy(self) -> float:
+        """sum_r dA_r sum_n sum_g w_g p^2 / (rho0 c0), J: the radiated energy."""
+        per_node = np.einsum("rng,g->r", self.nodes**2, self.node_weights)
+        return float(self.areas @ per_node) / self.impedance
+
+
+def uncontrolled_history(scenario: Scenario) -> tuple[RunResult, ModalHistory]:
+    """The uncontrolled impact co-simulation and its acoustic modal states."""
+    observer = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS],
+                              scenario.run["macro_step"])
+    result = run_scenario(scenario, observers=[observer])
+    return result, _history(scenario, observer.time, observer.values)
+
+
+def secondary_history(scenario: Scenario) -> ModalHistory:
+    """The acoustic modes' response to a unit hat force centred at t_1 at the scenario's
+    control point, over the scenario's stop time."""
+    steps = round(scenario.run["stop_time"] / scenario.run["macro_step"])
+    unit = np.zeros(steps)
+    unit[0] = 1.0
+    return forced_history(scenario, active_force=unit)
+
+
+def forced_history(scenario: Scenario, active_force: np.ndarray | None = None,
+                   contact_force: np.ndarray | None = None) -> ModalHistory:
+    """The acoustic modes of the ModalPlate FMU alone, driven at its control and impact
+    points by force records (N): sample n is the force at t_(n+1), linear in between
+    (the plate's end-of-step inputs), for as many macro steps as the records hold."""
+    T = scenario.run["macro_step"]
+    records = [np.zeros(0) if f is None else np.asarray(f, dtype=float)
+               for f in (active_force, contact_force)]
+    steps = max(r.size for r in records)
+    forces = np.zeros((steps, 2))
+    for column, record in enumerate(records):
+        forces[:record.size, column] = record
+    parameters = dict(scenario.parameters["plate"])
+    parameters["mode_frequency_limit"] = parameters["acoustic_frequency_limit"]
+    with Slave(ensure_fmu("ModalPlate"), "plate") as plate:
+        plate.set_values(parameters)
+        plate.initialize(0.0)
+        outputs = plate.handle(MODAL_OUTPUTS)
+        inputs = plate.handle(["active_force", "contact_force"])
+        rows = [outputs.get().copy()]
+        for n in range(steps):
+            inputs.set(forces[n])
+            plate.do_step(n * T, T)
+            rows.append(outputs.get().copy())
+    return _history(scenario, np.arange(steps + 1) * T, np.array(rows))
+
+
+def _history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> ModalHistory:
+    T = scenario.run["macro_step"]
+    if not np.allclose(time, np.arange(time.size) * T, rtol=0.0, atol=1e-9 * T):
+        raise ValueError("modal history: samples are not on the macro grid n T")
+    half = values.shape[1] // 2
+    return ModalHistory(T, values[:, :half], values[:, half:])
+
+
+def radiate(scenario: Scenario, history: ModalHistory) -> Pressures:
+    """Pressures of ``history`` at every receiver, at the Gauss nodes of every grid
+    interval and at the grid points, through the AcousticRadiator FMU."""
+    parameters = scenario.parameters["radiator"]
+    count = int(parameters["receiver_count"])
+    T = history.sample_period
+    with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
+        radiator.set_values(parameters)
+        radiator.initialize(0.0)
+        frequencies = radiator.handle([f"acoustic_mode_frequency[{k}]"
+                                       for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]).get()
+        phase = 2.0 * 2.0 * math.pi * float(frequencies.max()) * T  # p^2's top frequency * T
+        x, w = np.polynomial.legendre.leggauss(gauss_count(phase))
+        offsets, node_weights = 0.5 * T * (x + 1.0), 0.5 * T * w
+        inputs = radiator.handle(MODAL_OUTPUTS)
+        pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
+        nodes = np.empty((count, history.intervals, offsets.size))
+        grid = np.zeros((count, history.intervals + 1))
+        for n in range(history.intervals):
+            inputs.set(np.concatenate([history.q[n], history.v[n]]))
+            t = n * T
+            for g, u in enumerate(offsets):
+                radiator.do_step(t, n * T + u - t)
+                t = n * T + u
+                nodes[:, n, g] = pressure.get()
+            radiator.do_step(t, (n + 1) * T - t)
+            grid[:, n + 1] = pressure.get()
+        energy = float(radiator.get("energy"))
+    receivers = hemisphere(count, float(parameters["receiver_radius"]),
+                           (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
+    impedance = float(parameters["air_density"] * parameters["sound_speed"])
+    return Pressures(nodes, offsets, node_weights, grid, np.array(receivers.weights),
+                     np.array(receivers.positions), impedance, energy)
+
+
+def channels(primary: Pressures, secondary: Pressures, origin: int = 0) -> Channels:
+    """The Gauss-node channels of a record whose sample 0 is grid point ``origin``.
+
+    Channel c = (receiver r, node g): primary d_c(n) = p(t_(origin+n) + u_g), path
+    h_c(m) = the secondary pressure m intervals after its hat's centre (t_1)."""
+    count, intervals, nodes = primary.nodes.shape
+    d = primary.nodes[:, origin:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
+    h = secondary.nodes[:, 1:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
+    weights = np.outer(primary.areas, primary.node_weights).ravel() / primary.impedance
+    return Channels(d, h, weights, np.repeat(np.arange(count), nodes))
+
+
+def path_model(scenario: Scenario, secondary: Pressures,
+               receivers: list[int] | None = None) -> PathModel:
+    """The sampled secondary paths for the LMS controller FMU (receivers 1-based, all by
+    default): path[r, m] = pressure at grid point m after the hat's centre."""
+    count = secondary.grid.shape[0]
+    chosen = np.arange(1, count + 1) if receivers is None else np.asarray(receivers, dtype=int)
+    if chosen.min() < 1 or chosen.max() > count:
+        raise ValueError(f"receivers {receivers} must be within 1..{count}")
+    T = scenario.run["macro_step"]
+    plate = scenario.parameters["plate"]
+    radiator = scenario.parameters["radiator"]
+    return PathModel(
+        path=secondary.grid[chosen - 1, 1:], receivers=chosen,
+        weights=secondary.areas[chosen - 1] * T / secondary.impedance, sample_period=T,
+        control_point=(float(plate["control_x"]), float(plate["control_y"])),
+        plate={k: float(plate[k]) for k in PLATE_KEYS},
+        receiver_radius=float(radiator["receiver_radius"]),
+        sound_speed=float(radiator["sound_speed"]))

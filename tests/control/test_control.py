@@ -1,0 +1,120 @@
+"""The control library on synthetic channels: energy, gradient, LMS forms, optimum."""
+
+import numpy as np
+import pytest
+
+from fmus.control.lms import PeriodicLms, periodic_lms, steepest_descent
+from fmus.control.optimum import conjugate_gradient, exact_optimum, peak_limited_optimum
+from fmus.control.quadratic import Channels, QuadraticForm, fold
+
+N = 40  # record length, samples
+
+
+def synthetic(seed: int = 1, count: int = 6, primary_length: int = 150,
+              path_length: int = 70) -> Channels:
+    """Decaying random channels over 3 receivers with unequal weights (J/Pa^2)."""
+    rng = np.random.default_rng(seed)
+    primary = rng.normal(size=(count, primary_length)) * np.exp(-np.arange(primary_length) / 30)
+    path = rng.normal(size=(count, path_length)) * np.exp(-np.arange(path_length) / 12)
+    return Channels(primary, path, rng.uniform(0.5, 2.0, count), np.arange(count) // 2)
+
+
+def dense(form: QuadraticForm) -> tuple[np.ndarray, np.ndarray]:
+    """T and b of the total energy as dense arrays, built from products with unit vectors."""
+    return np.column_stack([form.matvec(e) for e in np.eye(form.length)]), form.b.sum(axis=0)
+
+
+def test_quadratic_form_equals_explicit_time_domain_energy():
+    channels = synthetic()
+    form = QuadraticForm.from_channels(channels, N)
+    x = np.random.default_rng(2).normal(size=N)
+    assert form.receiver_energy(x) == pytest.approx(channels.receiver_energy(x), rel=1e-12)
+    assert form.energy(np.zeros(N)) == pytest.approx(channels.energy(np.zeros(N)), rel=1e-14)
+
+
+def test_lms_gradient_equals_finite_difference_of_the_energy():
+    channels = synthetic()
+    form = QuadraticForm.from_channels(channels, N)
+    x = np.random.default_rng(3).normal(size=N)
+    step = 1e-4
+    finite = np.array([(channels.energy(x + step * e) - channels.energy(x - step * e)) / (2 * step)
+                       for e in np.eye(N)])
+    assert np.max(np.abs(form.gradient(x) - finite)) < 1e-6 * np.max(np.abs(finite))
+
+
+def test_periodic_gradient_equals_finite_difference_of_the_periodic_energy():
+    channels = synthetic()
+    form = QuadraticForm.from_channels(channels, N, periodic=True)
+    lms = PeriodicLms(channels.path, channels.weights, N, 0.5, first=0)
+    x = np.random.default_rng(4).normal(size=N)
+    d, h = fold(channels.primary, N), fold(channels.path, N)  # one steady period: circular
+    errors = d + np.real(np.fft.ifft(np.fft.fft(h) * np.fft.fft(x)))
+    energy = float(channels.weights @ np.sum(errors**2, axis=1))
+    assert energy == pytest.approx(form.energy(x), rel=1e-12)
+    assert 2 * lms.gradient(errors) == pytest.approx(form.gradient(x), rel=1e-9, abs=1e-12)
+    assert lms.explicit_gradient(errors) == pytest.approx(lms.gradient(errors), rel=1e-10)
+
+
+def test_thesis_form_and_fast_form_give_the_same_iterates():
+    channels = synthetic()
+    explicit = periodic_lms(channels, N, 6, 0.8, first=1, explicit=True)
+    fast = periodic_lms(channels, N, 6, 0.8, first=1)
+    scale = np.max(np.abs(explicit.records))
+    assert scale > 0
+    assert np.max(np.abs(explicit.records - fast.records)) < 1e-12 * scale
+    assert np.all(explicit.records[:, 0] == 0.0)
+    steady = channels.primary.shape[1] // N + 1  # periods until the primary's tails repeat
+    assert np.all(np.diff(fast.energy[steady:]) < 0)  # then each period is quieter
+
+
+def test_steepest_descent_decreases_and_refuses_a_step_above_the_bound():
+    form = QuadraticForm.from_channels(synthetic(), N)
+    iterates = steepest_descent(form, 30, 1.0)
+    assert np.all(np.diff(iterates.energy) < 0)
+    assert iterates.alpha == pytest.approx(form.step_bound())
+    t, _ = dense(form)
+    assert iterates.alpha < 2.0 / np.linalg.eigvalsh(t).max()  # eq. 2.46 is a safe bound
+    with pytest.raises(ValueError, match=r"step_fraction = 1.5 must be in \(0, 1\]"):
+        steepest_descent(form, 3, 1.5)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+@pytest.mark.parametrize("first", [0, 3])
+def test_exact_optimum_is_the_minimum(periodic, first):
+    form = QuadraticForm.from_channels(synthetic(), N, periodic=periodic)
+    x = exact_optimum(form, first)
+    t, b = dense(form)
+    expected = np.zeros(N)
+    expected[first:] = np.linalg.solve(t[first:, first:], -b[first:])
+    assert x == pytest.approx(expected, rel=1e-9, abs=1e-12 * np.abs(expected).max())
+    assert np.all(x[:first] == 0.0)
+    best = form.energy(x)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        bump = np.zeros(N)
+        bump[first:] = rng.normal(size=N - first) * 1e-3 * np.abs(x).max()
+        assert form.energy(x + bump) > best
+
+
+def test_conjugate_gradient_reaches_the_optimum():
+    form = QuadraticForm.from_channels(synthetic(), N)
+    best = form.energy(exact_optimum(form, 1))
+    cg = conjugate_gradient(form, N, first=1)
+    assert cg.energy[-1] == pytest.approx(best, rel=1e-9)
+    lms = steepest_descent(form, N, 1.0)
+    assert cg.energy[10] < lms.energy[10]  # the accelerated iteration is faster
+
+
+def test_effort_penalty_and_peak_limit_cost_reduction():
+    form = QuadraticForm.from_channels(synthetic(), N)
+    free = exact_optimum(form, 1)
+    weight = 0.1 * form.r.sum(axis=0)[0]  # J/N^2
+    penalised = exact_optimum(form, 1, effort=weight)
+    assert np.sum(penalised**2) < np.sum(free**2)
+    assert form.energy(penalised) > form.energy(free)
+    peak = 0.5 * np.abs(free).max()
+    limited = peak_limited_optimum(form, peak, 1)
+    assert np.abs(limited).max() <= peak * (1 + 1e-12)
+    assert form.energy(free) < form.energy(limited) < form.energy(np.zeros(N))
+    with pytest.raises(ValueError, match="peak force limit"):
+        peak_limited_optimum(form, 0.0)

@@ -1,0 +1,171 @@
+"""Checks of orchestrator.study.acoustics: bands, A-weighting, WAV files, figures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.io.wavfile
+
+from fmus.physics.receivers import hemisphere
+from orchestrator.study import acoustics
+
+DT = 2e-4  # s, the project's acoustic sample interval
+IMPEDANCE = 1.2 * 340.0  # Pa s/m
+
+# IEC 61672-1:2013 Table 3: nominal frequency (Hz) and A-weighting (dB), 10 Hz to 20 kHz.
+IEC_61672_TABLE_3 = [
+    (10, -70.4), (12.5, -63.4), (16, -56.7), (20, -50.5), (25, -44.7), (31.5, -39.4),
+    (40, -34.6), (50, -30.2), (63, -26.2), (80, -22.5), (100, -19.1), (125, -16.1),
+    (160, -13.4), (200, -10.9), (250, -8.6), (315, -6.6), (400, -4.8), (500, -3.2),
+    (630, -1.9), (800, -0.8), (1000, 0.0), (1250, 0.6), (1600, 1.0), (2000, 1.2),
+    (2500, 1.3), (3150, 1.2), (4000, 1.0), (5000, 0.5), (6300, -0.1), (8000, -1.1),
+    (10000, -2.5), (12500, -4.3), (16000, -6.6), (20000, -9.3),
+]
+
+
+def _hann_tone(frequency: float, duration: float = 1.0) -> np.ndarray:
+    t = np.arange(round(duration / DT)) * DT
+    return np.sin(2.0 * math.pi * frequency * t) * np.sin(math.pi * t / duration) ** 2
+
+
+def test_band_centres_edges_and_nominal_labels():
+    bands = acoustics.third_octave_bands(25.0, 2500.0)
+    assert bands.nominal.tolist() == [25, 31.5, 40, 50, 63, 80, 100, 125, 160, 200, 250, 315,
+                                      400, 500, 630, 800, 1000, 1250, 1600, 2000, 2500]
+    np.testing.assert_allclose(bands.midband, 1000.0 * 10.0 ** (np.arange(-16, 5) / 10.0),
+                               rtol=1e-14)
+    np.testing.assert_allclose(bands.lower * bands.upper, bands.midband**2, rtol=1e-13)
+    np.testing.assert_allclose(bands.upper / bands.lower, 10.0**0.1, rtol=1e-13)
+    assert bands.midband[bands.nominal == 31.5][0] == pytest.approx(31.6228, abs=1e-4)
+    # nominal and exact midbands select the same bands
+    assert acoustics.third_octave_bands(31.5, 1000.0).index.tolist() == list(range(-15, 1))
+    assert acoustics.third_octave_bands(31.6228, 1000.0).index.tolist() == list(range(-15, 1))
+
+
+@pytest.mark.parametrize("n_fft", [None, 4999, 5000, 12288, 12289])
+def test_band_energies_sum_to_broadband_energy(n_fft):
+    rng = np.random.default_rng(7)
+    n = 4999
+    pressure = rng.standard_normal((6, n)) * np.array([[1.0], [0.3], [2.0], [0.7], [1.5], [0.1]])
+    pressure += 0.8  # a DC offset: the DC bin carries a large share
+    pressure += 0.5 * (-1.0) ** np.arange(n)  # a tone at Nyquist
+    weights = np.array([0.2, 1.0, 3.5, 0.05, 2.0, 7.0])
+    total = acoustics.broadband_energy(pressure, DT, weights, IMPEDANCE)
+    direct = float(np.sum(weights[:, None] * pressure**2) * DT / IMPEDANCE)
+    assert total == pytest.approx(direct, rel=1e-14)
+    result = acoustics.band_energies(pressure, DT, weights, IMPEDANCE, n_fft=n_fft)
+    assert result.bands.nominal[-1] == 2000.0  # highest band wholly below Nyquist
+    assert result.below > 0.0 and result.above > 0.0
+    assert result.total == pytest.approx(total, rel=1e-11)
+    frequency, energy = acoustics.energy_spectrum(pressure, DT, weights, IMPEDANCE, n_fft)
+    assert energy.sum() == pytest.approx(total, rel=1e-11)
+
+
+@pytest.mark.parametrize("nominal", [100.0, 400.0, 1000.0, 2000.0])
+def test_tone_at_a_band_centre_lands_in_that_band(nominal):
+    bands = acoustics.third_octave_bands(25.0, 2000.0)
+    b = int(np.flatnonzero(bands.nominal == nominal)[0])
+    pressure = np.vstack([_hann_tone(bands.midband[b]), 0.5 * _hann_tone(bands.midband[b])])
+    result = acoustics.band_energies(pressure, DT, np.array([1.0, 3.0]), IMPEDANCE)
+    assert result.energy[b] / result.total > 0.999
+
+
+def test_a_weighting_poles_and_normalisation():
+    f1, f2, f3, f4 = acoustics.A_WEIGHTING_POLES
+    assert (f1, f2, f3, f4) == pytest.approx((20.60, 107.7, 737.9, 12194.0), rel=5e-4)
+    assert float(acoustics.a_weighting(1000.0)) == 0.0
+    assert float(acoustics.a_weighting_power(0.0)) == 0.0
+
+
+def test_a_weighting_matches_iec_61672_table_3_at_exact_frequencies():
+    # Table 3 is the formula at the exact base-10 midbands 1000 * 10^(x/10), x = -20..13,
+    # rounded to 0.1 dB: it agrees to the rounding, 0.05 dB (measured 0.0497 dB, 5 kHz).
+    # At the nominal frequencies the formula is off by up to 0.28 dB (16 Hz).
+    nominal, table = np.array(IEC_61672_TABLE_3).T
+    exact = 1000.0 * 10.0 ** (np.arange(-20, 14) / 10.0)
+    np.testing.assert_allclose(exact, nominal, rtol=0.03)
+    assert np.max(np.abs(acoustics.a_weighting(exact) - table)) <= 0.05
+
+
+def test_a_weighted_energy_of_tones():
+    weights = np.array([2.0])
+    for frequency in (100.0, 1000.0):
+        tone = _hann_tone(frequency)
+        plain = acoustics.broadband_energy(tone, DT, weights, IMPEDANCE)
+        weighted = acoustics.a_weighted_energy(tone, DT, weights, IMPEDANCE)
+        expected = float(acoustics.a_weighting(frequency))  # -19.1 dB at 100 Hz, 0 at 1 kHz
+        assert 10.0 * math.log10(weighted / plain) == pytest.approx(expected, abs=0.01)
+
+
+def test_wav_round_trip_keeps_rate_length_and_energy(tmp_path):
+    t = np.arange(2500) * DT
+    pressure = 0.3 * np.exp(-t / 0.08) * np.sin(2.0 * math.pi * 400.0 * t)
+    path = acoustics.write_wav(tmp_path / "tone.wav", pressure, DT, rate=44100)
+    rate, samples = scipy.io.wavfile.read(path)
+    assert rate == 44100 and samples.dtype == np.float32
+    assert samples.size == math.ceil(pressure.size * 441 / 50)
+    energy = float(np.sum(samples.astype(float) ** 2) / rate)
+    assert energy == pytest.approx(float(np.sum(pressure**2) * DT), rel=1e-3)
+    assert np.max(np.abs(samples)) == pytest.approx(np.max(np.abs(pressure)), rel=0.02)  # Pa
+    high = _hann_tone(2000.0, duration=0.5)  # near the top of the band: the filter is flat
+    rate, samples = scipy.io.wavfile.read(acoustics.write_wav(tmp_path / "high.wav", high, DT))
+    energy = float(np.sum(samples.astype(float) ** 2) / rate)
+    assert energy == pytest.approx(float(np.sum(high**2) * DT), rel=1e-3)
+
+
+def test_comparison_wav_is_both_records_with_a_gap(tmp_path):
+    t = np.arange(2500) * DT
+    loud = np.exp(-t / 0.08) * np.sin(2.0 * math.pi * 400.0 * t)
+    path = acoustics.write_comparison_wav(tmp_path / "pair.wav", loud, 0.1 * loud, DT,
+                                          rate=44100, gap=0.5)
+    rate, samples = scipy.io.wavfile.read(path)
+    one = math.ceil(loud.size * 441 / 50)
+    assert rate == 44100 and samples.size == 2 * one + 22050
+    first = float(np.sum(samples[:one].astype(float) ** 2))
+    second = float(np.sum(samples[one + 22050:].astype(float) ** 2))
+    assert 10.0 * math.log10(first / second) == pytest.approx(20.0, abs=1e-3)
+    assert not np.any(samples[one:one + 22050])
+
+
+def _is_png(path) -> bool:
+    data = path.read_bytes()
+    return len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_figures_are_written(tmp_path):
+    receivers = hemisphere(129)
+    x = receivers.positions - np.array([0.4, 0.35, 0.0])
+    uncontrolled = receivers.weights * 1e-5 * (1.0 + (x[:, 2] / 10.0) ** 2)
+    controlled = uncontrolled * 10.0 ** (-(1.0 + np.abs(x[:, 0]) / 2.0))
+    energies = {"uncontrolled": uncontrolled, "controlled": controlled}
+    pair = acoustics.directivity_maps(receivers.positions, receivers.weights, energies,
+                                      tmp_path / "maps.png", title="impact position 1")
+    single = acoustics.directivity_map(receivers.positions, receivers.weights, uncontrolled,
+                                       tmp_path / "map.png", title="uncontrolled")
+    bands = acoustics.third_octave_bands(100.0, 2000.0)
+    band_energy = {"uncontrolled": np.linspace(1e-4, 1e-3, len(bands)),
+                   "controlled": np.linspace(1e-6, 1e-4, len(bands))}
+    chart = acoustics.band_plot(bands.nominal, band_energy, tmp_path / "bands.png")
+    for path in (pair, single, chart):
+        assert _is_png(path)
+
+
+def test_band_table_levels_and_difference():
+    header, rows = acoustics.band_table(np.array([125.0, 160.0]),
+                                        {"uncontrolled": np.array([1e-3, 1e-6]),
+                                         "controlled": np.array([1e-5, 1e-6])})
+    assert len(header) == 4
+    assert rows[0] == pytest.approx((125.0, 90.0, 70.0, -20.0))
+    assert rows[1] == pytest.approx((160.0, 60.0, 60.0, 0.0))
+    assert "| 125 | 90.0 | 70.0 | -20.0 |" in acoustics.markdown_table(header, rows)
+
+
+def test_equal_area_projection_of_the_hemisphere():
+    receivers = hemisphere(513)
+    x, y = acoustics.equal_area_projection(receivers.positions)
+    radius = np.hypot(x, y)
+    assert radius.max() <= 1.0
+    # equal-area: golden-spiral points stand for equal areas, so radius^2 is uniform in i
+    np.testing.assert_allclose(radius**2, (np.arange(513) + 0.5) / 513, atol=1e-9)

@@ -1,0 +1,117 @@
+"""Paths of the control problem identified through the FMUs, checked independently."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.control.optimum import exact_optimum
+from fmus.control.quadratic import QuadraticForm
+from fmus.physics.materials import Plate
+from fmus.physics.plate import PlateDynamics, plate_modes
+from fmus.physics.radiation import Radiator, plate_elements
+from fmus.physics.receivers import hemisphere
+from orchestrator.scenario import scenario_from_dict
+from orchestrator.study import paths
+
+CONTROL = (0.3, 0.15)  # m
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    """A short impact that starts at once (60 ms, 4 receivers), controlled at CONTROL."""
+    return scenario_from_dict({
+        "run": {"stop_time": 0.06, "figures": False},
+        "contact": {"drop_height": 0.001, "initial_velocity": 0.98},
+        "plate": {"control_x": CONTROL[0], "control_y": CONTROL[1]},
+        "radiator": {"receiver_count": 4}})
+
+
+def direct_hat_pressure(times: np.ndarray, point: tuple[float, float]) -> np.ndarray:
+    """Pressure (R, times) Pa of a unit hat force centred at T = 0.2 ms at ``point``, by the
+    closed-form modal response and the Rayleigh sum with retarded time over 2 cm elements."""
+    T, rho, c0 = 2e-4, 1.2, 340.0
+    plate = Plate()
+    modes = plate_modes(plate, 2 * math.pi * 2500.0)
+    lam = -modes.decay + 1j * modes.damped_omega
+    w, mass = modes.omega, plate.modal_mass
+    # unit modal ramp force t/T: q = (t - 2 delta/w^2)/(w^2 M T) + Re(C e^(lam t)), q(0) = q'(0) = 0
+    a = 2 * modes.decay / (w**4 * mass * T)
+    b = (modes.decay * a - 1 / (w**2 * mass * T)) / modes.damped_omega
+    ramp_coefficient = (a - 1j * b) * lam**2  # q'' of the ramp response: Re(coef e^(lam t))
+
+    def acceleration(t: np.ndarray) -> np.ndarray:  # (..., K) for a unit hat at T
+        out = np.zeros(t.shape + (modes.count,))
+        for shift, sign in ((0.0, 1.0), (T, -2.0), (2 * T, 1.0)):
+            s = t - shift
+            on = s >= 0
+            out[on] += sign * np.real(ramp_coefficient * np.exp(np.multiply.outer(s[on], lam)))
+        return out * modes.shapes(*point)
+
+    x, y, area = plate_elements(plate.length_x, plate.length_y, 0.02)
+    shapes = modes.shapes(x, y)  # (I, K)
+    receivers = hemisphere(4, 10.0, (0.4, 0.35, 0.0))
+    out = np.zeros((receivers.count, times.size))
+    for r, position in enumerate(receivers.positions):
+        distance = np.linalg.norm(position - np.column_stack([x, y, 0 * x]), axis=1)
+        for chunk in np.array_split(np.arange(times.size), 20):
+            retarded = times[chunk, None] - distance[None, :] / c0  # (t, I)
+            accel = acceleration(retarded)  # (t, I, K)
+            out[r, chunk] = -rho / (2 * math.pi) * area * np.einsum(
+                "tik,ik,i->t", accel, shapes, 1.0 / distance)
+    return out
+
+
+def test_secondary_path_matches_direct_plate_and_radiation_physics(scenario):
+    """At the grid points: the closed-form continuous Rayleigh pressure. At the Gauss
+    nodes: the plate and radiator physics stepped in this process, with no FMI."""
+    secondary = paths.radiate(scenario, paths.secondary_history(scenario))
+    n = secondary.nodes.shape[1]
+    grid = direct_hat_pressure(np.arange(n + 1) * 2e-4, CONTROL)
+    scale = np.abs(grid).max()
+    assert scale > 0
+    assert np.max(np.abs(secondary.grid - grid)) < 1e-9 * scale
+    modes = plate_modes(Plate(), 2 * math.pi * 2500.0)
+    plate = PlateDynamics(modes, [(0.4, 0.35), CONTROL])
+    radiator = Radiator(modes, hemisphere(4, 10.0, (0.4, 0.35, 0.0)))
+    nodes = np.empty_like(secondary.nodes)
+    for k in range(n):
+        q, v = plate.q.copy(), plate.v.copy()
+        t = 0.0
+        for g, u in enumerate(secondary.offsets):
+            radiator.step(u - t, q, v)
+            t = u
+            nodes[:, k, g] = radiator.pressure
+        radiator.step(2e-4 - t, q, v)
+        plate.step(2e-4, np.array([0.0, 1.0 if k == 0 else 0.0]))
+    assert np.max(np.abs(secondary.nodes - nodes)) < 1e-9 * scale
+
+
+def test_primary_radiated_through_the_fmu_keeps_the_cosimulation_energy(scenario):
+    result, history = paths.uncontrolled_history(scenario)
+    primary = paths.radiate(scenario, history)
+    energy = result.summary["radiated_energy_j"]
+    assert energy > 0
+    assert primary.energy == pytest.approx(energy, rel=1e-12)
+    assert primary.quadrature_energy() == pytest.approx(energy, rel=1e-9)
+
+
+def test_collocated_linear_hold_primary_is_cancelled(scenario):
+    """A primary force held linear between 0.2 ms points at the control point itself:
+    the exact optimum is its negative and removes it to round-off (>= 60 dB). The plate
+    is damped (loss factor 0.5) so that the sound has died away within the 60 ms records."""
+    steps = round(0.06 / 2e-4)
+    force = np.zeros(steps)
+    force[:4] = [300.0, 900.0, 400.0, 50.0]  # N at t_1..t_4: a 1 ms pulse
+    collocated = scenario_from_dict({
+        "run": {"stop_time": 0.06, "figures": False},
+        "plate": {"control_x": 0.4, "control_y": 0.35, "loss_factor": 0.5},  # at the impact
+        "radiator": {"receiver_count": 4}})
+    primary = paths.radiate(collocated, paths.forced_history(collocated, contact_force=force))
+    secondary = paths.radiate(collocated, paths.secondary_history(collocated))
+    form = QuadraticForm.from_channels(paths.channels(primary, secondary), steps)
+    x = exact_optimum(form, first=1)  # sample j is the force at t_j: the pulse is x_1..x_4
+    reduction = 10 * math.log10(form.energy(x) / form.energy(np.zeros(steps)))
+    print(f"collocated linear-hold primary: {reduction:.1f} dB")
+    assert reduction < -60.0
+    assert x[1:5] == pytest.approx(-force[:4], rel=1e-4)
