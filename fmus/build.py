@@ -22,7 +22,9 @@ SLAVES = {  # model identifier -> slave script
     "SphereContact": PACKAGE / "sphere_contact.py",
     "ModalPlate": PACKAGE / "modal_plate.py",
     "AcousticRadiator": PACKAGE / "acoustic_radiator.py",
+    "LmsController": PACKAGE / "lms_controller.py",
 }
+PACKAGES = ("physics", "control")  # subpackages the slaves import at run time
 OPTIONS = {  # written into the CoSimulation element of modelDescription.xml
     "needsExecutionTool": "false",
     "canGetAndSetFMUstate": "true",
@@ -45,10 +47,11 @@ def _newest_source() -> float:
 
 
 def _stage_package(folder: Path) -> Path:
-    """A copy of what the slaves import at run time: the slave modules and physics/."""
+    """A copy of what the slaves import at run time: the slave modules and PACKAGES."""
     staged = folder / "fmus"
-    shutil.copytree(PACKAGE / "physics", staged / "physics",
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    for name in PACKAGES:
+        shutil.copytree(PACKAGE / name, staged / name,
+                        ignore=shutil.ignore_patterns("__pycache__"))
     for name in ("__init__.py", "fmi_slave.py", *(s.name for s in SLAVES.values())):
         shutil.copy2(PACKAGE / name, staged / name)
     return staged

@@ -21,7 +21,15 @@ from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import (
+    Boolean,
+    Fmi2Causality,
+    Fmi2Slave,
+    Fmi2Variability,
+    Integer,
+    Real,
+    String,
+)
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 # SI base-unit exponents (kg, m, s, rad) of every unit the FMUs use.
@@ -150,6 +158,13 @@ class PhysicsSlave(Fmi2Slave):
                               variability=Fmi2Variability.fixed, description=description),
                       None, tunable=True)
 
+    def string(self, name: str, start: str, description: str) -> None:
+        """A String parameter (a file name, say); checked by the slave's own ``check``."""
+        setattr(self, name, str(start))
+        self._declare(String(name, start=str(start), causality=Fmi2Causality.parameter,
+                             variability=Fmi2Variability.fixed, description=description),
+                      None, tunable=True)
+
     def count(self, name: str, description: str, getter: Callable[[], int]) -> None:
         """An Integer calculated parameter."""
         self._declare(Integer(name, causality=Fmi2Causality.calculatedParameter,
@@ -160,6 +175,13 @@ class PhysicsSlave(Fmi2Slave):
         setattr(self, name, float(start))
         self._declare(Real(name, causality=Fmi2Causality.input, description=description),
                       unit, tunable=True)
+
+    def integer_input(self, name: str, start: int, description: str) -> None:
+        """An Integer input (discrete, as FMI 2.0 requires of an Integer)."""
+        setattr(self, name, int(start))
+        self._declare(Integer(name, causality=Fmi2Causality.input,
+                              variability=Fmi2Variability.discrete, description=description),
+                      None, tunable=True)
 
     def input_block(self, name: str, unit: str, description: str, array: np.ndarray) -> None:
         """Inputs name[1] .. name[len(array)] stored in ``array`` (saved with the state)."""
@@ -210,7 +232,7 @@ class PhysicsSlave(Fmi2Slave):
         block = _Block(first, size, values)
         self._block_of.update(dict.fromkeys(range(first, first + size), block))
 
-    def _declare(self, var: Real | Boolean | Integer, unit: str | None,
+    def _declare(self, var: Real | Boolean | Integer | String, unit: str | None,
                  tunable: bool = False) -> None:
         if unit is not None and unit not in UNITS:
             raise KeyError(f"unit {unit!r} is not in fmi_slave.UNITS")

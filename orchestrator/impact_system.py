@@ -3,7 +3,10 @@
 Components are named ``contact``, ``plate`` and ``radiator``. The contact and the
 plate are coupled both ways (the plate's prediction of its contact point for the
 coming step, the contact force at the step's end); the plate's acoustic modes feed
-the radiator. The system is also what ``impactnoise export-ssp`` writes as SSP.
+the radiator. A scenario with a [controller] table adds the LmsController FMU: its
+active force drives the plate at the control point, it sees the impact count, and
+in adapt mode the pressures of every receiver. The system is also what
+``impactnoise export-ssp`` writes as SSP.
 """
 
 from __future__ import annotations
@@ -14,41 +17,51 @@ from fmus.build import ensure_fmus
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
 
 from .multirate import PLATE_INPUTS, PREDICTION
-from .scenario import COMPONENTS, Scenario
+from .scenario import MODELS, Scenario
 from .ssp import Component, Connection, System
 
+ADAPT = 1  # the controller's mode that reads the pressures
 
-def impact_connections() -> list[Connection]:
-    """Every connection of the impact system."""
+
+def impact_connections(receivers: int = 0) -> list[Connection]:
+    """Every connection of the impact system; ``receivers`` pressures feed the controller."""
     connections = [Connection("plate", out, "contact", into)
                    for out, into in zip(PREDICTION, PLATE_INPUTS, strict=True)]
     connections.append(Connection("contact", "contact_force", "plate", "contact_force"))
     for name in ("modal_displacement", "modal_velocity"):
         connections += [Connection("plate", f"{name}[{k}]", "radiator", f"{name}[{k}]")
                         for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]
+    connections += [Connection("controller", "active_force", "plate", "active_force"),
+                    Connection("contact", "impact_count", "controller", "impact_count")]
+    connections += [Connection("radiator", f"pressure[{r}]", "controller", f"pressure[{r}]")
+                    for r in range(1, receivers + 1)]
     return connections
 
 
 def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
                   base_step: float | None = None,
-                  components: tuple[str, ...] = tuple(COMPONENTS)) -> System:
-    """The system of a scenario, of the named ``components`` (all three by default).
+                  components: tuple[str, ...] | None = None) -> System:
+    """The system of a scenario, of the named ``components`` (the scenario's by default).
 
     ``base_step`` (s) is for a fixed-step master: the plate predicts for that step and
     the radiator gets the macro step as its step size hint.
     """
     fmus = ensure_fmus() if fmus is None else fmus
+    components = scenario.components if components is None else components
     chosen = []
     for name in components:
-        model = COMPONENTS[name]
+        model = MODELS[name]
         parameters = dict(scenario.parameters[name])
         hint = None
         if base_step is not None and name == "plate":
             parameters["prediction_step"] = base_step
-        if base_step is not None and name == "radiator":
+        if base_step is not None and name in ("radiator", "controller"):
             hint = scenario.run["macro_step"]
         chosen.append(Component(name, fmus[model], parameters, hint))
-    connections = [c for c in impact_connections()
+    controller = scenario.parameters.get("controller", {})
+    heard = (int(scenario.parameters["radiator"]["receiver_count"])
+             if controller.get("mode") == ADAPT else 0)
+    connections = [c for c in impact_connections(heard)
                    if c.start_component in components and c.end_component in components]
     return System(scenario.name, chosen, connections,
                   base_step_size=base_step or scenario.run["macro_step"],

@@ -36,16 +36,21 @@ from pathlib import Path
 import tomli_w
 
 COMPONENTS = {"contact": "SphereContact", "plate": "ModalPlate", "radiator": "AcousticRadiator"}
+OPTIONAL = {"controller": "LmsController"}  # in the system when the scenario has its table
+MODELS = {**COMPONENTS, **OPTIONAL}
 
-# (table, key) given once -> where else it goes
+# (table, key) given once -> where else it goes (a target table absent from the scenario
+# is skipped)
 SHARED = {
     ("plate", "youngs_modulus"): [("contact", "plate_youngs_modulus"),
-                                  ("radiator", "youngs_modulus")],
+                                  ("radiator", "youngs_modulus"), ("controller", "youngs_modulus")],
     ("plate", "poisson_ratio"): [("contact", "plate_poisson_ratio"),
-                                 ("radiator", "poisson_ratio")],
-    **{("plate", key): [("radiator", key)] for key in (
-        "length_x", "length_y", "thickness", "density", "loss_factor", "thesis_literal",
-        "acoustic_frequency_limit")},
+                                 ("radiator", "poisson_ratio"), ("controller", "poisson_ratio")],
+    **{("plate", key): [("radiator", key), ("controller", key)] for key in (
+        "length_x", "length_y", "thickness", "density", "loss_factor", "thesis_literal")},
+    ("plate", "acoustic_frequency_limit"): [("radiator", "acoustic_frequency_limit")],
+    **{("plate", key): [("controller", key)] for key in ("control_x", "control_y")},
+    **{("radiator", key): [("controller", key)] for key in ("receiver_radius", "sound_speed")},
 }
 
 RUN_DEFAULTS: dict[str, float | str | bool | list[int]] = {
@@ -60,6 +65,9 @@ RUN_DEFAULTS: dict[str, float | str | bool | list[int]] = {
 }
 
 
+RUN_SHARED = {("controller", "sample_period"): "macro_step"}  # (table, key) -> [run] key
+
+
 class ScenarioError(ValueError):
     """A scenario file that cannot run; the message names the file, table and key."""
 
@@ -69,7 +77,7 @@ class Parameter:
     """What a component parameter accepts: its type, default and allowed range."""
 
     type: type
-    default: float | int | bool
+    default: float | int | bool | str
     low: float = -math.inf
     high: float = math.inf
     closed: bool = False
@@ -78,6 +86,8 @@ class Parameter:
         """None if ``value`` is acceptable, else what is wrong with it."""
         if self.type is bool:
             return None if isinstance(value, bool) else "must be true or false"
+        if self.type is str:
+            return None if isinstance(value, str) else f"must be a string, got {value!r}"
         if isinstance(value, bool) or not isinstance(value, int | float):
             return f"must be a number, got {value!r}"
         if self.type is int and not isinstance(value, int):
@@ -93,10 +103,12 @@ class Parameter:
 def slave_class(table: str) -> type:
     """The pythonfmu slave class of a component (the FMU's source)."""
     from fmus.acoustic_radiator import AcousticRadiator
+    from fmus.lms_controller import LmsController
     from fmus.modal_plate import ModalPlate
     from fmus.sphere_contact import SphereContact
 
-    return {"contact": SphereContact, "plate": ModalPlate, "radiator": AcousticRadiator}[table]
+    return {"contact": SphereContact, "plate": ModalPlate, "radiator": AcousticRadiator,
+            "controller": LmsController}[table]
 
 
 @cache
@@ -109,7 +121,7 @@ def component_parameters(table: str) -> dict[str, Parameter]:
             continue
         value = getattr(slave, var.name)
         allowed = slave._ranges.get(var.name)
-        kind = bool if isinstance(value, bool) else int if isinstance(value, int) else float
+        kind = next(t for t in (bool, int, str, float) if isinstance(value, t))
         parameters[var.name] = Parameter(kind, value, *(
             (allowed.low, allowed.high, allowed.closed) if allowed else ()))
     return parameters
@@ -128,10 +140,15 @@ class Scenario:
     def name(self) -> str:
         return str(self.run["name"])
 
+    @property
+    def components(self) -> tuple[str, ...]:
+        """The components of this scenario's system."""
+        return tuple(self.parameters)
+
     def resolved(self) -> str:
         """TOML of every setting and parameter: replays this run exactly."""
         tables = {"run": self.run}
-        for table in COMPONENTS:
+        for table in self.parameters:
             tables[table] = {k: v for k, v in self.parameters[table].items()
                              if not any((table, k) in copies for copies in SHARED.values())}
         return tomli_w.dumps(tables)
@@ -152,10 +169,10 @@ def load_scenario(path: str | Path) -> Scenario:
 def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     """Check a scenario given as nested tables (the parsed TOML)."""
     where = f"{source}: " if source else ""
-    unknown = set(data) - {"run", *COMPONENTS}
+    unknown = set(data) - {"run", *MODELS}
     if unknown:
         raise ScenarioError(f"{where}unknown table(s) {sorted(unknown)}; allowed: "
-                            f"{['run', *COMPONENTS]}")
+                            f"{['run', *MODELS]}")
     run = dict(RUN_DEFAULTS)
     for key, value in data.get("run", {}).items():
         if key not in RUN_DEFAULTS:
@@ -163,8 +180,9 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
                                 f"{sorted(RUN_DEFAULTS)}")
         run[key] = value
     _check_run(run, where)
-    parameters: dict[str, dict[str, float | int | bool]] = {}
-    for table in COMPONENTS:
+    parameters: dict[str, dict[str, float | int | bool | str]] = {}
+    tables = [*COMPONENTS, *(t for t in OPTIONAL if t in data)]
+    for table in tables:
         accepted = component_parameters(table)
         values = {name: p.default for name, p in accepted.items()}
         for key, value in data.get(table, {}).items():
@@ -175,6 +193,9 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
                 origin = next(src for src, copies in SHARED.items() if (table, key) in copies)
                 raise ScenarioError(f"{where}[{table}] {key} is set from [{origin[0]}] "
                                     f"{origin[1]}; give it there")
+            if (table, key) in RUN_SHARED:
+                raise ScenarioError(f"{where}[{table}] {key} is set from [run] "
+                                    f"{RUN_SHARED[(table, key)]}; give it there")
             problem = accepted[key].check(value)
             if problem:
                 raise ScenarioError(f"{where}[{table}] {key} {problem}")
@@ -182,7 +203,11 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
         parameters[table] = values
     for (table, key), copies in SHARED.items():
         for target, target_key in copies:
-            parameters[target][target_key] = parameters[table][key]
+            if target in parameters:
+                parameters[target][target_key] = parameters[table][key]
+    for (table, key), run_key in RUN_SHARED.items():
+        if table in parameters:
+            parameters[table][key] = run[run_key]
     _check_combinations(parameters, run, where)
     count = parameters["radiator"]["receiver_count"]
     if max(run["receivers"]) > count:
@@ -194,13 +219,19 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
 def _check_combinations(parameters: dict, run: dict, where: str) -> None:
     """What each FMU would refuse at initialisation, and steps the radiator cannot take."""
     slaves = {}
-    for table in COMPONENTS:
+    for table in parameters:
         slave = slaves[table] = slave_class(table)(instance_name="scenario")
         for key, value in parameters[table].items():
             setattr(slave, key, value)
         problems = slave.check()
         if problems:
             raise ScenarioError(f"{where}[{table}] " + "; ".join(problems))
+    period = parameters["contact"]["drop_period"] / run["macro_step"]
+    if period and abs(period - round(period)) > 1e-9 * period:
+        raise ScenarioError(f"{where}[contact] drop_period = "
+                            f"{parameters['contact']['drop_period']!r} s must be a whole "
+                            f"multiple of [run] macro_step = {run['macro_step']!r} s (the sphere "
+                            f"is released at a communication point)")
     longest = slaves["radiator"].max_step()
     if run["macro_step"] > longest:
         raise ScenarioError(f"{where}[run] macro_step = {run['macro_step']!r} s must not exceed "

@@ -33,6 +33,7 @@ from fmpy.fmi2 import (
     fmi2FMUstate,
     fmi2Integer,
     fmi2Real,
+    fmi2String,
     fmi2ValueReference,
 )
 from fmpy.model_description import ModelDescription, ScalarVariable
@@ -43,9 +44,12 @@ _WARNING, _FATAL = 1, 4
 _LOG_KEEP = 200
 _LOG_IN_ERROR = 5
 _SETTABLE_CAUSALITIES = {"parameter", "input", "local"}
-_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
-_GETTER = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
-_SETTER = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
+_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}  # bulk handles
+_SCALAR_CTYPE = {**_CTYPE, "String": fmi2String}  # get/set by name
+_GETTER = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean",
+           "String": "fmi2GetString"}
+_SETTER = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean",
+           "String": "fmi2SetString"}
 
 
 def safe_extract(archive_path: str | Path, dest: str | Path, required: str) -> Path:
@@ -330,11 +334,11 @@ class Slave:
 
     # -- values by name -----------------------------------------------------------------
 
-    def set(self, name: str, value: float | int | bool) -> None:
+    def set(self, name: str, value: float | int | bool | str) -> None:
         """Set one variable by name, checking causality and type."""
         self.set_values({name: value})
 
-    def set_values(self, values: Mapping[str, float | int | bool]) -> None:
+    def set_values(self, values: Mapping[str, float | int | bool | str]) -> None:
         """Set parameters/inputs/start values by name, type-checked, one call per type."""
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
@@ -350,31 +354,34 @@ class Slave:
         for type_, (refs, vals) in by_type.items():
             self._transfer(_SETTER[type_], type_, refs, vals)
 
-    def get(self, name: str) -> float | int | bool:
-        """Get one variable by name (Real, Integer or Boolean)."""
+    def get(self, name: str) -> float | int | bool | str:
+        """Get one variable by name (Real, Integer, Boolean or String)."""
         return self.get_values([name])[name]
 
-    def get_values(self, names: Sequence[str]) -> dict[str, float | int | bool]:
+    def get_values(self, names: Sequence[str]) -> dict[str, float | int | bool | str]:
         """Get variables by name, one FMI call per type."""
         by_type: dict[str, list[ScalarVariable]] = {}
         for name in names:
             var = self.variable(name)
-            if var.type not in _CTYPE:
+            if var.type not in _SCALAR_CTYPE:
                 raise ModelError(f"{self.instance_name}.{name}: type {var.type} not supported")
             by_type.setdefault(var.type, []).append(var)
-        out: dict[str, float | int | bool] = {}
+        out: dict[str, float | int | bool | str] = {}
         for type_, variables in by_type.items():
             refs = [v.valueReference for v in variables]
             buffer = self._transfer(_GETTER[type_], type_, refs, None)
             for var, value in zip(variables, buffer, strict=True):
-                out[var.name] = bool(value) if type_ == "Boolean" else value
+                out[var.name] = (bool(value) if type_ == "Boolean" else
+                                 (value or b"").decode() if type_ == "String" else value)
         return out
 
     def _transfer(self, call: str, type_: str, refs: list[int], values: list | None):
         """One fmi2Get*/fmi2Set* call; returns the ctypes buffer."""
         n = len(refs)
         vrs = (fmi2ValueReference * n)(*refs)
-        buffer = (_CTYPE[type_] * n)(*(values or ()))
+        if type_ == "String" and values:
+            values = [value.encode() for value in values]
+        buffer = (_SCALAR_CTYPE[type_] * n)(*(values or ()))
         status = getattr(self._dll, call)(self._component, vrs, n, buffer)
         if status > _WARNING:
             names = [
@@ -414,7 +421,7 @@ class Slave:
             self._fail("fmi2FreeFMUstate", status)
 
 
-def _checked(instance: str, var: ScalarVariable, value: object) -> float | int | bool:
+def _checked(instance: str, var: ScalarVariable, value: object) -> float | int | bool | str:
     """value converted for var's type, or ModelError if it has the wrong type."""
     is_bool = isinstance(value, bool | np.bool_)
     is_int = isinstance(value, int | np.integer) and not is_bool
@@ -422,12 +429,15 @@ def _checked(instance: str, var: ScalarVariable, value: object) -> float | int |
         "Real": is_int or (isinstance(value, float | np.floating) and not is_bool),
         "Integer": is_int,
         "Boolean": is_bool,
+        "String": isinstance(value, str),
     }.get(var.type, False)
     if not ok:
         raise ModelError(
             f"{instance}.{var.name}: expected a {var.type} value, got "
             f"{type(value).__name__} {value!r}"
         )
+    if var.type == "String":
+        return value
     return float(value) if var.type == "Real" else int(value)
 
 

@@ -35,12 +35,13 @@ OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 SSD_NAME = "SystemStructure.ssd"
 _NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP}
-_TYPES = ("Real", "Integer", "Boolean")
+_TYPES = ("Real", "Integer", "Boolean", "String")  # parameter bindings and connectors
+_CONNECTABLE = ("Real", "Integer", "Boolean")
 _KINDS = {"input", "output", "parameter", "calculatedParameter"}
 for _prefix, _uri in _NS.items():
     ET.register_namespace(_prefix, _uri)
 
-Value = float | int | bool
+Value = float | int | bool | str
 
 
 @dataclass
@@ -169,6 +170,7 @@ def _check_binding(system: System, component: str, name: str, value: Value) -> N
         "Real": isinstance(value, int | float) and not is_bool,
         "Integer": isinstance(value, int) and not is_bool,
         "Boolean": is_bool,
+        "String": isinstance(value, str),
     }.get(var.type, False)
     if not fits:
         raise SystemStructureError(
@@ -187,7 +189,7 @@ def _check_connection(system: System, conn: Connection) -> None:
         )
     if start.type != end.type:
         raise SystemStructureError(f"{where}: type mismatch, {start.type} -> {end.type}")
-    if start.type not in _TYPES:
+    if start.type not in _CONNECTABLE:
         raise SystemStructureError(f"{where}: type {start.type} is not supported")
 
 
@@ -308,6 +310,8 @@ def _from_text(type_: str, text: str) -> Value:
         return float(text)
     if type_ == "Integer":
         return int(text)
+    if type_ == "String":
+        return text
     return text.strip().lower() in ("true", "1")
 
 
@@ -448,6 +452,8 @@ def _to_text(type_: str, value: Value) -> str:
         return repr(float(value))
     if type_ == "Integer":
         return str(int(value))
+    if type_ == "String":
+        return str(value)
     return "true" if value else "false"
 
 

@@ -74,12 +74,29 @@ class Pressures:
         return float(self.areas @ per_node) / self.impedance
 
 
-def uncontrolled_history(scenario: Scenario) -> tuple[RunResult, ModalHistory]:
-    """The uncontrolled impact co-simulation and its acoustic modal states."""
-    observer = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS],
-                              scenario.run["macro_step"])
-    result = run_scenario(scenario, observers=[observer])
-    return result, _history(scenario, observer.time, observer.values)
+@dataclass(frozen=True)
+class CoSimulation:
+    """An impact co-simulation: its result, its acoustic modal states and (if recorded)
+    the pressure (R, n+1) in Pa of every receiver at every macro grid point."""
+
+    result: RunResult
+    history: ModalHistory
+    pressure: np.ndarray | None = None
+
+
+def cosimulate(scenario: Scenario, pressures: bool = False) -> CoSimulation:
+    """Run the scenario's impact system, recording the acoustic modal states (and, with
+    ``pressures``, every receiver's pressure) at every macro grid point."""
+    T = scenario.run["macro_step"]
+    modal = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)
+    observers = [modal]
+    if pressures:
+        count = int(scenario.parameters["radiator"]["receiver_count"])
+        observers.append(MemoryObserver([f"radiator.pressure[{r}]"
+                                         for r in range(1, count + 1)], T))
+    result = run_scenario(scenario, observers=observers)
+    return CoSimulation(result, _history(scenario, modal.time, modal.values),
+                        observers[1].values.T.copy() if pressures else None)
 
 
 def secondary_history(scenario: Scenario) -> ModalHistory:

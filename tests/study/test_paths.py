@@ -88,9 +88,10 @@ def test_secondary_path_matches_direct_plate_and_radiation_physics(scenario):
 
 
 def test_primary_radiated_through_the_fmu_keeps_the_cosimulation_energy(scenario):
-    result, history = paths.uncontrolled_history(scenario)
-    primary = paths.radiate(scenario, history)
-    energy = result.summary["radiated_energy_j"]
+    run = paths.cosimulate(scenario, pressures=True)
+    primary = paths.radiate(scenario, run.history)
+    energy = run.result.summary["radiated_energy_j"]
+    assert primary.grid == pytest.approx(run.pressure, rel=1e-12, abs=1e-15)
     assert energy > 0
     assert primary.energy == pytest.approx(energy, rel=1e-12)
     assert primary.quadrature_energy() == pytest.approx(energy, rel=1e-9)

@@ -1,0 +1,332 @@
+"""LmsController FMU: plays an active-force record and learns it by the thesis's LMS.
+
+A thin slave over fmus/control: the update is ``PeriodicLms.update`` (the thesis's
+eqs. 2.43 to 2.46, periodic form), the secondary paths and their weights come from a
+path file (``PathModel``); this module only keeps time, buffers and files.
+
+Grid and records. The master steps the controller at ``sample_period`` T (any other
+step is an error); its communication points are t_n = t0 + n T from the experiment
+start t0. A record holds N = period / T samples; sample i of period k is the force at
+grid point t = s_k + i T, and the force is linear between grid points (the plate's
+first-order hold). Period k starts at s_k = t0 + record_start + k period, or, with
+``align_to_impact``, at the communication point at which the Integer input
+``impact_count`` is first seen to have grown while no record is playing (an impact
+that comes while a record is being played belongs to its period, as a rebound does);
+no record is played before the first period or, impact-aligned, between the end of a
+record and the next impact (the output is 0).
+
+Timing. The plate reads its ``active_force`` input as the force at the END of the
+step it takes, and a Jacobi master sets that input from the outputs read at the start
+of the step. So the output ``active_force`` read at communication point t is the force
+at t + T, the record sample of grid point t + T:
+
+- after exit_initialization_mode at t0 it is the sample of t0 + T (the force at t0
+  itself, the plate's initial input, is the output of initialisation mode: 0);
+- after do_step(t, T) it is the sample of t + 2T.
+
+The pressure inputs set before do_step(t, T) are the pressures at t: error sample
+e(n) of the current period, n the index of t in it. At the period's last
+communication point (n = N - 1) its errors are complete and, in adapt mode, the
+update is made in that do_step, so the next output (sample 1 of the next period)
+comes from the new record. Sample 0 of the next period was output one step before
+(read at the end of the second-to-last step), too early for the update: so in adapt
+mode samples before ``first_sample`` >= 1 are held at zero in every record. Impact-
+aligned, the forces of the impact's grid point and the next were committed before
+the impact was seen: ``first_sample`` >= 2 there. A record played on schedule from
+``record_start`` > 0 may use sample 0 (``first_sample`` = 0).
+
+Modes (``mode``): 0 playback, the record of ``record_file`` (zeros if empty; samples
+before ``first_sample`` set to zero, with a warning) played every period, for
+``periods`` periods (0: for ever), then 0; 1 adapt, the record played and updated at
+the end of every period, ``periods`` updates (0: no limit), after which the last
+record is held. ``path_file`` (required to adapt) gives the
+receivers whose pressures are the errors (1-based numbers of the pressure inputs),
+their paths and weights; with it the slave also reports each complete period's
+energy sum_r w_r sum_n e_r(n)^2 (J). Its system (sample period, control point,
+plate, receiver radius, sound speed) must be the controller's own parameters: bind
+them to the values of the plate and the radiator. Relative file names are resolved
+against the importer's working directory at initialisation.
+
+Outputs besides the force: ``iteration`` (updates made), ``period_energy`` (of the
+last complete period, from its last communication point on) and ``period_index``
+(the period of the force sample being output, -1 before the first; impact-aligned,
+the last period started). The FMU state holds the record, the error buffer, the
+current communication point, the period start, the counts and the last impact count.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+from fmus.acoustic_radiator import RECEIVER_SLOTS
+from fmus.control.lms import PeriodicLms, check_fraction
+from fmus.control.pathfile import PLATE_KEYS, PathModel
+from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave
+from fmus.modal_plate import declare_plate
+
+PLAYBACK, ADAPT = 0, 1
+_GRID = 1e-9  # relative tolerance of "a whole number of sample periods"
+_TIME = 1e-6  # tolerance, in sample periods, of a communication point's time
+
+
+def _whole(ratio: float) -> int | None:
+    """round(ratio) if ratio is a whole number (to _GRID relative), else None."""
+    n = round(ratio)
+    return n if abs(ratio - n) <= _GRID * max(1.0, abs(ratio)) else None
+
+
+class LmsController(PhysicsSlave):
+    description = ("Active-force controller: plays a force record at the sample period and "
+                   "learns it by the periodic LMS of the thesis (eqs. 2.43 to 2.46)")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
+        p = self.parameter
+        p("sample_period", 2e-4, "s", "Sample period T of the records: the communication step",
+          POSITIVE)
+        p("period", 1.0, "s", "Length of a record (a whole multiple of sample_period)", POSITIVE)
+        p("record_start", 0.0, "s", "Start of the first period after the experiment start (a "
+          "whole multiple of sample_period; unused with align_to_impact)", NONNEGATIVE)
+        self.flag("align_to_impact", False, "Start a period at each impact (impact_count "
+                  "growing) instead of every period from record_start")
+        self.integer("first_sample", 1, "Samples of each record before this one are held at "
+                     "zero (>= 1 to adapt or with record_start = 0; >= 2 with "
+                     "align_to_impact)", low=0)
+        self.integer("mode", PLAYBACK, "0: playback, 1: adapt (LMS update at the end of every "
+                     "period)")
+        self.integer("periods", 0, "Playback: periods played, then 0; adapt: updates made, "
+                     "then the last record is held (0: no limit)")
+        p("step_fraction", 0.5, "1", "LMS step as a fraction of the bound of the thesis's eq. "
+          "2.46, in (0, 1]")
+        self._ranges.pop("step_fraction")  # (0, 1] is half open: checked by check_fraction
+        self.string("record_file", "", "Record to play or to start adapting from: a .npy of N "
+                    "= period / sample_period forces in N (empty: zeros)")
+        self.string("path_file", "", "Secondary-path file (.npz, fmus/control/pathfile.py): "
+                    "receivers, paths, weights; required to adapt")
+        declare_plate(self, "The thesis's plate and radiation (the path file must say the same)")
+        p("control_x", 0.6, "m", "Active force point x (the path file's)", POSITIVE)
+        p("control_y", 0.2, "m", "Active force point y (the path file's)", POSITIVE)
+        p("receiver_radius", 10.0, "m", "Radius of the receiver hemisphere (the path file's)",
+          POSITIVE)
+        p("sound_speed", 340.0, "m/s", "Speed of sound c0 (the path file's)", POSITIVE)
+        self._pressure = np.zeros(RECEIVER_SLOTS)
+        self.input_block("pressure", "Pa", "Sound pressure at receiver at the step's start",
+                         self._pressure)
+        self.integer_input("impact_count", 0, "Impacts so far (SphereContact.impact_count): a "
+                           "period starts when it grows, with align_to_impact")
+        self.output("active_force", "N", "Active force on the plate, downward, at the next "
+                    "communication point (t + sample_period)", lambda: self._output)
+        self.integer_output("iteration", "LMS updates made", lambda: self._iteration)
+        self.output("period_energy", "J", "sum_r w_r sum_n e_r(n)^2 of the last complete "
+                    "period, over the path file's receivers (0 before)", lambda: self._energy)
+        self.integer_output("period_index", "Period of the force output (0, 1, ...; -1 before "
+                            "the first)", lambda: self._output_period)
+        self.count("record_length", "Samples N in a record: period / sample_period",
+                   lambda: self._length() or 0)
+        self._t0 = 0.0
+        self._lms: PeriodicLms | None = None
+        self._receivers = np.zeros(0, dtype=int)  # 0-based indices into the pressures
+        self._weights = np.zeros(0)
+        self._n = 0  # index of the current communication point
+        self._first_period = 0  # grid index of the first period's start (time-aligned)
+        self._record = np.zeros(0)
+        self._errors = np.zeros((0, 0))
+        self._start: int | None = None  # impact-aligned: grid index of the last period start
+        self._started_periods = 0  # impact-aligned: periods started so far
+        self._iteration = 0
+        self._energy = 0.0
+        self._last_impacts = 0
+        self._output = 0.0
+        self._output_period = -1
+
+    # -- parameters ---------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+
+    def _length(self) -> int | None:
+        return _whole(self.period / self.sample_period)
+
+    def check(self) -> list[str]:
+        problems = []
+        n = self._length()
+        if n is None or n < 2:
+            problems.append(f"parameter period = {self.period!r} s must be a whole multiple "
+                            f">= 2 of sample_period = {self.sample_period!r} s")
+        if _whole(self.record_start / self.sample_period) is None:
+            problems.append(f"parameter record_start = {self.record_start!r} s must be a whole "
+                            f"multiple of sample_period = {self.sample_period!r} s")
+        if self.align_to_impact:
+            lowest, why = 2, ("with align_to_impact the forces of the impact's grid point and "
+                              "the next are committed before the impact is seen")
+        elif self.mode == ADAPT:
+            lowest, why = 1, "sample 0 of a period is output before the update of the previous one"
+        elif self.record_start <= 0.0:
+            lowest, why = 1, ("sample 0 of the first period is the force at the start, the "
+                              "plate's initial input; start the record later to play it")
+        else:
+            lowest, why = 0, ""
+        if self.first_sample < lowest:
+            problems.append(f"parameter first_sample = {self.first_sample} must be >= {lowest}: "
+                            f"{why}")
+        if n is not None and self.first_sample >= n:
+            problems.append(f"parameter first_sample = {self.first_sample} must be below the "
+                            f"record length N = {n} (period / sample_period)")
+        if self.mode not in (PLAYBACK, ADAPT):
+            problems.append(f"parameter mode = {self.mode} must be 0 (playback) or 1 (adapt)")
+        try:
+            check_fraction(self.step_fraction)
+        except ValueError as error:
+            problems.append(str(error))
+        if self.mode == ADAPT and not self.path_file:
+            problems.append("parameter path_file is empty: adapt mode (mode = 1) needs the "
+                            "secondary paths")
+        return problems
+
+    @staticmethod
+    def _resolve(parameter: str, name: str) -> tuple[Path, str]:
+        """The file of a file-name parameter (relative: against the working directory) and
+        how to name it in a message."""
+        path = Path(name).expanduser()
+        file = path if path.is_absolute() else Path.cwd() / path
+        return file, f"{parameter} {name!r}" + ("" if str(file) == name else f" ({file})")
+
+    def _load_record(self, length: int) -> np.ndarray:
+        if not self.record_file:
+            return np.zeros(length)
+        file, where = self._resolve("record_file", self.record_file)
+        if not file.is_file():
+            raise FmuError(f"{where}: no such file")
+        try:
+            record = np.load(file, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as error:
+            raise FmuError(f"{where}: not a readable .npy file ({error})") from None
+        if record.ndim != 1 or record.size != length:
+            raise FmuError(f"{where}: holds an array of shape {record.shape}; expected "
+                           f"({length},), N = period / sample_period samples")
+        if not np.issubdtype(record.dtype, np.number) or not np.all(np.isfinite(record)):
+            raise FmuError(f"{where}: the record must be finite numbers")
+        record = record.astype(float)
+        if np.any(record[:self.first_sample] != 0.0):
+            self.log(f"{self.instance_name}: {where}: samples before first_sample = "
+                     f"{self.first_sample} set to zero", Fmi2Status.warning)
+        record[:self.first_sample] = 0.0
+        return record
+
+    def _load_paths(self) -> PathModel | None:
+        if not self.path_file:
+            return None
+        file, where = self._resolve("path_file", self.path_file)
+        if not file.is_file():
+            raise FmuError(f"{where}: no such file")
+        try:
+            model = PathModel.load(file)
+        except ValueError as error:
+            raise FmuError(f"{where}: {error}") from None
+        plate = {key: float(getattr(self, key)) for key in PLATE_KEYS}
+        problems = model.mismatches(self.sample_period, (self.control_x, self.control_y), plate,
+                                    self.receiver_radius, self.sound_speed)
+        receivers = model.receivers
+        outside = receivers[(receivers < 1) | (receivers > RECEIVER_SLOTS)]
+        if outside.size:
+            problems.append(f"receivers {outside.tolist()} are outside the {RECEIVER_SLOTS} "
+                            f"pressure inputs (1 to {RECEIVER_SLOTS})")
+        if model.path.shape[1] < 1 or not np.all(np.isfinite(model.path)) \
+                or not np.all(np.isfinite(model.weights)) or np.any(model.weights < 0.0):
+            problems.append(f"path {model.path.shape} and weights must be finite, the path at "
+                            f"least one sample long and the weights >= 0")
+        if problems:
+            raise FmuError(f"{where}: " + "; ".join(problems))
+        return model
+
+    # -- the model ----------------------------------------------------------------
+    def start(self) -> None:
+        length = self._length()
+        paths = self._load_paths()
+        self._record = self._load_record(length)
+        if paths is not None:
+            self._receivers = paths.receivers.astype(int) - 1
+            self._weights = paths.weights.copy()
+            if self.mode == ADAPT:
+                try:
+                    self._lms = PeriodicLms(paths.path, paths.weights, length,
+                                            self.step_fraction, self.first_sample)
+                except ValueError as error:
+                    raise FmuError(f"path_file {self.path_file!r}: {error}") from None
+        self._errors = np.zeros((self._receivers.size, length))
+        self._first_period = _whole(self.record_start / self.sample_period)
+        self._n = 0
+        self._start, self._started_periods = None, 0
+        self._iteration, self._energy = 0, 0.0
+        self._last_impacts = int(self.impact_count)
+        self._output, self._output_period = self._sample(1)
+
+    def _locate(self, m: int) -> tuple[int, int] | None:
+        """(period k, sample i) of grid point m, as known now; None outside any period."""
+        length = self._record.size
+        if self.align_to_impact:
+            if self._start is None or not 0 <= m - self._start < length:
+                return None
+            return self._started_periods - 1, m - self._start
+        if m < self._first_period:
+            return None
+        return divmod(m - self._first_period, length)
+
+    def _sample(self, m: int) -> tuple[float, int]:
+        """The force (N) of grid point m and its period (-1 before the first)."""
+        where = self._locate(m)
+        if where is None:
+            return 0.0, (self._started_periods - 1 if self.align_to_impact else -1)
+        k, i = where
+        if self.mode == PLAYBACK and 0 < self.periods <= k:
+            return 0.0, k
+        return float(self._record[i]), k
+
+    def advance(self, time: float, step: float) -> None:
+        T = self.sample_period
+        if abs(step - T) > _GRID * T:
+            raise FmuError(f"communication step {step!r} s differs from parameter "
+                           f"sample_period = {T!r} s: the controller steps at its sample period")
+        expected = self._t0 + self._n * T
+        if abs(time - expected) > _TIME * T:
+            raise FmuError(f"the step starts at t = {time!r} s, not at the communication "
+                           f"point t0 + {self._n} sample_period = {expected!r} s")
+        n = self._n
+        impacts = int(self.impact_count)
+        if self.align_to_impact and impacts > self._last_impacts and self._locate(n) is None:
+            self._start, self._started_periods = n, self._started_periods + 1
+        self._last_impacts = impacts
+        where = self._locate(n)
+        if where is not None and self._receivers.size:
+            _, i = where
+            self._errors[:, i] = self._pressure[self._receivers]
+            if i == self._record.size - 1:
+                self._end_of_period()
+        self._n = n + 1
+        self._output, self._output_period = self._sample(n + 2)
+
+    def _end_of_period(self) -> None:
+        """The errors of a period are complete: its energy, and in adapt mode the update."""
+        self._energy = float(self._weights @ np.sum(self._errors**2, axis=1))
+        if self._lms is not None and (self.periods == 0 or self._iteration < self.periods):
+            self._record = self._lms.update(self._record, self._errors)
+            self._iteration += 1
+
+    def model_state(self) -> dict:
+        return {"n": self._n, "record": self._record, "errors": self._errors,
+                "start": self._start, "started_periods": self._started_periods,
+                "iteration": self._iteration, "energy": self._energy,
+                "last_impacts": self._last_impacts, "output": self._output,
+                "output_period": self._output_period}
+
+    def restore_model_state(self, state: dict) -> None:
+        self._n, self._record, self._errors = state["n"], state["record"], state["errors"]
+        self._start, self._started_periods = state["start"], state["started_periods"]
+        self._iteration, self._energy = state["iteration"], state["energy"]
+        self._last_impacts = state["last_impacts"]
+        self._output, self._output_period = state["output"], state["output_period"]
+

@@ -1,0 +1,106 @@
+"""Coupled verification and iterative learning: the identified force played in the full
+impact co-simulation, where the contact responds to it.
+
+The LmsController FMU plays the record (playback mode) from grid point ``origin``
+(record sample j is the force at t_(origin + j), linear in between), wired to the
+plate's active force; the contact is recomputed at 1 us against the plate that the
+force moves. The reduction is the radiator FMU's own energy over the uncontrolled.
+
+Iterative learning: after a coupled run with record x, the contact-driven part of
+the plate's motion is the run's modal history less the plate's linear response to x
+(from the ModalPlate FMU); radiated, it is the new primary, and the exact optimum on
+it is the next record. It stops when the coupled reduction changes by less than
+``tolerance`` dB; the best coupled record is kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmus.control.optimum import exact_optimum
+from fmus.control.quadratic import QuadraticForm
+
+from ..scenario import Scenario, scenario_from_dict
+from . import paths
+from .identification import reduction_db
+
+PLAYBACK = 0
+
+
+@dataclass(frozen=True)
+class Coupled:
+    """One coupled run with ``record``: its reduction (dB re the uncontrolled energy)."""
+
+    record: np.ndarray
+    reduction_db: float
+    run: paths.CoSimulation
+
+
+@dataclass
+class Learning:
+    """The coupled runs of iterative learning, first (the verification) to last."""
+
+    runs: list[Coupled] = field(default_factory=list)
+    predicted_db: list[float] = field(default_factory=list)  # linear model, each record
+
+    @property
+    def best(self) -> Coupled:
+        return min(self.runs, key=lambda run: run.reduction_db)
+
+
+def controlled_scenario(case: Scenario, record: np.ndarray, origin: int,
+                        record_file: Path) -> Scenario:
+    """The case's scenario with the controller playing ``record`` once from grid ``origin``."""
+    T = case.run["macro_step"]
+    np.save(record_file, np.asarray(record, dtype=float))
+    given = {table: dict(values) for table, values in case.given.items()}
+    given["controller"] = {"mode": PLAYBACK, "record_file": str(record_file),
+                           "record_start": origin * T, "period": record.size * T, "periods": 1,
+                           "first_sample": 0}
+    return scenario_from_dict(given, case.source)
+
+
+def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float,
+            folder: Path, pressures: bool = False) -> Coupled:
+    """Play ``record`` in the full co-simulation; ``uncontrolled`` energy in J."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scenario = controlled_scenario(case, record, origin, folder / "record.npy")
+    run = paths.cosimulate(scenario, pressures)
+    return Coupled(np.array(record), reduction_db(run.result.summary["radiated_energy_j"],
+                                                  uncontrolled), run)
+
+
+def contact_part(case: Scenario, run: paths.CoSimulation, record: np.ndarray,
+                 origin: int) -> paths.ModalHistory:
+    """The modal motion of a coupled run less the plate's linear response to ``record``."""
+    steps = run.history.intervals
+    played = np.zeros(steps)  # end-of-step force: sample n is the force at t_(n+1)
+    span = slice(max(origin - 1, 0), min(origin - 1 + record.size, steps))
+    played[span] = record[span.start + 1 - origin:span.stop + 1 - origin]
+    response = paths.forced_history(case, active_force=played)
+    return paths.ModalHistory(run.history.sample_period, run.history.q - response.q,
+                              run.history.v - response.v)
+
+
+def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
+          uncontrolled: float, folder: Path, first: int = 0, tolerance: float = 0.1,
+          iterations: int = 6, first_run: Coupled | None = None) -> Learning:
+    """Iterative learning from ``first_record`` (its coupled run may be given)."""
+    learning = Learning()
+    current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
+    learning.runs.append(current)
+    for k in range(1, iterations + 1):
+        primary = paths.radiate(case, contact_part(case, current.run, current.record, origin))
+        form = QuadraticForm.from_channels(paths.channels(primary, secondary, origin),
+                                           current.record.size)
+        record = exact_optimum(form, first)
+        learning.predicted_db.append(reduction_db(form.energy(record), uncontrolled))
+        previous, current = current, coupled(case, record, origin, uncontrolled,
+                                             folder / f"run{k}")
+        learning.runs.append(current)
+        if abs(current.reduction_db - previous.reduction_db) < tolerance:
+            break
+    return learning
