@@ -6,6 +6,8 @@ radiator's step) takes 1.1 ms on 2 cores, on one thread 33 us. Importing the
 orchestrator therefore pins the BLAS pool to one thread: a run takes one core.
 """
 
+import numpy  # noqa: F401  (numpy and scipy load their BLAS libraries first, so that
+import scipy.linalg  # noqa: F401  the limit below covers both)
 from threadpoolctl import threadpool_limits
 
 threadpool_limits(limits=1, user_api="blas")

@@ -24,6 +24,7 @@ from .scenario import load_scenario
 from .ssp import write_ssp
 
 PROG = "impactnoise"
+STUDIES = ("thesis",)
 FINE_STEP = object()  # --fixed-step without H: the scenario's fine step
 
 
@@ -69,6 +70,30 @@ def _parser() -> argparse.ArgumentParser:
                         help="base step H [s] for a fixed-step importer such as libcosim "
                              "(without H: the scenario's fine_step)")
     export.set_defaults(command=_export_ssp)
+
+    identify = commands.add_parser(
+        "identify-paths", help="co-simulate the secondary paths of a scenario's control point "
+                               "into a path file for the LMS controller")
+    identify.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (.toml)")
+    identify.add_argument("output", type=Path, metavar="OUTPUT.npz", help="path file to write")
+    identify.add_argument("--duration", type=_step, metavar="S",
+                          help="length of the paths [s] (default: the scenario's stop time)")
+    identify.add_argument("--receivers", type=int, nargs="+", metavar="R",
+                          help="receiver numbers, 1-based (default: all)")
+    identify.set_defaults(command=_identify_paths)
+
+    study = commands.add_parser("study", help="run a study and write its report")
+    study.add_argument("name", metavar="NAME", help="the study: thesis (the thesis's Table 5.1 "
+                                                    "cases)")
+    study.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
+                       help="report folder (default: runs/study-<NAME>)")
+    study.add_argument("--quick", action="store_true",
+                       help="reduced size: 50 ms records, 16 receivers, a damped plate")
+    study.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
+                       default="both", help="which physics (default: both)")
+    study.add_argument("--jobs", type=int, default=2, metavar="N",
+                       help="processes running at once (default: 2)")
+    study.set_defaults(command=_study)
 
     validate = commands.add_parser("validate", help="check FMUs with fmpy's validator")
     validate.add_argument("fmus", nargs="*", type=Path, metavar="FMU",
@@ -120,6 +145,32 @@ def _summary_lines(summary: dict) -> list[tuple[str, str]]:
             ("rebound velocity", show("rebound_velocity_m_s", 1.0, ".4f") + " m/s"),
             ("radiated energy", energy),
             ("wall time", show("wall_time_s", 1.0, ".1f") + " s")]
+
+
+def _identify_paths(args: argparse.Namespace) -> int:
+    from .study import paths
+
+    scenario = load_scenario(args.scenario)
+    secondary = paths.radiate(scenario, paths.secondary_history(scenario, args.duration),
+                              nodes=False)
+    model = paths.path_model(scenario, secondary, args.receivers)
+    print(model.save(args.output))
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from .study import thesis
+
+    if args.name not in STUDIES:
+        raise ValueError(f"unknown study {args.name!r}; available: {', '.join(STUDIES)}")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs = {args.jobs} must be >= 1")
+    physics = tuple(thesis.PHYSICS) if args.physics == "both" else (args.physics,)
+    folder = args.output or Path("runs") / f"study-{args.name}"
+    size = thesis.QUICK if args.quick else thesis.FULL
+    report = thesis.thesis_study(folder, size, physics, args.jobs)
+    print(f"{'report':<18}{report}")
+    return 0
 
 
 def _export_ssp(args: argparse.Namespace) -> int:

@@ -99,10 +99,11 @@ def cosimulate(scenario: Scenario, pressures: bool = False) -> CoSimulation:
                         observers[1].values.T.copy() if pressures else None)
 
 
-def secondary_history(scenario: Scenario) -> ModalHistory:
+def secondary_history(scenario: Scenario, duration: float | None = None) -> ModalHistory:
     """The acoustic modes' response to a unit hat force centred at t_1 at the scenario's
-    control point, over the scenario's stop time."""
-    steps = round(scenario.run["stop_time"] / scenario.run["macro_step"])
+    control point, over ``duration`` s (the scenario's stop time by default)."""
+    duration = scenario.run["stop_time"] if duration is None else duration
+    steps = round(duration / scenario.run["macro_step"])
     unit = np.zeros(steps)
     unit[0] = 1.0
     return forced_history(scenario, active_force=unit)
@@ -143,9 +144,10 @@ def _history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> ModalH
     return ModalHistory(T, values[:, :half], values[:, half:])
 
 
-def radiate(scenario: Scenario, history: ModalHistory) -> Pressures:
+def radiate(scenario: Scenario, history: ModalHistory, nodes: bool = True) -> Pressures:
     """Pressures of ``history`` at every receiver, at the Gauss nodes of every grid
-    interval and at the grid points, through the AcousticRadiator FMU."""
+    interval (unless not ``nodes``: then none) and at the grid points, through the
+    AcousticRadiator FMU."""
     parameters = scenario.parameters["radiator"]
     count = int(parameters["receiver_count"])
     T = history.sample_period
@@ -155,11 +157,12 @@ def radiate(scenario: Scenario, history: ModalHistory) -> Pressures:
         frequencies = radiator.handle([f"acoustic_mode_frequency[{k}]"
                                        for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]).get()
         phase = 2.0 * 2.0 * math.pi * float(frequencies.max()) * T  # p^2's top frequency * T
-        x, w = np.polynomial.legendre.leggauss(gauss_count(phase))
+        x, w = np.polynomial.legendre.leggauss(gauss_count(phase)) if nodes else ([], [])
+        x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
         offsets, node_weights = 0.5 * T * (x + 1.0), 0.5 * T * w
         inputs = radiator.handle(MODAL_OUTPUTS)
         pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
-        nodes = np.empty((count, history.intervals, offsets.size))
+        at_nodes = np.empty((count, history.intervals, offsets.size))
         grid = np.zeros((count, history.intervals + 1))
         for n in range(history.intervals):
             inputs.set(np.concatenate([history.q[n], history.v[n]]))
@@ -167,14 +170,14 @@ def radiate(scenario: Scenario, history: ModalHistory) -> Pressures:
             for g, u in enumerate(offsets):
                 radiator.do_step(t, n * T + u - t)
                 t = n * T + u
-                nodes[:, n, g] = pressure.get()
+                at_nodes[:, n, g] = pressure.get()
             radiator.do_step(t, (n + 1) * T - t)
             grid[:, n + 1] = pressure.get()
         energy = float(radiator.get("energy"))
     receivers = hemisphere(count, float(parameters["receiver_radius"]),
                            (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
     impedance = float(parameters["air_density"] * parameters["sound_speed"])
-    return Pressures(nodes, offsets, node_weights, grid, np.array(receivers.weights),
+    return Pressures(at_nodes, offsets, node_weights, grid, np.array(receivers.weights),
                      np.array(receivers.positions), impedance, energy)
 
 

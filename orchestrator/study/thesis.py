@@ -20,7 +20,9 @@ macro grid point after the contact's onset and lasts ``record`` seconds.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,7 +34,7 @@ from fmus.physics.materials import GRAVITY
 from ..scenario import Scenario, scenario_from_dict
 from . import paths
 from .identification import Identification, Options, identify, rms
-from .verification import Learning, learn
+from .verification import Learning, coupled, learn
 
 IMPACTS = {1: (0.4, 0.35), 2: (0.6, 0.6), 3: (0.3, 0.15)}  # m
 CONTROLS = {**IMPACTS, 4: (0.455, 0.585)}  # m
@@ -110,6 +112,16 @@ class Study:
     uncontrolled: dict[int, paths.CoSimulation] = field(default_factory=dict)
     primary: dict[int, paths.Pressures] = field(default_factory=dict)
     origin: dict[int, int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Add the wall time of the block to stage ``name``."""
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
 
 
 def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenario:
@@ -151,26 +163,73 @@ def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
     for impact in sorted({i for i, _ in chosen}):
         scenario = case_scenario(size, physics, impact, impact)
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
-        run = study.uncontrolled[impact] = paths.cosimulate(scenario, pressures=True)
-        study.primary[impact] = paths.radiate(scenario, run.history)
+        with study.stage("uncontrolled co-simulation"):
+            run = study.uncontrolled[impact] = paths.cosimulate(scenario, pressures=True)
+        with study.stage("primary paths (radiation through the FMU)"):
+            study.primary[impact] = paths.radiate(scenario, run.history)
         study.origin[impact] = onset_grid(run, T)
     secondary = {}
     for control in sorted({c for _, c in chosen}):
         scenario = case_scenario(size, physics, 1, control)
         say(f"{physics}: control {control}, secondary path")
-        secondary[control] = paths.radiate(scenario, paths.secondary_history(scenario))
+        with study.stage("secondary paths (plate and radiator FMUs)"):
+            secondary[control] = paths.radiate(scenario, paths.secondary_history(scenario))
     length = round(size.record / T)
     for impact, control in chosen:
         say(f"{physics}: impact {impact}, control {control}: identification, verification, "
             f"learning")
         scenario = case_scenario(size, physics, impact, control)
         origin = study.origin[impact]
-        form = QuadraticForm.from_channels(
-            paths.channels(study.primary[impact], secondary[control], origin), length)
-        ident = identify(form, T, size.options)
+        folder_case = folder / physics / f"impact-{impact}-control-{control}"
+        with study.stage("identification (linear model)"):
+            form = QuadraticForm.from_channels(
+                paths.channels(study.primary[impact], secondary[control], origin), length)
+            ident = identify(form, T, size.options)
         uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
-        learning = learn(scenario, secondary[control], ident.optimum, origin, uncontrolled,
-                         folder / physics / f"impact-{impact}-control-{control}",
-                         iterations=size.learning_iterations)
+        with study.stage("coupled verification"):
+            first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0")
+        with study.stage("iterative learning"):
+            learning = learn(scenario, secondary[control], ident.optimum, origin, uncontrolled,
+                             folder_case, iterations=size.learning_iterations, first_run=first)
         study.cases.append(Case(impact, control, ident, learning))
     return study
+
+
+def _physics_job(physics: str, folder: Path, size: Size) -> tuple[dict, dict[str, float]]:
+    """One physics's study and its report, in a worker process: (report, timings)."""
+    from .report import write_study_report
+
+    def say(message: str) -> None:
+        print(f"  {message}", flush=True)
+
+    study = run_study(folder, physics, size, say=say)
+    with study.stage("report (tables, figures, acoustics)"):
+        written = write_study_report(study, folder / physics)
+    return written, study.timings
+
+
+def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tuple(PHYSICS),
+                 jobs: int = 2) -> Path:
+    """The whole study: each physics in its own process (``jobs`` at once), then report.md."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from .report import write_report
+
+    unknown = [name for name in physics if name not in PHYSICS]
+    if unknown:
+        raise ValueError(f"physics {unknown} unknown; allowed: {sorted(PHYSICS)}")
+    folder.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(physics))),
+                             mp_context=get_context("spawn")) as pool:
+        futures = {name: pool.submit(_physics_job, name, folder, size) for name in physics}
+        results = {name: future.result() for name, future in futures.items()}
+    timings: dict[str, float] = {}
+    for _, stages in results.values():
+        for stage, seconds in stages.items():
+            timings[stage] = timings.get(stage, 0.0) + seconds
+    timings["whole study (wall time)"] = time.perf_counter() - start
+    label = "full size" if size == FULL else "reduced size"
+    return write_report(folder, {name: written for name, (written, _) in results.items()},
+                        timings, label)

@@ -64,10 +64,11 @@ def controlled_scenario(case: Scenario, record: np.ndarray, origin: int,
 
 
 def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float,
-            folder: Path, pressures: bool = False) -> Coupled:
+            folder: Path, pressures: bool = True) -> Coupled:
     """Play ``record`` in the full co-simulation; ``uncontrolled`` energy in J."""
     folder.mkdir(parents=True, exist_ok=True)
     scenario = controlled_scenario(case, record, origin, folder / "record.npy")
+    (folder / "scenario.toml").write_text(scenario.resolved())  # impactnoise run replays it
     run = paths.cosimulate(scenario, pressures)
     return Coupled(np.array(record), reduction_db(run.result.summary["radiated_energy_j"],
                                                   uncontrolled), run)

@@ -116,3 +116,23 @@ def test_collocated_linear_hold_primary_is_cancelled(scenario):
     print(f"collocated linear-hold primary: {reduction:.1f} dB")
     assert reduction < -60.0
     assert x[1:5] == pytest.approx(-force[:4], rel=1e-4)
+
+
+def test_exact_optimum_energy_is_the_time_domain_sum_over_all_513_receivers():
+    """Co-simulated paths, every receiver: the optimum's energy from the quadratic form is the
+    explicit sum of squared Gauss-node pressures, and random changes of the optimum raise it."""
+    scenario = scenario_from_dict({
+        "run": {"stop_time": 0.04, "figures": False},
+        "contact": {"drop_height": 0.001, "initial_velocity": 0.98},
+        "plate": {"control_x": CONTROL[0], "control_y": CONTROL[1], "loss_factor": 0.5}})
+    primary = paths.radiate(scenario, paths.cosimulate(scenario).history)
+    secondary = paths.radiate(scenario, paths.secondary_history(scenario))
+    channels = paths.channels(primary, secondary)
+    assert channels.receivers == 513
+    form = QuadraticForm.from_channels(channels, 150)
+    x = exact_optimum(form, first=0)
+    assert form.energy(x) == pytest.approx(channels.energy(x), rel=1e-9)
+    assert form.energy(x) < form.energy(np.zeros(150))
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        assert form.energy(x + rng.normal(size=150) * 1e-2 * np.abs(x).max()) > form.energy(x)
