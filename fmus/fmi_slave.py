@@ -307,6 +307,11 @@ class PhysicsSlave(Fmi2Slave):
         one slice of one array evaluation."""
         if len(vrs) == 1 and vrs[0] not in self._block_of:
             return [float(self.vars[vrs[0]].getter())]
+        block = self._block_of.get(vrs[0])
+        if block is not None and vrs[-1] < block.first + block.size \
+                and vrs == list(range(vrs[0], vrs[0] + len(vrs))):  # one slice of one block
+            offset = vrs[0] - block.first
+            return block.values()[offset:offset + len(vrs)].tolist()
         out: list[float] = []
         for i, j, block in _runs(vrs, self._block_of):
             if block is None:
@@ -318,6 +323,12 @@ class PhysicsSlave(Fmi2Slave):
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set ``vrs``; a run of consecutive references into one array input is one slice."""
+        block = self._input_block_of.get(vrs[0])
+        if block is not None and vrs[-1] < block.first + block.size \
+                and vrs == list(range(vrs[0], vrs[0] + len(vrs))):
+            offset = vrs[0] - block.first
+            block.values()[offset:offset + len(vrs)] = values
+            return
         for i, j, block in _runs(vrs, self._input_block_of):
             if block is None:
                 self.vars[vrs[i]].setter(values[i])

@@ -65,7 +65,7 @@ from pythonfmu.enums import Fmi2Status
 from fmus.acoustic_radiator import RECEIVER_SLOTS
 from fmus.control.lms import PeriodicLms, check_fraction
 from fmus.control.pathfile import PLATE_KEYS, PathModel
-from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave
+from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range
 from fmus.modal_plate import declare_plate
 
 PLAYBACK, ADAPT = 0, 1
@@ -101,9 +101,8 @@ class LmsController(PhysicsSlave):
                      "period)")
         self.integer("periods", 0, "Playback: periods played, then 0; adapt: updates made, "
                      "then the last record is held (0: no limit)")
-        p("step_fraction", 0.5, "1", "LMS step as a fraction of the bound of the thesis's eq. "
-          "2.46, in (0, 1]")
-        self._ranges.pop("step_fraction")  # (0, 1] is half open: checked by check_fraction
+        p("step_fraction", 0.5, "1", "LMS step as a fraction of its stability bound "
+          "2 / lambda_max, in (0, 1)", Range(0.0, 1.0))
         self.string("record_file", "", "Record to play or to start adapting from: a .npy of N "
                     "= period / sample_period forces in N (empty: zeros)")
         self.string("path_file", "", "Secondary-path file (.npz, fmus/control/pathfile.py): "

@@ -7,11 +7,13 @@ descent on the radiated energy,
 
 the gradient summed over receivers with their area weights (the thesis averages over
 its equal-area receivers: the same direction, and alpha g is the same). The step is
-a fraction of the bound of eq. 2.46, alpha_max = 1 / (N sum_c w_c sum_i h_c(i)^2) =
-1 / trace(T) in N^2/J; with the thesis's unweighted sampled sum the same alpha g
-comes from its alpha = fraction * R / (N sum_r sum_i h_r(i)^2) in N^2/Pa^2
-(``thesis_alpha``). Samples before ``first`` are held at zero (the force starts
-at the impact, or a detection latency later).
+a fraction of the stability bound 2 / lambda_max(T) (N^2/J). The thesis's eq. 2.46,
+alpha < 1 / (N sum_c w_c sum_i h_c(i)^2) = 1 / trace(T), is a sufficient bound
+below it, by the factor lambda_max / (2 trace(T)) (about 1/50 for a 1 s record):
+100 iterations at a fraction of eq. 2.46 barely move. ``thesis_alpha`` converts a
+step to the thesis's units (N^2/Pa^2: unweighted sampled sums averaged over
+receivers, its alpha of about 1e2). Samples before ``first`` are held at zero (the
+force starts at the impact, or a detection latency later).
 
 Two settings:
 - ``PeriodicLms`` and ``periodic_lms``: the record repeats every N samples, as
@@ -57,10 +59,10 @@ class Iterates:
 
 
 def check_fraction(step_fraction: float) -> None:
-    """Refuse a step outside (0, 1] of the eq. 2.46 bound."""
-    if not (0.0 < step_fraction <= 1.0):
-        raise ValueError(f"LMS step_fraction = {step_fraction!r} must be in (0, 1]: a "
-                         f"fraction of the stability bound of the thesis's eq. 2.46")
+    """Refuse a step outside (0, 1) of the stability bound."""
+    if not (0.0 < step_fraction < 1.0):
+        raise ValueError(f"LMS step_fraction = {step_fraction!r} must be in (0, 1): a "
+                         f"fraction of the stability bound 2 / lambda_max")
 
 
 def thesis_alpha(alpha: float, weights: np.ndarray, receivers: int) -> float:
@@ -84,11 +86,12 @@ class PeriodicLms:
         self.first = int(first)
         self.path = fold(np.atleast_2d(np.asarray(path, dtype=float)), self.length)
         self.weights = np.asarray(weights, dtype=float)
-        trace = self.length * float(self.weights @ np.sum(self.path**2, axis=1))
-        if not trace > 0.0:
+        spectrum = np.fft.rfft(self.path)
+        largest = float(np.max(self.weights @ np.abs(spectrum) ** 2))  # lambda_max, circulant
+        if not largest > 0.0:
             raise ValueError("secondary paths are zero: the control force reaches no receiver")
-        self.alpha = step_fraction / trace
-        self._spectrum = self.weights[:, None] * np.fft.rfft(self.path).conj()
+        self.alpha = step_fraction * 2.0 / largest
+        self._spectrum = self.weights[:, None] * spectrum.conj()
 
     def gradient(self, errors: np.ndarray) -> np.ndarray:
         """g_j = sum_c w_c sum_n e_c(n) h_c((n - j) mod N), from one period's errors (C, N)."""
@@ -157,7 +160,7 @@ def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction
 def steepest_descent(form: QuadraticForm, iterations: int, step_fraction: float,
                      first: int = 1, record: np.ndarray | None = None) -> Iterates:
     """The thesis's LMS on the energy of one whole event, ``iterations`` updates of
-    x <- x - alpha (T x + b) with alpha = step_fraction / trace(T)."""
+    x <- x - alpha (T x + b) with alpha = step_fraction * 2 / lambda_max(T)."""
     check_fraction(step_fraction)
     alpha = step_fraction * form.step_bound()
     b = form.b.sum(axis=0)

@@ -41,6 +41,7 @@ class PathModel:
     def save(self, file: str | Path) -> Path:
         """Write the model as .npz; returns the path."""
         file = Path(file)
+        file.parent.mkdir(parents=True, exist_ok=True)
         np.savez(file, path=self.path, receivers=self.receivers, weights=self.weights,
                  sample_period=self.sample_period, control_point=np.array(self.control_point),
                  plate=np.array([float(self.plate[k]) for k in PLATE_KEYS]),

@@ -153,11 +153,25 @@ class QuadraticForm:
         """Radiated energy E(x) in J."""
         return float(np.sum(self.receiver_energy(x)))
 
-    def step_bound(self) -> float:
-        """The LMS step bound of the thesis's eq. 2.46 in this form: 1 / trace(T), in N^2/J.
+    def largest_eigenvalue(self) -> float:
+        """lambda_max of the total T (J/N^2), or a tight upper bound: the maximum of T's
+        symbol r0 + 2 sum_tau r(tau) cos(omega tau) (exact for a circulant T, whose
+        eigenvalues the symbol's values at omega = 2 pi k / N are)."""
+        r = self.r.sum(axis=0)
+        if self.periodic:
+            return float(np.max(np.fft.rfft(r).real))
+        size = _fft_size(8 * r.size)
+        symbol = 2.0 * np.fft.rfft(r, size).real - r[0]
+        return float(np.max(symbol))
 
-        With the update x <- x - alpha (T x + b) every alpha below it is stable, since
-        lambda_max(T) <= trace(T) (the true limit is 2 / lambda_max(T))."""
+    def step_bound(self) -> float:
+        """The LMS stability bound 2 / lambda_max(T) in N^2/J, for x <- x - alpha (T x + b)
+        (from the symbol's maximum: a step below it is stable)."""
+        return 2.0 / self.largest_eigenvalue()
+
+    def trace_bound(self) -> float:
+        """The thesis's eq. 2.46 in this form: 1 / trace(T) = 1 / (N sum_c w_c sum_i h_c(i)^2),
+        N^2/J, a sufficient bound, smaller than ``step_bound`` by lambda_max / (2 trace)."""
         return 1.0 / (self.length * float(self.r.sum(axis=0)[0]))
 
 

@@ -27,13 +27,13 @@ def reduction_db(energy: float, reference: float) -> float:
 
 @dataclass(frozen=True)
 class Options:
-    """Identification settings: LMS iterations and step (a fraction of the eq. 2.46 bound),
+    """Identification settings: LMS iterations and step (a fraction of its stability bound),
     accelerated iterations, detection latencies (s), effort weight (as a fraction of
     T's diagonal, J/N^2 per J/N^2) and peak-force limit (as a fraction of the
     optimum's peak)."""
 
     iterations: int = 100
-    step_fraction: float = 1.0
+    step_fraction: float = 0.5
     accelerated: int = 100
     latencies: tuple[float, ...] = (2e-4, 1e-3)
     effort: float = 0.1

@@ -230,6 +230,8 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
         for stage, seconds in stages.items():
             timings[stage] = timings.get(stage, 0.0) + seconds
     timings["whole study (wall time)"] = time.perf_counter() - start
+    (folder / "timings.txt").write_text("".join(f"  {stage:<45}{seconds:9.1f} s\n"
+                                                for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
     return write_report(folder, {name: written for name, (written, _) in results.items()},
                         timings, label)

@@ -69,13 +69,23 @@ def test_thesis_form_and_fast_form_give_the_same_iterates():
 
 def test_steepest_descent_decreases_and_refuses_a_step_above_the_bound():
     form = QuadraticForm.from_channels(synthetic(), N)
-    iterates = steepest_descent(form, 30, 1.0)
+    iterates = steepest_descent(form, 30, 0.99)
     assert np.all(np.diff(iterates.energy) < 0)
-    assert iterates.alpha == pytest.approx(form.step_bound())
+    assert iterates.alpha == pytest.approx(0.99 * form.step_bound())
     t, _ = dense(form)
-    assert iterates.alpha < 2.0 / np.linalg.eigvalsh(t).max()  # eq. 2.46 is a safe bound
-    with pytest.raises(ValueError, match=r"step_fraction = 1.5 must be in \(0, 1\]"):
+    largest = np.linalg.eigvalsh(t).max()
+    assert largest <= form.largest_eigenvalue() < 1.2 * largest  # tighter as N grows
+    assert form.trace_bound() < form.step_bound()  # eq. 2.46: sufficient, smaller
+    too_far = steepest_descent(form, 200, 0.99)
+    assert too_far.alpha < 2.0 / largest and too_far.energy[-1] < too_far.energy[0]
+    with pytest.raises(ValueError, match=r"step_fraction = 1.5 must be in \(0, 1\)"):
         steepest_descent(form, 3, 1.5)
+
+
+def test_circulant_largest_eigenvalue_is_exact():
+    form = QuadraticForm.from_channels(synthetic(), N, periodic=True)
+    t, _ = dense(form)
+    assert form.largest_eigenvalue() == pytest.approx(np.linalg.eigvalsh(t).max(), rel=1e-12)
 
 
 @pytest.mark.parametrize("periodic", [False, True])
@@ -101,7 +111,7 @@ def test_conjugate_gradient_reaches_the_optimum():
     best = form.energy(exact_optimum(form, 1))
     cg = conjugate_gradient(form, N, first=1)
     assert cg.energy[-1] == pytest.approx(best, rel=1e-9)
-    lms = steepest_descent(form, N, 1.0)
+    lms = steepest_descent(form, N, 0.5)
     assert cg.energy[10] < lms.energy[10]  # the accelerated iteration is faster
 
 

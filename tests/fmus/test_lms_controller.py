@@ -321,7 +321,7 @@ BAD = {
                                                                       "path has shape (7,)"]),
     "receivers beyond the inputs": ({}, {"path_file": "far"}, ["receivers [600]", "513"]),
     "step_fraction 1.5": ({"mode": 1, "step_fraction": 1.5}, {"path_file": "good"},
-                          ["step_fraction = 1.5", "(0, 1]"]),
+                          ["step_fraction = 1.5", "(0, 1)"]),
     "record of the wrong length": ({}, {"record_file": "short"}, [
         "record_file", "shape (9,)", "(10,)"]),
     "period not a multiple of sample_period": ({"period": 10.5 * T}, {}, [

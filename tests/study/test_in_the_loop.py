@@ -24,7 +24,7 @@ def test_lms_in_the_loop_quietens_each_period(tmp_path):
     secondary = paths.radiate(plain, paths.secondary_history(plain, PERIOD), nodes=False)
     path_file = paths.path_model(plain, secondary).save(tmp_path / "paths.npz")
     tables["controller"] = {"mode": 1, "path_file": str(path_file), "period": PERIOD,
-                            "align_to_impact": True, "first_sample": 2, "step_fraction": 1.0}
+                            "align_to_impact": True, "first_sample": 2, "step_fraction": 0.25}
     observer = MemoryObserver(["controller.period_energy", "controller.iteration",
                                "radiator.energy", "contact.impact_count"], 2e-4)
     run_scenario(scenario_from_dict(tables), observers=[observer])
@@ -38,4 +38,4 @@ def test_lms_in_the_loop_quietens_each_period(tmp_path):
     boundaries = np.searchsorted(observer.time, np.arange(1, 7) * PERIOD - 1e-9)
     radiated = np.diff(np.concatenate([[0.0], observer["radiator.energy"][boundaries]]))
     assert np.all(np.diff(radiated[1:]) < 0)
-    assert radiated[-1] < 0.99 * radiated[0]  # measured 0.977 after five updates
+    assert radiated[-1] < 0.85 * radiated[0]  # measured 0.790 (-1.0 dB) after five updates

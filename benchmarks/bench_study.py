@@ -1,0 +1,64 @@
+"""The thesis study (``impactnoise study thesis``) against one uncontrolled 1 s impact run.
+
+Baseline, in the same run: ``impactnoise run scenarios/impact_position_1.toml`` (the
+uncontrolled 1 s co-simulation, no figures), wall and CPU time. Then the whole study
+(twelve cases, every column: thesis LMS, accelerated, exact optimum, coupled
+verification, iterative learning, constrained variants, report) with the wall time
+of each stage summed over the processes, and the whole as a ratio to the baseline.
+Goal: the whole study within 40 baseline runs on 2 cores.
+
+    python benchmarks/bench_study.py [--physics correct|thesis-literal|both] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+from orchestrator.run import run_scenario
+from orchestrator.scenario import load_scenario
+from orchestrator.study import thesis
+
+SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "impact_position_1.toml"
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and its finished children, s."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
+                        default="correct")
+    parser.add_argument("--quick", action="store_true", help="the reduced-size study")
+    args = parser.parse_args()
+    scenario = load_scenario(SCENARIO)
+    scenario.run["figures"] = False
+    run_scenario(scenario)  # FMUs built and warm: the baseline times the run alone
+    wall, cpu = time.perf_counter(), cpu_seconds()
+    run_scenario(scenario)
+    base_wall, base_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+    print(f"baseline: uncontrolled 1 s run   wall {base_wall:7.2f} s   cpu {base_cpu:7.2f} s")
+    physics = tuple(thesis.PHYSICS) if args.physics == "both" else (args.physics,)
+    size = thesis.QUICK if args.quick else thesis.FULL
+    with tempfile.TemporaryDirectory(prefix="bench_study_") as folder:
+        wall, cpu = time.perf_counter(), cpu_seconds()
+        report = thesis.thesis_study(Path(folder), size, physics, jobs=2)
+        study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        timings = (Path(report).parent / "timings.txt").read_text() \
+            if (Path(report).parent / "timings.txt").exists() else ""
+    print(f"study thesis ({', '.join(physics)}, {'reduced' if args.quick else 'full'} size, "
+          f"2 processes)")
+    print(timings, end="")
+    print(f"  whole study: wall {study_wall:8.1f} s   cpu {study_cpu:8.1f} s   "
+          f"= {study_wall / base_wall:6.1f} baseline runs (goal: at most 40)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,657 @@
+"""The report of the thesis study: tables, figures, acoustics and ``report.md``.
+
+Reductions are 10 log10(E / E_uncontrolled) in dB re the uncontrolled radiated energy
+(negative: quieter), levels in dB re 1 pJ, forces in N, times in s. Per case, as the
+thesis's figures 4.4 to 4.15 show it: the active force (whole record and its first
+0.1 s) and the relative error of the thesis LMS per iteration and receiver; beside
+them the acoustics of the uncontrolled and the controlled (best coupled) pressure
+records at every macro grid point: one-third-octave bands, A-weighted and broadband
+energies, directivity maps and a WAV file. Figures are drawn off-screen (Agg).
+
+``write_study_report`` writes one physics into a folder; ``write_report`` writes
+``report.md`` over all physics, linking to those files by relative paths.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from fmus.physics.materials import Plate
+
+from . import acoustics
+from .acoustics import _save as save_png
+from .identification import reduction_db
+from .thesis import FULL, TABLE_5_1, Case, Study
+
+DIGITS = 1  # decimals of every dB value in the Markdown tables and text (the thesis's 0.1 dB)
+FORCE_DIGITS = 1  # decimals of forces in N
+ZOOM = 0.1  # s, the detail panel of the force figures (the thesis's first 0.1 s)
+CLOSE = 1.0  # dB, "within" of the comparison with the thesis's Table 5.1
+REDUCTION = "dB re the uncontrolled energy"
+LEVEL = "dB re 1 pJ"
+NOTE = (f"Reductions in {REDUCTION} (negative: quieter), forces in N; collocated cases "
+        f"(control at the impact point) in italics, as the thesis marks its trivial cases.")
+MAIN_COLUMNS = (  # row key, header ({n}: the thesis LMS's iterations)
+    ("thesis_table_5_1_db", "thesis Table 5.1"), ("thesis_lms_db", "thesis LMS ({n} it.)"),
+    ("accelerated_db", "accelerated (CG)"), ("exact_optimum_db", "exact optimum"),
+    ("coupled_db", "coupled verification"), ("learning_db", "iterative learning"),
+    ("force_rms_n", "force rms (N)"), ("force_peak_n", "force peak (N)"))
+CONSTRAINED_COLUMNS = (
+    ("exact_optimum_db", "exact optimum"), ("latency_0.2ms_db", "latency 0.2 ms"),
+    ("latency_1ms_db", "latency 1 ms"), ("effort_penalty_db", "effort penalty"),
+    ("effort_rms_n", "its force rms (N)"), ("peak_limited_db", "peak-limited"),
+    ("peak_limit_n", "peak limit (N)"))
+SUMMARY_BARS = (("thesis_table_5_1_db", "thesis Table 5.1"), ("thesis_lms_db", "thesis LMS"),
+                ("exact_optimum_db", "exact optimum"), ("coupled_db", "coupled verification"),
+                ("learning_db", "iterative learning"))
+PHYSICS_ORDER = ("correct", "thesis-literal")
+Row = dict[str, float | int | str]
+
+
+# ---------------------------------------------------------------------------- tables
+
+
+def case_rows(study: Study) -> list[Row]:
+    """One row per case (``Case.row``: reductions in dB re the uncontrolled energy, forces
+    in N) plus the physics, the thesis LMS's iterations, and the effort penalty's force rms
+    (N) and the peak limit (N) of the constrained variants."""
+    rows = []
+    for case in study.cases:
+        ident = case.identification
+        rows.append({**case.row(), "physics": study.physics,
+                     "lms_iterations": ident.lms.records.shape[0] - 1,
+                     "effort_rms_n": ident.effort["rms_n"], "peak_limit_n": ident.peak["limit_n"]})
+    return rows
+
+
+def collocated(row: Mapping) -> bool:
+    """Whether a row's control point is its impact point."""
+    return int(row["impact"]) == int(row["control"])
+
+
+def write_csv(rows: Sequence[Mapping], path: str | Path) -> Path:
+    """Rows as CSV (every key of every row, first-seen order; floats at full precision)."""
+    path = Path(path)
+    keys = list(dict.fromkeys(key for row in rows for key in row))
+    with path.open("w", newline="") as file:
+        writer = csv.DictWriter(file, keys)
+        writer.writeheader()
+        writer.writerows(rows)  # str(float) is its shortest round-tripping repr
+    return path
+
+
+def number(value: float | None, digits: int = DIGITS, sign: bool = False) -> str:
+    """``value`` to ``digits`` decimals ("+" on request, never "-0.0"); "–" if missing."""
+    if value is None or not math.isfinite(value):
+        return "–"
+    return f"{round(float(value), digits) + 0.0:{'+' if sign else ''}.{digits}f}"
+
+
+def markdown(header: Sequence[str], lines: Sequence[Sequence[str]]) -> str:
+    """A Markdown table of text cells."""
+    out = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    out += ["| " + " | ".join(cells) + " |" for cells in lines]
+    return "\n".join(out) + "\n"
+
+
+def _case_table(rows: Sequence[Row], columns: Sequence[tuple[str, str]]) -> str:
+    iterations = {row.get("lms_iterations") for row in rows}
+    n = iterations.pop() if len(iterations) == 1 else "k"
+    header = ["impact", "control"] + [title.format(n=n) for _, title in columns]
+    lines = []
+    for row in rows:
+        cells = [str(row["impact"]), str(row["control"])] + [
+            number(row.get(key), FORCE_DIGITS if key.endswith("_n") else DIGITS)
+            for key, _ in columns]
+        lines.append([f"*{c}*" for c in cells] if collocated(row) else cells)
+    return markdown(header, lines)
+
+
+def results_table(rows: Sequence[Row]) -> str:
+    """Markdown: one line per case, Table 5.1 beside every method (dB re the uncontrolled
+    energy) and the best coupled record's rms and peak (N)."""
+    return _case_table(rows, MAIN_COLUMNS)
+
+
+def constrained_table(rows: Sequence[Row]) -> str:
+    """Markdown: the exact optimum beside its constrained variants (dB re the uncontrolled
+    energy): detection latencies, effort penalty (with its force rms, N) and peak limit (N)."""
+    return _case_table(rows, CONSTRAINED_COLUMNS)
+
+
+def write_table(rows: Sequence[Row], folder: str | Path, stem: str) -> dict[str, Path]:
+    """``stem``.csv (every key, full precision) and ``stem``.md (the results table and the
+    constrained variants' table) in ``folder``; their paths by suffix."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    md = folder / f"{stem}.md"
+    md.write_text(f"{NOTE}\n\n{results_table(rows)}\nConstrained variants of the exact "
+                  f"optimum:\n\n{constrained_table(rows)}")
+    return {"csv": write_csv(rows, folder / f"{stem}.csv"), "md": md}
+
+
+def by_case(rows: Sequence[Row]) -> dict[tuple[int, int], Row]:
+    """Rows keyed by (impact, control)."""
+    return {(int(row["impact"]), int(row["control"])): row for row in rows}
+
+
+def comparison_table(rows_correct: Sequence[Row], rows_literal: Sequence[Row]) -> str:
+    """Markdown: the thesis's Table 5.1 beside our thesis-literal and correct exact optimum
+    and thesis LMS (dB re the uncontrolled energy), each with ours minus thesis (dB)."""
+    physics = (("thesis-literal", by_case(rows_literal)), ("correct", by_case(rows_correct)))
+    methods = (("exact_optimum_db", "exact optimum"), ("thesis_lms_db", "LMS"))
+    header = ["impact", "control", "thesis Table 5.1"]
+    for name, _ in physics:
+        for _, title in methods:
+            header += [f"{name} {title}", "ours − thesis"]
+    lines = []
+    for key in sorted(set().union(*(rows for _, rows in physics))):
+        thesis = TABLE_5_1[key]
+        cells = [str(key[0]), str(key[1]), number(thesis)]
+        for _, rows in physics:
+            for method, _ in methods:
+                ours = rows[key][method] if key in rows else math.nan
+                cells += [number(ours), number(ours - thesis, sign=True)]
+        lines.append([f"*{c}*" for c in cells] if key[0] == key[1] else cells)
+    return markdown(header, lines)
+
+
+# ---------------------------------------------------------------------------- figures
+
+
+def case_stem(case: Case | Mapping) -> str:
+    """The file stem of a case: case-<impact>-<control>."""
+    impact, control = ((case.impact, case.control) if isinstance(case, Case)
+                       else (case["impact"], case["control"]))
+    return f"case-{impact}-{control}"
+
+
+def _title(case: Case, physics: str) -> str:
+    kind = ", collocated" if case.collocated else ""
+    return f"{physics}: impact {case.impact}, control {case.control}{kind}"
+
+
+def force_figure(case: Case, sample_period: float, path: str | Path, physics: str = "") -> Path:
+    """PNG of the active force (N) against time (s) from the impact, whole record above and
+    its first ZOOM s below (a tenth of a shorter record): the exact optimum, the thesis LMS
+    after its last iteration and the best coupled run's learned record. Record sample j is
+    the force at the j-th macro grid point from the first at or after the contact's onset
+    (less than T after it)."""
+    ident, best = case.identification, case.learning.best
+    records = (
+        (f"exact optimum ({number(ident.optimum_db)} {REDUCTION}, linear model)",
+         ident.optimum, {"linewidth": 1.4}),
+        (f"thesis LMS, {ident.lms.records.shape[0] - 1} iterations ({number(ident.lms_db)}"
+         f" {REDUCTION}, linear model)", ident.lms.records[-1], {"linewidth": 1.0}),
+        (f"learned, best coupled run ({number(best.reduction_db)} {REDUCTION})",
+         best.record, {"linewidth": 1.0, "linestyle": "--"}))
+    duration = ident.optimum.size * sample_period
+    zoom = ZOOM if duration > ZOOM else 0.1 * duration
+    figure = Figure(figsize=(9.0, 6.5), layout="constrained")
+    axes = figure.subplots(2, 1)
+    for ax, span in zip(axes, (math.inf, zoom), strict=True):
+        for label, record, style in records:
+            t = np.arange(record.size) * sample_period
+            keep = t <= span + 1e-9 * sample_period
+            ax.plot(t[keep], record[keep], label=label, **style)
+        ax.set_xlabel("time from the impact (s)")
+        ax.set_ylabel("active force (N)")
+        ax.grid(linewidth=0.4)
+    axes[0].set_title("whole record")
+    axes[1].set_title(f"first {zoom:g} s")
+    axes[0].legend(fontsize=8)
+    figure.suptitle(_title(case, physics))
+    return save_png(figure, path)
+
+
+def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
+    """PNG of the thesis LMS's relative error per iteration: one thin line per receiver
+    (its energy in dB re its uncontrolled energy) and the total (dB re the uncontrolled
+    radiated energy) in a thick line."""
+    lms = case.identification.lms
+    iterations = np.arange(lms.energy.size)
+    receivers = lms.relative_error.shape[1]
+    figure = Figure(figsize=(7.0, 4.5), layout="constrained")
+    ax = figure.subplots()
+    ax.plot(iterations, acoustics.level_db(lms.relative_error, reference=1.0), color="C0",
+            linewidth=0.5, alpha=min(0.6, max(0.05, 20.0 / receivers)))
+    ax.plot([], [], color="C0", linewidth=0.5, label=f"each of {receivers} receivers")
+    ax.plot(iterations, lms.reduction_db, color="black", linewidth=2.5,
+            label=f"total ({REDUCTION})")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("relative error\n(dB re the receiver's uncontrolled energy)")
+    ax.set_xlim(0, iterations[-1])
+    ax.grid(linewidth=0.4)
+    ax.legend()
+    ax.set_title(_title(case, physics))
+    return save_png(figure, path)
+
+
+def summary_figure(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
+    """PNG of every case's reductions (dB re the uncontrolled energy) as grouped bars:
+    thesis Table 5.1, thesis LMS, exact optimum, coupled verification, learning."""
+    figure = Figure(figsize=(max(6.0, 1.1 * len(rows) + 2.0), 4.5), layout="constrained")
+    ax = figure.subplots()
+    place = np.arange(len(rows))
+    width = 0.8 / len(SUMMARY_BARS)
+    for j, (key, label) in enumerate(SUMMARY_BARS):
+        ax.bar(place + (j - (len(SUMMARY_BARS) - 1) / 2.0) * width,
+               [float(row[key]) for row in rows], width, label=label)
+    ax.set_xticks(place, [f"{row['impact']}-{row['control']}" + ("*" if collocated(row) else "")
+                          for row in rows])
+    ax.set_xlabel("impact-control (*: collocated)")
+    ax.set_ylabel(f"reduction ({REDUCTION})")
+    ax.axhline(0.0, color="black", linewidth=0.6)
+    ax.grid(axis="y", linewidth=0.4)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return save_png(figure, path)
+
+
+# ---------------------------------------------------------------------------- acoustics
+
+
+def record_acoustics(pressure: np.ndarray, dt: float, areas: np.ndarray,
+                     impedance: float) -> dict:
+    """The numbers of pressure records (R, n) Pa at ``dt`` s through receiver ``areas``
+    (R,) m^2: one-third-octave band energies (J) and levels (dB re 1 pJ) with the energy
+    below and above the bands (J), broadband and A-weighted energies (J, dB re 1 pJ)."""
+    bands = acoustics.band_energies(pressure, dt, areas, impedance)
+    broadband = acoustics.broadband_energy(pressure, dt, areas, impedance)
+    weighted = acoustics.a_weighted_energy(pressure, dt, areas, impedance)
+    return {"bands_hz": bands.bands.nominal.tolist(), "band_energy_j": bands.energy.tolist(),
+            "band_level_db": bands.levels().tolist(), "below_j": bands.below,
+            "above_j": bands.above, "broadband_j": broadband,
+            "broadband_db": float(acoustics.level_db(broadband)), "a_weighted_j": weighted,
+            "a_weighted_db": float(acoustics.level_db(weighted))}
+
+
+def case_records(study: Study, case: Case) -> dict[str, np.ndarray]:
+    """The uncontrolled and the controlled (best coupled run) pressures (R, n+1) in Pa at
+    every macro grid point of one case."""
+    records = {"uncontrolled": study.uncontrolled[case.impact].pressure,
+               "controlled": case.learning.best.run.pressure}
+    if any(p is None for p in records.values()):
+        raise ValueError(f"{case_stem(case)}: a co-simulation did not record the receivers' "
+                         f"pressures (paths.cosimulate(..., pressures=True))")
+    if records["uncontrolled"].shape != records["controlled"].shape:
+        raise ValueError(f"{case_stem(case)}: uncontrolled pressures "
+                         f"{records['uncontrolled'].shape} and controlled "
+                         f"{records['controlled'].shape} are not on the same grid")
+    return records
+
+
+def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
+    """Acoustics of one case, uncontrolled beside controlled (the best coupled run), into
+    ``folder``: band chart and table, directivity maps, WAV at receiver 1. Returns
+    ``record_acoustics`` of each, the broadband and A-weighted reductions (dB re the
+    uncontrolled), the radiator FMU's own energies (J, integrated in continuous time) and
+    their reduction (dB re the uncontrolled: the coupled run's), and the ``files``."""
+    T, primary = study.sample_period, study.primary[case.impact]
+    records = case_records(study, case)
+    numbers = {label: record_acoustics(p, T, primary.areas, primary.impedance)
+               for label, p in records.items()}
+    stem, title = Path(folder) / case_stem(case), _title(case, study.physics)
+    bands_hz = np.array(numbers["uncontrolled"]["bands_hz"])
+    energies = {label: np.array(n["band_energy_j"]) for label, n in numbers.items()}
+    band_md = Path(f"{stem}-bands.md")
+    band_md.write_text(f"# One-third-octave band energies, {title}\n\nLevels in {LEVEL}, "
+                       f"from the pressure records at every macro grid point (T = {T:g} s)."
+                       f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
+                                                                                energies)))
+    receiver = {label: acoustics.receiver_energies(p, T, primary.areas, primary.impedance)
+                for label, p in records.items()}
+    files = {
+        "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title),
+        "band_table": band_md,
+        "directivity": acoustics.directivity_maps(primary.positions, primary.areas, receiver,
+                                                  f"{stem}-directivity.png", title),
+        "wav": acoustics.write_comparison_wav(f"{stem}-receiver-1.wav", records["uncontrolled"][0],
+                                              records["controlled"][0], T)}
+    radiator = {"uncontrolled": study.uncontrolled[case.impact].result.summary,
+                "controlled": case.learning.best.run.result.summary}
+    radiator = {label: summary["radiated_energy_j"] for label, summary in radiator.items()}
+    u, c = numbers["uncontrolled"], numbers["controlled"]
+    return {"impact": case.impact, "control": case.control, **numbers,
+            "broadband_reduction_db": reduction_db(c["broadband_j"], u["broadband_j"]),
+            "a_weighted_reduction_db": reduction_db(c["a_weighted_j"], u["a_weighted_j"]),
+            "radiator_energy_j": radiator,
+            "radiator_reduction_db": reduction_db(radiator["controlled"],
+                                                  radiator["uncontrolled"]),
+            "files": files}
+
+
+def acoustic_rows(cases: Sequence[Mapping]) -> list[Row]:
+    """The totals of ``case_acoustics`` results, one flat row per case (J, dB re 1 pJ,
+    reductions in dB re the uncontrolled)."""
+    rows = []
+    for case in cases:
+        row: Row = {"impact": case["impact"], "control": case["control"]}
+        for label in ("uncontrolled", "controlled"):
+            for key in ("broadband_j", "broadband_db", "a_weighted_j", "a_weighted_db"):
+                row[f"{label}_{key}"] = case[label][key]
+            row[f"{label}_radiator_energy_j"] = case["radiator_energy_j"][label]
+        for key in ("broadband_reduction_db", "a_weighted_reduction_db", "radiator_reduction_db"):
+            row[key] = case[key]
+        rows.append(row)
+    return rows
+
+
+# ---------------------------------------------------------------------------- one physics
+
+
+def write_study_report(study: Study, folder: str | Path) -> dict:
+    """Everything of one physics into ``folder``: table.csv/.md, reductions.png, per case
+    the force and error figures and the acoustics, acoustics.csv. Returns the physics, the
+    study size (``Size`` as a dict), the rows, the table and summary-figure paths and per
+    case its figures and ``case_acoustics``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = case_rows(study)
+    cases = []
+    for case in study.cases:
+        stem = folder / case_stem(case)
+        cases.append({
+            "impact": case.impact, "control": case.control,
+            "force": force_figure(case, study.sample_period, f"{stem}-force.png", study.physics),
+            "error": error_figure(case, f"{stem}-error.png", study.physics),
+            "acoustics": case_acoustics(study, case, folder)})
+    return {"physics": study.physics, "size": dataclasses.asdict(study.size), "rows": rows,
+            "tables": write_table(rows, folder, "table"),
+            "acoustics_csv": write_csv(acoustic_rows([c["acoustics"] for c in cases]),
+                                       folder / "acoustics.csv"),
+            "summary_figure": summary_figure(rows, folder / "reductions.png",
+                                             f"{study.physics}: reductions"),
+            "cases": cases}
+
+
+# ---------------------------------------------------------------------------- report.md
+
+
+def _relative(path: str | Path, folder: Path) -> str:
+    return Path(os.path.relpath(path, folder)).as_posix()
+
+
+def _link(text: str, path: str | Path, folder: Path) -> str:
+    return f"[{text}]({_relative(path, folder)})"
+
+
+def _ordered(results: Mapping[str, dict]) -> list[str]:
+    return sorted(results, key=lambda p: (PHYSICS_ORDER.index(p) if p in PHYSICS_ORDER
+                                          else len(PHYSICS_ORDER), p))
+
+
+def _size_text(size: Mapping) -> str:
+    loss = size["loss_factor"]
+    options = size["options"]
+    return (f"record {size['record']:g} s after the impact, {size['receivers']} receivers, "
+            f"plate loss factor {Plate().loss_factor if loss is None else loss:g}, "
+            f"{options['iterations']} LMS iterations at {options['step_fraction']:g} of the "
+            f"eq. 2.46 bound, up to {size['learning_iterations']} learning iterations")
+
+
+def _introduction(results: Mapping[str, dict], size_label: str) -> str:
+    sizes = {_size_text(r["size"]) for r in results.values()}
+    return (
+        "# Active control of impact noise: the thesis study\n\n"
+        "A steel sphere dropped from 5 cm on a baffled Plexiglas plate, co-simulated with FMI "
+        "2.0 FMUs, and a point force at a control position that cancels part of the radiated "
+        "sound: impact positions 1 to 3 times control positions 1 to 4, as in the thesis's "
+        "chapters 4 and 5 (its figures 4.4 to 4.15 and Table 5.1), with its physics corrected "
+        "(`correct`) and as the thesis has it (`thesis-literal`: B with 1 − ν, no retarded "
+        "time). Measured per case: the reduction of the radiated energy, "
+        f"10 log10(E / E_uncontrolled) in {REDUCTION} (negative: quieter), of the thesis's "
+        "LMS after its iterations, conjugate gradient (accelerated), the exact optimum of the "
+        "linear model and its constrained variants, the optimum played in the full "
+        "co-simulation (coupled verification, where the contact responds to the force) and "
+        "iterative learning from the coupled runs; the active force (N); and the acoustics "
+        "of the best coupled run against the uncontrolled impact.\n\n"
+        f"Study size: {size_label} ({'; '.join(sorted(sizes))}).\n")
+
+
+def _results_section(result: Mapping, folder: Path) -> str:
+    rows, tables = result["rows"], result["tables"]
+    return (f"## Results, {result['physics']} physics\n\n{NOTE} Also as "
+            f"{_link('CSV', tables['csv'], folder)} (full precision) and "
+            f"{_link('Markdown', tables['md'], folder)}.\n\n{results_table(rows)}\n"
+            f"Constrained variants of the exact optimum ({REDUCTION}):\n\n"
+            f"{constrained_table(rows)}\n"
+            f"!{_link('reductions, ' + result['physics'], result['summary_figure'], folder)}\n")
+
+
+def _comparison_section(results: Mapping[str, dict]) -> str:
+    rows = {p: results[p]["rows"] if p in results else [] for p in PHYSICS_ORDER}
+    return (f"## Comparison with the thesis's Table 5.1\n\nReductions in {REDUCTION}; "
+            f"ours − thesis in dB (positive: ours reduces less).\n\n"
+            f"{comparison_table(rows['correct'], rows['thesis-literal'])}")
+
+
+def _figures_section(result: Mapping, folder: Path) -> str:
+    lines = []
+    for case in result["cases"]:
+        files = case["acoustics"]["files"]
+        lines.append([f"{case['impact']}-{case['control']}", _link("force", case["force"], folder),
+                      _link("relative error", case["error"], folder),
+                      _link("bands", files["bands"], folder),
+                      _link("band table", files["band_table"], folder),
+                      _link("directivity", files["directivity"], folder),
+                      _link("WAV", files["wav"], folder)])
+    return (f"### {result['physics']}\n\n"
+            + markdown(["case", "active force", "LMS error", "bands", "band table",
+                        "directivity", "receiver 1 (uncontrolled, then controlled)"], lines))
+
+
+def _acoustics_section(result: Mapping) -> str:
+    lines = [[f"{a['impact']}-{a['control']}", number(a["uncontrolled"]["broadband_db"]),
+              number(a["controlled"]["broadband_db"]), number(a["broadband_reduction_db"]),
+              number(a["uncontrolled"]["a_weighted_db"]), number(a["controlled"]["a_weighted_db"]),
+              number(a["a_weighted_reduction_db"]), number(a["radiator_reduction_db"])]
+             for a in (case["acoustics"] for case in result["cases"])]
+    return (f"### {result['physics']}\n\n"
+            + markdown(["case", f"uncontrolled ({LEVEL})", f"controlled ({LEVEL})",
+                        f"reduction ({REDUCTION})", f"A-weighted uncontrolled ({LEVEL})",
+                        f"A-weighted controlled ({LEVEL})",
+                        f"A-weighted reduction ({REDUCTION}, A-weighted)",
+                        f"radiator's reduction ({REDUCTION})"], lines))
+
+
+def _timings_section(timings: Mapping[str, float]) -> str:
+    lines = [[stage, number(seconds)] for stage, seconds in timings.items()]
+    lines.append(["total", number(sum(timings.values()))])
+    return "## Wall time\n\n" + markdown(["stage", "wall time (s)"], lines)
+
+
+# ---------------------------------------------------------------------------- differences
+
+
+METHODS = (("thesis_lms_db", "LMS"), ("accelerated_db", "accelerated (CG)"),
+           ("exact_optimum_db", "exact optimum"), ("coupled_db", "coupled verification"),
+           ("learning_db", "iterative learning"))
+
+
+def _cases(keys: Sequence[tuple[int, int]]) -> str:
+    return ", ".join(f"{i}-{c}" for i, c in keys) or "none"
+
+
+def _mean(rows: Sequence[Row], key: str, reference: str | None = None) -> float:
+    """Mean of ``key`` (less ``reference``) over rows, NaN if none."""
+    values = [float(r[key]) - (float(r[reference]) if reference else 0.0) for r in rows]
+    return float(np.mean(values)) if values else math.nan
+
+
+def _spread(rows: Sequence[Row], key: str) -> list[str]:
+    """Mean and range of ``key`` over rows, as table cells."""
+    values = [float(row[key]) for row in rows]
+    if not values:
+        return ["–", "–"]
+    return [number(float(np.mean(values))), f"{number(min(values))} to {number(max(values))}"]
+
+
+def _split(rows: Sequence[Row]) -> tuple[list[Row], list[Row]]:
+    """(non-collocated, collocated) rows."""
+    return [r for r in rows if not collocated(r)], [r for r in rows if collocated(r)]
+
+
+def _means_table(rows: Mapping[str, Sequence[Row]]) -> str:
+    first = next(iter(rows.values()))
+    sources = [("thesis", "thesis_table_5_1_db", "Table 5.1", first)]
+    sources += [(physics, key, title, physics_rows) for physics, physics_rows in rows.items()
+                for key, title in METHODS]
+    lines = []
+    for source, key, title, source_rows in sources:
+        other, same = _split(source_rows)
+        lines.append([f"{source} {title}", *_spread(other, key), *_spread(same, key)])
+    return markdown(["", "non-collocated mean", "non-collocated range", "collocated mean",
+                     "collocated range"], lines)
+
+
+def _best_controls(rows: Sequence[Row], key: str) -> str:
+    """Per impact, the non-collocated control of the largest reduction by ``key``."""
+    best: dict[int, Row] = {}
+    for row in _split(rows)[0]:
+        impact = int(row["impact"])
+        if impact not in best or row[key] < best[impact][key]:
+            best[impact] = row
+    return ", ".join(f"impact {i}: control {r['control']}" for i, r in sorted(best.items()))
+
+
+def _closeness(rows: Sequence[Row], key: str, title: str) -> str:
+    gaps = {k: r[key] - r["thesis_table_5_1_db"] for k, r in by_case(rows).items()}
+    near = [k for k, gap in gaps.items() if abs(gap) <= CLOSE]
+    far = ", ".join(f"{i}-{c} ({number(gap, sign=True)} dB)"
+                    for (i, c), gap in gaps.items() if abs(gap) > CLOSE)
+    return (f"- Thesis-literal {title}: within {CLOSE:g} dB of Table 5.1 in {len(near)} of "
+            f"{len(gaps)} cases ({_cases(near)}); farther (ours − thesis) in {far or 'none'}.\n")
+
+
+def _retardation(rows: Mapping[str, Sequence[Row]]) -> str:
+    """The non-collocated exact optimum, correct against thesis-literal."""
+    other = {physics: _split(rows.get(physics, []))[0] for physics in PHYSICS_ORDER}
+    if not all(other.values()):
+        return ""
+    gap = _mean(other["correct"], "exact_optimum_db") - _mean(other["thesis-literal"],
+                                                              "exact_optimum_db")
+    text = (f"- Non-collocated (the thesis: \"from 6 to 13 dB\"), the correct exact optimum is "
+            f"on average {number(gap, sign=True)} dB from the thesis-literal one (positive: it "
+            f"reduces less).")
+    if gap > CLOSE:
+        text += (" Without the retarded time every far receiver hears only the plate's net "
+                 "volume acceleration: the modes with an even index are silent and one point "
+                 "force can cancel much of what is left. With it, every receiver hears its own "
+                 "combination of modes, which one force cannot cancel everywhere.")
+    return text + "\n"
+
+
+def _collocated(rows: Mapping[str, Sequence[Row]]) -> str:
+    """The collocated cases: each method against the exact optimum, and why."""
+    same = {physics: _split(physics_rows)[1] for physics, physics_rows in rows.items()}
+    same = {physics: cases for physics, cases in same.items() if cases}
+    if not same:
+        return ""
+    gap = {physics: {key: _mean(cases, key, "exact_optimum_db") for key, _ in METHODS}
+           for physics, cases in same.items()}
+    learned = {physics: _mean(cases, "learning_db", "coupled_db")
+               for physics, cases in same.items()}
+    text = "- Collocated (the thesis: \"around 30 dB\"), on average: " + "; ".join(
+        f"{physics}: the LMS {number(g['thesis_lms_db'], sign=True)} dB from the exact "
+        f"optimum, conjugate gradient {number(g['accelerated_db'], sign=True)} dB, the coupled "
+        f"verification {number(g['coupled_db'], sign=True)} dB, learning "
+        f"{number(learned[physics], sign=True)} dB from the coupled verification"
+        for physics, g in gap.items()) + "."
+    if all(g["thesis_lms_db"] <= CLOSE for g in gap.values()):
+        text += (f" The LMS is within {CLOSE:g} dB of the exact optimum: the shortfall against "
+                 f"the thesis is not the iteration's.")
+    else:
+        text += (" The LMS (steepest descent) has not converged after its iterations, as "
+                 "where the cost is ill-conditioned; conjugate gradient goes further.")
+    text += (" The exact optimum is finite because a force held linear between 0.2 ms "
+             "samples cannot represent the contact's microsecond pulse, and what it cannot "
+             "represent radiates through the same paths.")
+    if any(g["coupled_db"] > CLOSE for g in gap.values()):
+        text += (" In the co-simulation the contact responds to the active force, which costs "
+                 "the coupled verification reduction")
+        text += ("; iterative learning recovers part of it." if
+                 any(v < -CLOSE for v in learned.values()) else ".")
+    return text + "\n"
+
+
+def _size_note(results: Mapping[str, dict], order: Sequence[str]) -> str:
+    full = dataclasses.asdict(FULL)
+    reduced = [p for p in order if results[p]["size"] != full]
+    if not reduced:
+        return ""
+    sizes = "; ".join(sorted({_size_text(results[p]["size"]) for p in reduced}))
+    studies = "study is" if len(reduced) == 1 else "studies are"
+    return (f"- The {' and '.join(reduced)} {studies} reduced ({sizes}; full size, with the "
+            f"thesis's record and receivers: {_size_text(full)}): the values check the method "
+            f"and this report, they are not comparable with the thesis's.\n")
+
+
+def differences(results: Mapping[str, dict]) -> str:
+    """A first draft of "Where our figures differ from the thesis's, and why": facts
+    computed from the rows of each physics (every number from the rows)."""
+    order = _ordered(results)
+    rows = {physics: results[physics]["rows"] for physics in order}
+    parts = ["## Where our figures differ from the thesis's, and why\n\n"]
+    if not rows:
+        return parts[0]
+    parts.append(f"Means and ranges over the cases, in {REDUCTION}:\n\n{_means_table(rows)}\n")
+    literal = rows.get("thesis-literal", [])
+    if literal:
+        parts.append(_closeness(literal, "thesis_lms_db",
+                                f"LMS ({literal[0]['lms_iterations']} iterations, as the "
+                                f"thesis's)"))
+        parts.append(_closeness(literal, "exact_optimum_db", "exact optimum"))
+    parts.append(_retardation(rows))
+    parts.append("- The non-collocated control of the largest reduction: thesis "
+                 + _best_controls(next(iter(rows.values())), "thesis_table_5_1_db") + "; "
+                 + "; ".join(f"{physics} exact optimum {_best_controls(r, 'exact_optimum_db')}"
+                             for physics, r in rows.items())
+                 + ". Control position 4 is not the thesis's (it gives none): ours is placed "
+                 "as its discussion of Table 5.1 requires, so that column compares only "
+                 "roughly.\n")
+    parts.append(_collocated(rows))
+    parts.append(_size_note(results, order))
+    return "".join(parts)
+
+
+def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mapping[str, float],
+                 size_label: str) -> Path:
+    """report.md in ``folder``: introduction, the tables of every physics in ``results``
+    (physics -> ``write_study_report``), the comparison with Table 5.1, links to the
+    figures, the acoustic summary, the wall time of each stage (s) and the differences
+    from the thesis. Links are relative to ``folder``."""
+    folder = Path(folder)
+    order = _ordered(results)
+
+    def section(heading: str, draw: Callable[[Mapping], str]) -> str:
+        return heading + "".join(draw(results[p]) + "\n" for p in order)
+
+    text = "\n".join([
+        _introduction(results, size_label),
+        *(_results_section(results[p], folder) for p in order),
+        _comparison_section(results),
+        section("## Figures per case\n\nAs the thesis's figures 4.4 to 4.15: the active "
+                "force (whole record, first 0.1 s) and the LMS's relative error per "
+                "iteration; with the acoustics of the best coupled run.\n\n",
+                lambda r: _figures_section(r, folder)),
+        section(f"## Acoustics\n\nBest coupled run against the uncontrolled impact, from "
+                f"the pressure records at every macro grid point (broadband: all "
+                f"frequencies up to Nyquist; A-weighted: IEC 61672-1). Levels in {LEVEL}, "
+                f"reductions in {REDUCTION}. The sums over 0.2 ms samples differ from the "
+                f"radiator FMU's energy, integrated in continuous time between the samples "
+                f"(the last column, the tables' coupled figure).\n\n", _acoustics_section),
+        _timings_section(timings),
+        differences(results)])
+    path = folder / "report.md"
+    path.write_text(text)
+    return path

@@ -1,0 +1,143 @@
+"""Checks of orchestrator.study.report on a quick two-case study (one collocated)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+
+import numpy as np
+import pytest
+import scipy.io.wavfile
+
+from orchestrator.study import report
+from orchestrator.study.thesis import QUICK, TABLE_5_1, run_study
+
+CASES = [(1, 1), (1, 4)]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    return run_study(tmp_path_factory.mktemp("work"), "correct", QUICK, cases=CASES,
+                     say=lambda s: None)
+
+
+@pytest.fixture(scope="module")
+def result(study, tmp_path_factory):
+    return report.write_study_report(study, tmp_path_factory.mktemp("study") / "correct")
+
+
+def shifted(rows, physics="thesis-literal", by=0.25):
+    """Rows as from another physics: every reduction moved by ``by`` dB."""
+    return [{**row, "physics": physics,
+             **{k: v + by for k, v in row.items() if k.endswith("_db") and "thesis" not in k}}
+            for row in rows]
+
+
+def first_table(text):
+    """The body lines of the first Markdown table in ``text``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return lines[start + 2:end]
+
+
+def test_csv_reads_back_the_rows(result):
+    with result["tables"]["csv"].open(newline="") as file:
+        read = list(csv.DictReader(file))
+    assert len(read) == len(result["rows"]) == len(CASES)
+    for row, back in zip(result["rows"], read, strict=True):
+        assert set(back) == set(row)
+        for key, value in row.items():
+            if isinstance(value, float):
+                assert float(back[key]) == value or (math.isnan(value)
+                                                     and math.isnan(float(back[key])))
+            else:
+                assert back[key] == str(value)
+
+
+def test_markdown_table_has_a_line_per_case_with_the_thesis_numbers(result):
+    text = result["tables"]["md"].read_text()
+    body = first_table(text)
+    assert len(body) == len(CASES)
+    for line, (impact, control) in zip(body, CASES, strict=True):
+        cells = [cell.strip().strip("*") for cell in line.strip("|").split("|")]
+        assert cells[:3] == [str(impact), str(control), f"{TABLE_5_1[(impact, control)]:.1f}"]
+        assert line.count("*") == (2 * len(cells) if impact == control else 0)  # italics
+    assert report.constrained_table(result["rows"]) in text
+
+
+def test_every_figure_is_a_png(result):
+    figures = [result["summary_figure"]]
+    for case in result["cases"]:
+        files = case["acoustics"]["files"]
+        figures += [case["force"], case["error"], files["bands"], files["directivity"]]
+        assert case["force"].name == f"case-{case['impact']}-{case['control']}-force.png"
+        assert case["error"].name == f"case-{case['impact']}-{case['control']}-error.png"
+    assert len(figures) == 1 + 4 * len(CASES)
+    for path in figures:
+        assert path.read_bytes()[:8] == PNG, path
+
+
+def test_comparison_table_prints_ours_minus_thesis(result):
+    literal = shifted(result["rows"])
+    body = first_table(report.comparison_table(result["rows"], literal))
+    assert len(body) == len(CASES)
+    for line, row, other in zip(body, result["rows"], literal, strict=True):
+        cells = [cell.strip().strip("*") for cell in line.strip("|").split("|")]
+        thesis = TABLE_5_1[(row["impact"], row["control"])]
+        expected = [other["exact_optimum_db"], other["thesis_lms_db"],
+                    row["exact_optimum_db"], row["thesis_lms_db"]]
+        assert cells[2] == report.number(thesis)
+        assert cells[3::2] == [report.number(v) for v in expected]
+        assert cells[4::2] == [report.number(v - thesis, sign=True) for v in expected]
+
+
+def test_report_links_only_to_files_that_exist(result, tmp_path):
+    folder = result["tables"]["csv"].parent.parent
+    results = {"correct": result, "thesis-literal": {**result, "physics": "thesis-literal",
+                                                      "rows": shifted(result["rows"])}}
+    path = report.write_report(folder, results, {"correct study": 12.3, "report": 4.5},
+                               "quick")
+    text = path.read_text()
+    links = re.findall(r"\]\(([^)]+)\)", text)
+    assert len(links) >= 2 * (3 + 6 * len(CASES))  # tables, summary, per case 6 files
+    for link in links:
+        assert not link.startswith("/") and (folder / link).is_file(), link
+    assert "placeholder" not in text.lower() and "TODO" not in text
+    differences = text[text.index("## Where our figures differ"):]
+    mean = np.mean([r["exact_optimum_db"] for r in result["rows"] if r["impact"] != r["control"]])
+    assert report.number(mean) in differences  # a fact from the rows
+    assert "| total | 16.8 |" in text
+
+
+def test_band_energies_add_up_to_the_broadband_energy(study, result):
+    primary = study.primary[1]
+    for case, computed in zip(study.cases, result["cases"], strict=True):
+        acoustic = computed["acoustics"]
+        records = report.case_records(study, case)
+        for label, pressure in records.items():
+            direct = float(primary.areas @ np.sum(pressure**2, axis=1)) * study.sample_period \
+                / primary.impedance
+            numbers = acoustic[label]
+            parts = sum(numbers["band_energy_j"]) + numbers["below_j"] + numbers["above_j"]
+            assert parts == pytest.approx(direct, rel=1e-3)
+            assert numbers["broadband_j"] == pytest.approx(direct, rel=1e-12)
+            nyquist = 0.5 / study.sample_period
+            gain = report.acoustics.a_weighting_power(np.linspace(0.0, nyquist, 1001)).max()
+            assert 0.0 < numbers["a_weighted_j"] < gain * direct  # A-weighting adds <= 1.3 dB
+        assert acoustic["controlled"]["broadband_j"] < acoustic["uncontrolled"]["broadband_j"]
+        assert acoustic["radiator_reduction_db"] == pytest.approx(
+            case.learning.best.reduction_db, abs=1e-9)
+
+
+def test_wav_reads_back_at_its_rate(study, result):
+    pressure = study.uncontrolled[1].pressure
+    for computed in result["cases"]:
+        rate, samples = scipy.io.wavfile.read(computed["acoustics"]["files"]["wav"])
+        assert rate == 44100 and samples.dtype == np.float32
+        seconds = 2 * pressure.shape[1] * study.sample_period + 0.5
+        assert samples.size == pytest.approx(seconds * rate, abs=10)
+        first = samples[:round(pressure.shape[1] * study.sample_period * rate)]
+        assert np.max(np.abs(first)) == pytest.approx(np.max(np.abs(pressure[0])), rel=0.05)
