@@ -346,7 +346,7 @@ _AZIMUTH_LABELS = (("0° (+x)", (1.04, 0.0), "left"), ("90° (+y)", (0.0, 1.07),
                    ("180°", (-1.04, 0.0), "right"), ("270°", (0.0, -1.07), "center"))
 
 
-def _save(figure: Figure, path: str | Path) -> Path:
+def save_figure(figure: Figure, path: str | Path) -> Path:
     path = Path(path)
     FigureCanvasAgg(figure)
     figure.savefig(path, dpi=120)
@@ -435,7 +435,7 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
                     extend="min")
     if title:
         figure.suptitle(title)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def directivity_map(positions: np.ndarray, weights: np.ndarray, receiver_energy: np.ndarray,
@@ -506,4 +506,4 @@ def band_plot(centres: np.ndarray, energies_by_label: Mapping[str, np.ndarray],
     ax.legend()
     if title:
         ax.set_title(title)
-    return _save(figure, path)
+    return save_figure(figure, path)

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from fmus.physics.materials import Plate
 
 from . import acoustics
-from .acoustics import _save as save_png
+from .acoustics import save_figure
 from .identification import reduction_db
 from .thesis import FULL, TABLE_5_1, Case, Study
 
@@ -209,7 +209,7 @@ def force_figure(case: Case, sample_period: float, path: str | Path, physics: st
     axes[1].set_title(f"first {zoom:g} s")
     axes[0].legend(fontsize=8)
     figure.suptitle(_title(case, physics))
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
@@ -232,7 +232,7 @@ def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
     ax.grid(linewidth=0.4)
     ax.legend()
     ax.set_title(_title(case, physics))
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def summary_figure(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
@@ -254,7 +254,7 @@ def summary_figure(rows: Sequence[Row], path: str | Path, title: str = "") -> Pa
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title)
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 # ---------------------------------------------------------------------------- acoustics
@@ -317,9 +317,8 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
                                                   f"{stem}-directivity.png", title),
         "wav": acoustics.write_comparison_wav(f"{stem}-receiver-1.wav", records["uncontrolled"][0],
                                               records["controlled"][0], T)}
-    radiator = {"uncontrolled": study.uncontrolled[case.impact].result.summary,
-                "controlled": case.learning.best.run.result.summary}
-    radiator = {label: summary["radiated_energy_j"] for label, summary in radiator.items()}
+    radiator = {label: run.result.summary["radiated_energy_j"] for label, run in (
+        ("uncontrolled", study.uncontrolled[case.impact]), ("controlled", case.learning.best.run))}
     u, c = numbers["uncontrolled"], numbers["controlled"]
     return {"impact": case.impact, "control": case.control, **numbers,
             "broadband_reduction_db": reduction_db(c["broadband_j"], u["broadband_j"]),
@@ -377,12 +376,9 @@ def write_study_report(study: Study, folder: str | Path) -> dict:
 # ---------------------------------------------------------------------------- report.md
 
 
-def _relative(path: str | Path, folder: Path) -> str:
-    return Path(os.path.relpath(path, folder)).as_posix()
-
-
 def _link(text: str, path: str | Path, folder: Path) -> str:
-    return f"[{text}]({_relative(path, folder)})"
+    """A Markdown link to ``path``, relative to ``folder``."""
+    return f"[{text}]({Path(os.path.relpath(path, folder)).as_posix()})"
 
 
 def _ordered(results: Mapping[str, dict]) -> list[str]:
@@ -396,7 +392,7 @@ def _size_text(size: Mapping) -> str:
     return (f"record {size['record']:g} s after the impact, {size['receivers']} receivers, "
             f"plate loss factor {Plate().loss_factor if loss is None else loss:g}, "
             f"{options['iterations']} LMS iterations at {options['step_fraction']:g} of the "
-            f"eq. 2.46 bound, up to {size['learning_iterations']} learning iterations")
+            f"stability bound 2/λ_max, up to {size['learning_iterations']} learning iterations")
 
 
 def _introduction(results: Mapping[str, dict], size_label: str) -> str:
@@ -466,8 +462,9 @@ def _acoustics_section(result: Mapping) -> str:
 
 def _timings_section(timings: Mapping[str, float]) -> str:
     lines = [[stage, number(seconds)] for stage, seconds in timings.items()]
-    lines.append(["total", number(sum(timings.values()))])
-    return "## Wall time\n\n" + markdown(["stage", "wall time (s)"], lines)
+    return ("## Wall time\n\nEach stage as the study driver timed it (no total here: stages "
+            "of physics run in parallel overlap).\n\n" + markdown(["stage", "wall time (s)"],
+                                                                  lines))
 
 
 # ---------------------------------------------------------------------------- differences
@@ -524,6 +521,19 @@ def _best_controls(rows: Sequence[Row], key: str) -> str:
     return ", ".join(f"impact {i}: control {r['control']}" for i, r in sorted(best.items()))
 
 
+def _controls(rows: Mapping[str, Sequence[Row]]) -> str:
+    """Per impact, the best non-collocated control of the thesis and of each physics."""
+    first = next(iter(rows.values()))
+    if not _split(first)[0]:
+        return ""
+    return ("- The non-collocated control of the largest reduction: thesis "
+            + _best_controls(first, "thesis_table_5_1_db") + "; "
+            + "; ".join(f"{physics} exact optimum {_best_controls(r, 'exact_optimum_db')}"
+                        for physics, r in rows.items())
+            + ". Control position 4 is not the thesis's (it gives none): ours is placed as its "
+            "discussion of Table 5.1 requires, so that column compares only roughly.\n")
+
+
 def _closeness(rows: Sequence[Row], key: str, title: str) -> str:
     gaps = {k: r[key] - r["thesis_table_5_1_db"] for k, r in by_case(rows).items()}
     near = [k for k, gap in gaps.items() if abs(gap) <= CLOSE]
@@ -571,17 +581,44 @@ def _collocated(rows: Mapping[str, Sequence[Row]]) -> str:
         text += (f" The LMS is within {CLOSE:g} dB of the exact optimum: the shortfall against "
                  f"the thesis is not the iteration's.")
     else:
-        text += (" The LMS (steepest descent) has not converged after its iterations, as "
-                 "where the cost is ill-conditioned; conjugate gradient goes further.")
-    text += (" The exact optimum is finite because a force held linear between 0.2 ms "
+        text += (" The LMS (steepest descent) has not converged after its iterations: the "
+                 "cost is ill-conditioned there.")
+    text += (" The exact optimum is limited because a force held linear between 0.2 ms "
              "samples cannot represent the contact's microsecond pulse, and what it cannot "
-             "represent radiates through the same paths.")
+             "represent radiates through the same paths: on the linear model it is the bound "
+             "of the cancellation.")
     if any(g["coupled_db"] > CLOSE for g in gap.values()):
         text += (" In the co-simulation the contact responds to the active force, which costs "
                  "the coupled verification reduction")
-        text += ("; iterative learning recovers part of it." if
+        recovered = all(abs(_mean(cases, "learning_db", "exact_optimum_db")) <= CLOSE
+                        for cases in same.values())
+        text += ("; iterative learning recovers it, to within "
+                 f"{CLOSE:g} dB of the linear bound." if recovered else
+                 "; iterative learning recovers part of it." if
                  any(v < -CLOSE for v in learned.values()) else ".")
     return text + "\n"
+
+
+def _effort(rows: Mapping[str, Sequence[Row]]) -> str:
+    """What the forces cost: the learned record's rms against the effort-penalised one's."""
+    lines = []
+    for physics, physics_rows in rows.items():
+        if not physics_rows:
+            continue
+        loud = max(physics_rows, key=lambda row: row["force_rms_n"])
+        lines.append(
+            f"{physics}: force rms up to {number(loud['force_rms_n'])} N (case "
+            f"{loud['impact']}-{loud['control']}, peak {number(loud['force_peak_n'])} N), with "
+            f"the effort penalty {number(loud['effort_rms_n'])} N for "
+            f"{number(loud['effort_penalty_db'] - loud['exact_optimum_db'], sign=True)} dB")
+    if not lines:
+        return ""
+    return ("- Effort. The exact optimum and the records learned from it carry a slowly "
+            "varying force that barely radiates (below the first mode the plate's acceleration, "
+            "and so its sound, is small), so the cost hardly sees it and the optimum is large "
+            "along it; the thesis's LMS, which converges slowest along those directions, leaves "
+            "it out. A small effort penalty (0.1 of T's diagonal) removes it for a fraction of "
+            "a dB: " + "; ".join(lines) + ".\n")
 
 
 def _size_note(results: Mapping[str, dict], order: Sequence[str]) -> str:
@@ -612,14 +649,9 @@ def differences(results: Mapping[str, dict]) -> str:
                                 f"thesis's)"))
         parts.append(_closeness(literal, "exact_optimum_db", "exact optimum"))
     parts.append(_retardation(rows))
-    parts.append("- The non-collocated control of the largest reduction: thesis "
-                 + _best_controls(next(iter(rows.values())), "thesis_table_5_1_db") + "; "
-                 + "; ".join(f"{physics} exact optimum {_best_controls(r, 'exact_optimum_db')}"
-                             for physics, r in rows.items())
-                 + ". Control position 4 is not the thesis's (it gives none): ours is placed "
-                 "as its discussion of Table 5.1 requires, so that column compares only "
-                 "roughly.\n")
+    parts.append(_controls(rows))
     parts.append(_collocated(rows))
+    parts.append(_effort(rows))
     parts.append(_size_note(results, order))
     return "".join(parts)
 

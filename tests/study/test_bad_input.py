@@ -76,3 +76,23 @@ def test_unknown_study(capsys):
 def test_study_jobs_must_be_positive(capsys, jobs):
     assert main(["study", "thesis", "--jobs", jobs]) == 2
     assert "--jobs" in capsys.readouterr().err
+
+
+def test_exported_ssp_carries_the_controller(tmp_path, capsys):
+    """The controller in the exported system: its connections and String bindings."""
+    from orchestrator.ssp import read_system
+
+    scenario = tmp_path / "controlled.toml"
+    scenario.write_text(SCENARIO + f'[controller]\nmode = 1\npath_file = "{path_file(tmp_path)}"\n')
+    assert main(["export-ssp", str(scenario), str(tmp_path / "controlled.ssp")]) == 0
+    system = read_system(tmp_path / "controlled.ssp", tmp_path / "extracted")
+    controller = system.component("controller")
+    assert controller.parameters["path_file"] == str(tmp_path / "paths.npz")
+    assert controller.parameters["mode"] == 1
+    links = {(c.start_component, c.start_variable, c.end_component, c.end_variable)
+             for c in system.connections}
+    assert ("controller", "active_force", "plate", "active_force") in links
+    assert ("contact", "impact_count", "controller", "impact_count") in links
+    assert {r for r in range(1, 5)
+            if ("radiator", f"pressure[{r}]", "controller", f"pressure[{r}]") in links} == \
+        {1, 2, 3, 4}

@@ -109,7 +109,7 @@ def test_report_links_only_to_files_that_exist(result, tmp_path):
     differences = text[text.index("## Where our figures differ"):]
     mean = np.mean([r["exact_optimum_db"] for r in result["rows"] if r["impact"] != r["control"]])
     assert report.number(mean) in differences  # a fact from the rows
-    assert "| total | 16.8 |" in text
+    assert "| correct study | 12.3 |" in text and "| report | 4.5 |" in text
 
 
 def test_band_energies_add_up_to_the_broadband_energy(study, result):

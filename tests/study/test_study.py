@@ -1,0 +1,74 @@
+"""The thesis study as users run it, ``impactnoise study thesis``, at reduced size, and the
+acceptance figures it must hold (at full size: ``-m slow``)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.study.thesis import FULL, TABLE_5_1, run_study
+
+
+def read_rows(path: Path) -> dict[tuple[int, int], dict[str, float]]:
+    with path.open(newline="") as file:
+        return {(int(row["impact"]), int(row["control"])):
+                {k: float(v) for k, v in row.items() if k not in ("physics",)}
+                for row in csv.DictReader(file)}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("study")
+    assert main(["study", "thesis", "--quick", "-o", str(folder)]) == 0
+    return folder
+
+
+def test_every_case_of_both_physics_is_reported(study):
+    for physics in ("correct", "thesis-literal"):
+        assert set(read_rows(study / physics / "table.csv")) == set(TABLE_5_1)
+    text = (study / "report.md").read_text()
+    assert "## Comparison with the thesis's Table 5.1" in text
+    for (impact, control), value in TABLE_5_1.items():  # Table 5.1 beside ours, differences
+        assert f"| {impact} | {control} | {value:.1f} |" in text.replace("*", "")
+
+
+def test_lms_and_accelerated_reach_the_optimum_off_the_impact_point(study):
+    """Correct physics, non-collocated: the thesis's LMS after 100 iterations within 1.5 dB
+    of the exact optimum, conjugate gradient within 0.25 dB in at most 100 iterations."""
+    rows = read_rows(study / "correct" / "table.csv")
+    for (impact, control), row in rows.items():
+        assert row["exact_optimum_db"] <= row["accelerated_db"] + 1e-9
+        assert row["exact_optimum_db"] <= row["thesis_lms_db"] + 1e-9
+        if impact != control:
+            assert row["thesis_lms_db"] - row["exact_optimum_db"] < 1.5
+            assert row["accelerated_db"] - row["exact_optimum_db"] < 0.25
+
+
+def test_learning_is_never_worse_than_the_first_coupled_verification(study):
+    for physics in ("correct", "thesis-literal"):
+        for (impact, control), row in read_rows(study / physics / "table.csv").items():
+            assert row["learning_db"] <= row["coupled_db"] + 1e-12
+            if impact == control:  # the contact responds to a collocated force: learning pays
+                assert row["learning_db"] < row["coupled_db"] - 1.0
+                assert row["exact_optimum_db"] < -15.0
+
+
+def test_late_start_and_limits_cost_reduction(study):
+    for (impact, control), row in read_rows(study / "correct" / "table.csv").items():
+        for key in ("latency_0.2ms_db", "latency_1ms_db", "effort_penalty_db", "peak_limited_db"):
+            assert row[key] >= row["exact_optimum_db"] - 1e-9, (impact, control, key)
+        assert row["latency_1ms_db"] >= row["latency_0.2ms_db"] - 1e-9
+
+
+@pytest.mark.slow
+def test_collocated_case_at_full_size(tmp_path):
+    """Impact and control at position 1, a 1 s record, 513 receivers, the thesis's plate: the
+    exact optimum is the linear-hold bound, iterative learning reaches at least 20 dB."""
+    study = run_study(tmp_path, "correct", FULL, cases=[(1, 1)], say=lambda s: None)
+    row = study.cases[0].row()
+    assert row["learning_db"] <= -20.0
+    assert row["learning_db"] <= row["coupled_db"]
+    assert abs(row["learning_db"] - row["exact_optimum_db"]) < 1.0
