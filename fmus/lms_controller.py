@@ -10,8 +10,9 @@ start t0. A record holds N = period / T samples; sample i of period k is the for
 grid point t = s_k + i T, and the force is linear between grid points (the plate's
 first-order hold). Period k starts at s_k = t0 + record_start + k period, or, with
 ``align_to_impact``, at the communication point at which the Integer input
-``impact_count`` is first seen to have grown while no record is playing (an impact
-that comes while a record is being played belongs to its period, as a rebound does);
+``impact_count`` is first seen to have grown while no record is playing, or at a
+record's last sample (an impact that comes earlier while a record is being played
+belongs to its period, as a rebound does);
 no record is played before the first period or, impact-aligned, between the end of a
 record and the next impact (the output is 0).
 
@@ -113,6 +114,11 @@ class LmsController(PhysicsSlave):
         p("receiver_radius", 10.0, "m", "Radius of the receiver hemisphere (the path file's)",
           POSITIVE)
         p("sound_speed", 340.0, "m/s", "Speed of sound c0 (the path file's)", POSITIVE)
+        p("air_density", 1.2, "kg/m3", "Air density rho0 (the path file's)", POSITIVE)
+        self.integer("receiver_count", RECEIVER_SLOTS, "Receivers on the hemisphere (the path "
+                     "file's layout)", low=1)
+        p("acoustic_frequency_limit", 2.5e3, "Hz", "Radiating modes below this frequency (the "
+          "path file's)", POSITIVE)
         self._pressure = np.zeros(RECEIVER_SLOTS)
         self.input_block("pressure", "Pa", "Sound pressure at receiver at the step's start",
                          self._pressure)
@@ -202,8 +208,12 @@ class LmsController(PhysicsSlave):
             raise FmuError(f"{where}: no such file")
         try:
             record = np.load(file, allow_pickle=False)
-        except (OSError, ValueError, EOFError) as error:
-            raise FmuError(f"{where}: not a readable .npy file ({error})") from None
+        except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
+            raise FmuError(f"{where}: not a readable .npy file ({type(error).__name__}: "
+                           f"{error})") from None
+        if not isinstance(record, np.ndarray):
+            record.close()
+            raise FmuError(f"{where}: an .npz archive; expected a .npy file of one record")
         if record.ndim != 1 or record.size != length:
             raise FmuError(f"{where}: holds an array of shape {record.shape}; expected "
                            f"({length},), N = period / sample_period samples")
@@ -227,8 +237,10 @@ class LmsController(PhysicsSlave):
         except ValueError as error:
             raise FmuError(f"{where}: {error}") from None
         plate = {key: float(getattr(self, key)) for key in PLATE_KEYS}
-        problems = model.mismatches(self.sample_period, (self.control_x, self.control_y), plate,
-                                    self.receiver_radius, self.sound_speed)
+        problems = model.mismatches(
+            self.sample_period, (self.control_x, self.control_y), plate, self.receiver_radius,
+            self.sound_speed, receiver_count=self.receiver_count, air_density=self.air_density,
+            acoustic_frequency_limit=self.acoustic_frequency_limit)
         receivers = model.receivers
         outside = receivers[(receivers < 1) | (receivers > RECEIVER_SLOTS)]
         if outside.size:
@@ -295,18 +307,27 @@ class LmsController(PhysicsSlave):
             raise FmuError(f"the step starts at t = {time!r} s, not at the communication "
                            f"point t0 + {self._n} sample_period = {expected!r} s")
         n = self._n
+        last = self._record.size - 1
         impacts = int(self.impact_count)
-        if self.align_to_impact and impacts > self._last_impacts and self._locate(n) is None:
-            self._start, self._started_periods = n, self._started_periods + 1
-        self._last_impacts = impacts
         where = self._locate(n)
-        if where is not None and self._receivers.size:
-            _, i = where
+        if self.align_to_impact and impacts > self._last_impacts \
+                and (where is None or where[1] == last):  # also at a record's last sample
+            if where is not None:  # that sample still closes the period being played
+                self._store(where[1])
+            self._start, self._started_periods = n, self._started_periods + 1
+            where = self._locate(n)
+        self._last_impacts = impacts
+        if where is not None:
+            self._store(where[1])
+        self._n = n + 1
+        self._output, self._output_period = self._sample(n + 2)
+
+    def _store(self, i: int) -> None:
+        """Keep the pressures now as error sample i; the last one closes the period."""
+        if self._receivers.size:
             self._errors[:, i] = self._pressure[self._receivers]
             if i == self._record.size - 1:
                 self._end_of_period()
-        self._n = n + 1
-        self._output, self._output_period = self._sample(n + 2)
 
     def _end_of_period(self) -> None:
         """The errors of a period are complete: its energy, and in adapt mode the update."""

@@ -152,7 +152,7 @@ def _identify_paths(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     secondary = paths.radiate(scenario, paths.secondary_history(scenario, args.duration),
-                              nodes=False)
+                              nodes=None)
     model = paths.path_model(scenario, secondary, args.receivers)
     print(model.save(args.output))
     return 0

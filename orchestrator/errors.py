@@ -25,6 +25,10 @@ class SystemStructureError(CosimError):
     """A system description is inconsistent (connections, bindings, components)."""
 
 
+class StudyError(CosimError):
+    """A study could not finish every part: what finished is reported, what failed named."""
+
+
 class SimulationError(CosimError):
     """An FMI call failed while a slave was running.
 

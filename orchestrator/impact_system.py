@@ -5,7 +5,7 @@ plate are coupled both ways (the plate's prediction of its contact point for the
 coming step, the contact force at the step's end); the plate's acoustic modes feed
 the radiator. A scenario with a [controller] table adds the LmsController FMU: its
 active force drives the plate at the control point, it sees the impact count, and
-in adapt mode the pressures of every receiver. The system is also what
+with a path file (required to adapt) the pressures of every receiver. The system is also what
 ``impactnoise export-ssp`` writes as SSP.
 """
 
@@ -19,8 +19,6 @@ from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
 from .multirate import PLATE_INPUTS, PREDICTION
 from .scenario import MODELS, Scenario
 from .ssp import Component, Connection, System
-
-ADAPT = 1  # the controller's mode that reads the pressures
 
 
 def impact_connections(receivers: int = 0) -> list[Connection]:
@@ -60,7 +58,7 @@ def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
         chosen.append(Component(name, fmus[model], parameters, hint))
     controller = scenario.parameters.get("controller", {})
     heard = (int(scenario.parameters["radiator"]["receiver_count"])
-             if controller.get("mode") == ADAPT else 0)
+             if controller.get("path_file") else 0)  # the controller hears the receivers
     connections = [c for c in impact_connections(heard)
                    if c.start_component in components and c.end_component in components]
     return System(scenario.name, chosen, connections,

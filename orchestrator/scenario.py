@@ -48,9 +48,11 @@ SHARED = {
                                  ("radiator", "poisson_ratio"), ("controller", "poisson_ratio")],
     **{("plate", key): [("radiator", key), ("controller", key)] for key in (
         "length_x", "length_y", "thickness", "density", "loss_factor", "thesis_literal")},
-    ("plate", "acoustic_frequency_limit"): [("radiator", "acoustic_frequency_limit")],
+    ("plate", "acoustic_frequency_limit"): [("radiator", "acoustic_frequency_limit"),
+                                            ("controller", "acoustic_frequency_limit")],
     **{("plate", key): [("controller", key)] for key in ("control_x", "control_y")},
-    **{("radiator", key): [("controller", key)] for key in ("receiver_radius", "sound_speed")},
+    **{("radiator", key): [("controller", key)] for key in (
+        "receiver_radius", "sound_speed", "air_density", "receiver_count")},
 }
 
 RUN_DEFAULTS: dict[str, float | str | bool | list[int]] = {
@@ -232,11 +234,21 @@ def _check_combinations(parameters: dict, run: dict, where: str) -> None:
                             f"{parameters['contact']['drop_period']!r} s must be a whole "
                             f"multiple of [run] macro_step = {run['macro_step']!r} s (the sphere "
                             f"is released at a communication point)")
+    if "controller" in parameters:
+        _check_controller(run, where)
     longest = slaves["radiator"].max_step()
     if run["macro_step"] > longest:
         raise ScenarioError(f"{where}[run] macro_step = {run['macro_step']!r} s must not exceed "
                             f"{longest:g} s, the sound's travel time to the nearest receiver "
                             f"less one sample period")
+
+
+def _check_controller(run: dict, where: str) -> None:
+    """The controller steps at the macro step, to the stop time."""
+    T, steps = run["macro_step"], run["stop_time"] / run["macro_step"]
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        raise ScenarioError(f"{where}[run] stop_time = {run['stop_time']!r} s must be a whole "
+                            f"multiple of macro_step = {T!r} s: the controller steps at it")
 
 
 def _check_run(run: dict, where: str) -> None:

@@ -9,7 +9,9 @@ of receivers, identified by co-simulation, and the system they belong to:
 - ``weights`` (R,) J/Pa^2: dA_r T / (rho0 c0), the weight of each sampled pressure in
   the radiated energy;
 - ``sample_period`` s, ``control_point`` (x, y) m, ``plate`` (the eight plate
-  parameters of ``PLATE_KEYS``), ``receiver_radius`` m, ``sound_speed`` m/s.
+  parameters of ``PLATE_KEYS``), and the receivers' layout and air: ``receiver_radius``
+  m, ``sound_speed`` m/s, ``receiver_count``, ``air_density`` kg/m^3 and the radiating
+  modes' ``acoustic_frequency_limit`` Hz.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ class PathModel:
     plate: dict[str, float]
     receiver_radius: float
     sound_speed: float
+    receiver_count: int = 513
+    air_density: float = 1.2
+    acoustic_frequency_limit: float = 2500.0
 
     def save(self, file: str | Path) -> Path:
         """Write the model as .npz; returns the path."""
@@ -45,7 +50,9 @@ class PathModel:
         np.savez(file, path=self.path, receivers=self.receivers, weights=self.weights,
                  sample_period=self.sample_period, control_point=np.array(self.control_point),
                  plate=np.array([float(self.plate[k]) for k in PLATE_KEYS]),
-                 receiver_radius=self.receiver_radius, sound_speed=self.sound_speed)
+                 receiver_radius=self.receiver_radius, sound_speed=self.sound_speed,
+                 receiver_count=self.receiver_count, air_density=self.air_density,
+                 acoustic_frequency_limit=self.acoustic_frequency_limit)
         return file if file.suffix == ".npz" else file.with_suffix(file.suffix + ".npz")
 
     @classmethod
@@ -53,13 +60,18 @@ class PathModel:
         """Read a path file; ValueError naming the file and what is wrong."""
         names = [f.name for f in fields(cls)]
         try:
-            with np.load(file) as data:
-                missing = [n for n in names if n not in data.files]
-                if missing:
-                    raise ValueError(f"path file {file}: missing {missing}")
-                raw = {n: data[n] for n in names}
-        except (OSError, EOFError) as error:
-            raise ValueError(f"path file {file}: cannot be read ({error})") from None
+            data = np.load(file, allow_pickle=False)
+        except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
+            raise ValueError(f"path file {file}: not a readable .npz file "
+                             f"({type(error).__name__}: {error})") from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(f"path file {file}: a single array, not an .npz archive of "
+                             f"{names}")
+        with data:
+            missing = [n for n in names if n not in data.files]
+            if missing:
+                raise ValueError(f"path file {file}: missing {missing}")
+            raw = {n: data[n] for n in names}
         path = np.asarray(raw["path"], dtype=float)
         receivers = np.asarray(raw["receivers"]).astype(int)
         weights = np.asarray(raw["weights"], dtype=float)
@@ -74,18 +86,24 @@ class PathModel:
         return cls(path, receivers, weights, float(raw["sample_period"]),
                    tuple(float(v) for v in raw["control_point"]),
                    dict(zip(PLATE_KEYS, plate.tolist(), strict=True)),
-                   float(raw["receiver_radius"]), float(raw["sound_speed"]))
+                   float(raw["receiver_radius"]), float(raw["sound_speed"]),
+                   int(raw["receiver_count"]), float(raw["air_density"]),
+                   float(raw["acoustic_frequency_limit"]))
 
     def mismatches(self, sample_period: float, control_point: tuple[float, float],
-                   plate: dict[str, float], receiver_radius: float,
-                   sound_speed: float) -> list[str]:
-        """What differs between this model and the system described by the arguments."""
+                   plate: dict[str, float], receiver_radius: float, sound_speed: float,
+                   **layout: float) -> list[str]:
+        """What differs between this model and the system described by the arguments;
+        ``layout`` may add receiver_count, air_density and acoustic_frequency_limit."""
         expected = {"sample_period": sample_period, "control_x": control_point[0],
                     "control_y": control_point[1], "receiver_radius": receiver_radius,
-                    "sound_speed": sound_speed, **{k: float(plate[k]) for k in PLATE_KEYS}}
+                    "sound_speed": sound_speed, **{k: float(plate[k]) for k in PLATE_KEYS},
+                    **layout}
         stored = {"sample_period": self.sample_period, "control_x": self.control_point[0],
                   "control_y": self.control_point[1], "receiver_radius": self.receiver_radius,
-                  "sound_speed": self.sound_speed, **self.plate}
+                  "sound_speed": self.sound_speed, **self.plate,
+                  "receiver_count": self.receiver_count, "air_density": self.air_density,
+                  "acoustic_frequency_limit": self.acoustic_frequency_limit}
         return [f"{name} = {stored[name]!r} in the path file, {value!r} in this system"
                 for name, value in expected.items()
                 if not math.isclose(stored[name], value, rel_tol=_RELATIVE, abs_tol=0.0)]

@@ -121,12 +121,6 @@ class QuadraticForm:
         """Record length N (samples)."""
         return self.r.shape[1]
 
-    @property
-    def total(self) -> QuadraticForm:
-        """The form of the total energy (all receivers summed)."""
-        return QuadraticForm(self.r.sum(axis=0, keepdims=True), self.b.sum(axis=0, keepdims=True),
-                             self.e0.sum(keepdims=True), self.periodic)
-
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """T x (J/N) for the total energy."""
         return toeplitz_product(self.r.sum(axis=0), x, self.periodic)

@@ -101,17 +101,6 @@ def third_octave_bands(low: float = 25.0, high: float = 2000.0) -> ThirdOctaveBa
     return ThirdOctaveBands(index, midband, nominal, edges)
 
 
-def third_octave_centres(low: float = 25.0,
-                         high: float = 2000.0) -> tuple[np.ndarray, np.ndarray]:
-    """Exact midband frequencies and their nominal labels, both (B,) in Hz
-    (see ``third_octave_bands``, which also gives the band edges)."""
-    bands = third_octave_bands(low, high)
-    return bands.midband, bands.nominal
-
-
-# ---------------------------------------------------------------------------- energy
-
-
 def _records(pressure: np.ndarray, dt: float,
              weights: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     p = np.asarray(pressure, dtype=float)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fmus.control.lms import Iterates, steepest_descent
+from fmus.control.lms import Iterates, steepest_descent, thesis_alpha
 from fmus.control.optimum import conjugate_gradient, exact_optimum, peak_limited_optimum
 from fmus.control.quadratic import QuadraticForm
 
@@ -52,6 +52,9 @@ class Identification:
     latency: dict[float, float] = field(default_factory=dict)
     effort: dict[str, float] = field(default_factory=dict)
     peak: dict[str, float] = field(default_factory=dict)
+    eq246_fraction: float = math.nan  # the thesis's eq. 2.46 bound / the stability bound
+    eq246_db: float = math.nan  # the LMS at the eq. 2.46 step, same iterations
+    thesis_alpha: float = math.nan  # the LMS step in the thesis's units, N^2/Pa^2
 
     @property
     def uncontrolled(self) -> float:
@@ -75,13 +78,22 @@ class Identification:
         return float(self.accelerated.reduction_db[-1])
 
 
-def identify(form: QuadraticForm, sample_period: float, options: Options = Options(),
-             first: int = 0) -> Identification:
-    """Thesis LMS, conjugate gradient, the exact optimum and its constrained variants."""
+def identify(form: QuadraticForm, sample_period: float, sampled_weight: float,
+             options: Options = Options(), first: int = 0) -> Identification:
+    """Thesis LMS, conjugate gradient, the exact optimum and its constrained variants.
+
+    ``sampled_weight`` (J/Pa^2), dA T / (rho0 c0) of one receiver's sampled pressure,
+    converts the LMS step to the thesis's units."""
     optimum = exact_optimum(form, first)
     result = Identification(
         form, first, steepest_descent(form, options.iterations, options.step_fraction, first),
         conjugate_gradient(form, options.accelerated, first), optimum)
+    result.eq246_fraction = form.trace_bound() / form.step_bound()
+    result.eq246_db = float(steepest_descent(form, options.iterations, result.eq246_fraction,
+                                             first).reduction_db[-1])
+    receivers = form.r.shape[0]
+    result.thesis_alpha = thesis_alpha(result.lms.alpha, np.full(receivers, sampled_weight),
+                                       receivers)
     for latency in options.latencies:
         late = first + round(latency / sample_period)
         result.latency[latency] = result.reduction(exact_optimum(form, late))

@@ -69,9 +69,18 @@ class Pressures:
     energy: float
 
     def quadrature_energy(self) -> float:
-        """sum_r dA_r sum_n sum_g w_g p^2 / (rho0 c0), J: the radiated energy."""
+        """sum_r dA_r sum_n sum_g w_g p^2 / (rho0 c0), J: the radiated energy (Gauss nodes)."""
         per_node = np.einsum("rng,g->r", self.nodes**2, self.node_weights)
         return float(self.areas @ per_node) / self.impedance
+
+    def samples(self) -> np.ndarray:
+        """The pressures of uniformly spaced nodes (``radiate(..., nodes=k)``) with the grid
+        points, in time order: (R, n k) Pa every T / k, from t_0."""
+        count, intervals, inner = self.nodes.shape
+        out = np.empty((count, intervals, inner + 1))
+        out[:, :, 0] = self.grid[:, :intervals]
+        out[:, :, 1:] = self.nodes
+        return out.reshape(count, -1)
 
 
 @dataclass(frozen=True)
@@ -144,10 +153,12 @@ def _history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> ModalH
     return ModalHistory(T, values[:, :half], values[:, half:])
 
 
-def radiate(scenario: Scenario, history: ModalHistory, nodes: bool = True) -> Pressures:
-    """Pressures of ``history`` at every receiver, at the Gauss nodes of every grid
-    interval (unless not ``nodes``: then none) and at the grid points, through the
-    AcousticRadiator FMU."""
+def radiate(scenario: Scenario, history: ModalHistory,
+            nodes: str | int | None = "gauss") -> Pressures:
+    """Pressures of ``history`` at every receiver, at the grid points and inside every grid
+    interval at ``nodes``: "gauss" the Gauss-Legendre nodes of the radiator's energy
+    integral, an integer k the k - 1 points j T / k (then ``samples``), None none;
+    through the AcousticRadiator FMU."""
     parameters = scenario.parameters["radiator"]
     count = int(parameters["receiver_count"])
     T = history.sample_period
@@ -157,9 +168,12 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: bool = True) -> Pr
         frequencies = radiator.handle([f"acoustic_mode_frequency[{k}]"
                                        for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]).get()
         phase = 2.0 * 2.0 * math.pi * float(frequencies.max()) * T  # p^2's top frequency * T
-        x, w = np.polynomial.legendre.leggauss(gauss_count(phase)) if nodes else ([], [])
-        x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
-        offsets, node_weights = 0.5 * T * (x + 1.0), 0.5 * T * w
+        if nodes == "gauss":
+            x, w = np.polynomial.legendre.leggauss(gauss_count(phase))
+            offsets, node_weights = 0.5 * T * (x + 1.0), 0.5 * T * w
+        else:
+            offsets = T * np.arange(1, nodes or 1) / (nodes or 1)
+            node_weights = np.full(offsets.size, T / (nodes or 1))
         inputs = radiator.handle(MODAL_OUTPUTS)
         pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
         at_nodes = np.empty((count, history.intervals, offsets.size))
@@ -210,4 +224,7 @@ def path_model(scenario: Scenario, secondary: Pressures,
         control_point=(float(plate["control_x"]), float(plate["control_y"])),
         plate={k: float(plate[k]) for k in PLATE_KEYS},
         receiver_radius=float(radiator["receiver_radius"]),
-        sound_speed=float(radiator["sound_speed"]))
+        sound_speed=float(radiator["sound_speed"]),
+        receiver_count=int(radiator["receiver_count"]),
+        air_density=float(radiator["air_density"]),
+        acoustic_frequency_limit=float(radiator["acoustic_frequency_limit"]))

@@ -4,9 +4,10 @@ Reductions are 10 log10(E / E_uncontrolled) in dB re the uncontrolled radiated e
 (negative: quieter), levels in dB re 1 pJ, forces in N, times in s. Per case, as the
 thesis's figures 4.4 to 4.15 show it: the active force (whole record and its first
 0.1 s) and the relative error of the thesis LMS per iteration and receiver; beside
-them the acoustics of the uncontrolled and the controlled (best coupled) pressure
-records at every macro grid point: one-third-octave bands, A-weighted and broadband
-energies, directivity maps and a WAV file. Figures are drawn off-screen (Agg).
+them the acoustics of the uncontrolled and the controlled (final learned run) pressure
+records, sampled every T / 4 (``Study.listening_records``): one-third-octave bands,
+A-weighted and broadband energies, directivity maps and a WAV file. Figures are
+drawn off-screen (Agg).
 
 ``write_study_report`` writes one physics into a folder; ``write_report`` writes
 ``report.md`` over all physics, linking to those files by relative paths.
@@ -45,7 +46,8 @@ MAIN_COLUMNS = (  # row key, header ({n}: the thesis LMS's iterations)
     ("coupled_db", "coupled verification"), ("learning_db", "iterative learning"),
     ("force_rms_n", "force rms (N)"), ("force_peak_n", "force peak (N)"))
 CONSTRAINED_COLUMNS = (
-    ("exact_optimum_db", "exact optimum"), ("latency_0.2ms_db", "latency 0.2 ms"),
+    ("exact_optimum_db", "exact optimum"), ("eq246_lms_db", "LMS at the eq. 2.46 step"),
+    ("latency_0.2ms_db", "latency 0.2 ms"),
     ("latency_1ms_db", "latency 1 ms"), ("effort_penalty_db", "effort penalty"),
     ("effort_rms_n", "its force rms (N)"), ("peak_limited_db", "peak-limited"),
     ("peak_limit_n", "peak limit (N)"))
@@ -53,6 +55,9 @@ SUMMARY_BARS = (("thesis_table_5_1_db", "thesis Table 5.1"), ("thesis_lms_db", "
                 ("exact_optimum_db", "exact optimum"), ("coupled_db", "coupled verification"),
                 ("learning_db", "iterative learning"))
 PHYSICS_ORDER = ("correct", "thesis-literal")
+CONSTRAINED_NOTE = ("The thesis's LMS at the step of its eq. 2.46 (a sufficient bound, below "
+                    "the stability bound), and the constrained variants of the exact optimum, "
+                    "in dB re the uncontrolled energy:")
 Row = dict[str, float | int | str]
 
 
@@ -117,13 +122,14 @@ def _case_table(rows: Sequence[Row], columns: Sequence[tuple[str, str]]) -> str:
 
 def results_table(rows: Sequence[Row]) -> str:
     """Markdown: one line per case, Table 5.1 beside every method (dB re the uncontrolled
-    energy) and the best coupled record's rms and peak (N)."""
+    energy) and the final learned record's rms and peak (N)."""
     return _case_table(rows, MAIN_COLUMNS)
 
 
 def constrained_table(rows: Sequence[Row]) -> str:
-    """Markdown: the exact optimum beside its constrained variants (dB re the uncontrolled
-    energy): detection latencies, effort penalty (with its force rms, N) and peak limit (N)."""
+    """Markdown: the exact optimum beside the thesis's LMS at the step of its eq. 2.46 (the
+    same iterations) and its constrained variants (dB re the uncontrolled energy):
+    detection latencies, effort penalty (with its force rms, N) and peak limit (N)."""
     return _case_table(rows, CONSTRAINED_COLUMNS)
 
 
@@ -133,8 +139,8 @@ def write_table(rows: Sequence[Row], folder: str | Path, stem: str) -> dict[str,
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     md = folder / f"{stem}.md"
-    md.write_text(f"{NOTE}\n\n{results_table(rows)}\nConstrained variants of the exact "
-                  f"optimum:\n\n{constrained_table(rows)}")
+    md.write_text(f"{NOTE}\n\n{results_table(rows)}\n{CONSTRAINED_NOTE}\n\n"
+                  f"{constrained_table(rows)}")
     return {"csv": write_csv(rows, folder / f"{stem}.csv"), "md": md}
 
 
@@ -182,17 +188,17 @@ def _title(case: Case, physics: str) -> str:
 def force_figure(case: Case, sample_period: float, path: str | Path, physics: str = "") -> Path:
     """PNG of the active force (N) against time (s) from the impact, whole record above and
     its first ZOOM s below (a tenth of a shorter record): the exact optimum, the thesis LMS
-    after its last iteration and the best coupled run's learned record. Record sample j is
+    after its last iteration and the final learned record. Record sample j is
     the force at the j-th macro grid point from the first at or after the contact's onset
     (less than T after it)."""
-    ident, best = case.identification, case.learning.best
+    ident, final = case.identification, case.learning.final
     records = (
         (f"exact optimum ({number(ident.optimum_db)} {REDUCTION}, linear model)",
          ident.optimum, {"linewidth": 1.4}),
         (f"thesis LMS, {ident.lms.records.shape[0] - 1} iterations ({number(ident.lms_db)}"
          f" {REDUCTION}, linear model)", ident.lms.records[-1], {"linewidth": 1.0}),
-        (f"learned, best coupled run ({number(best.reduction_db)} {REDUCTION})",
-         best.record, {"linewidth": 1.0, "linestyle": "--"}))
+        (f"iterative learning, final coupled run ({number(final.reduction_db)} {REDUCTION})",
+         final.record, {"linewidth": 1.0, "linestyle": "--"}))
     duration = ident.optimum.size * sample_period
     zoom = ZOOM if duration > ZOOM else 0.1 * duration
     figure = Figure(figsize=(9.0, 6.5), layout="constrained")
@@ -275,29 +281,14 @@ def record_acoustics(pressure: np.ndarray, dt: float, areas: np.ndarray,
             "a_weighted_db": float(acoustics.level_db(weighted))}
 
 
-def case_records(study: Study, case: Case) -> dict[str, np.ndarray]:
-    """The uncontrolled and the controlled (best coupled run) pressures (R, n+1) in Pa at
-    every macro grid point of one case."""
-    records = {"uncontrolled": study.uncontrolled[case.impact].pressure,
-               "controlled": case.learning.best.run.pressure}
-    if any(p is None for p in records.values()):
-        raise ValueError(f"{case_stem(case)}: a co-simulation did not record the receivers' "
-                         f"pressures (paths.cosimulate(..., pressures=True))")
-    if records["uncontrolled"].shape != records["controlled"].shape:
-        raise ValueError(f"{case_stem(case)}: uncontrolled pressures "
-                         f"{records['uncontrolled'].shape} and controlled "
-                         f"{records['controlled'].shape} are not on the same grid")
-    return records
-
-
 def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
-    """Acoustics of one case, uncontrolled beside controlled (the best coupled run), into
+    """Acoustics of one case, uncontrolled beside controlled (the final learned run), into
     ``folder``: band chart and table, directivity maps, WAV at receiver 1. Returns
     ``record_acoustics`` of each, the broadband and A-weighted reductions (dB re the
     uncontrolled), the radiator FMU's own energies (J, integrated in continuous time) and
     their reduction (dB re the uncontrolled: the coupled run's), and the ``files``."""
-    T, primary = study.sample_period, study.primary[case.impact]
-    records = case_records(study, case)
+    primary = study.primary[case.impact]
+    records, T = study.listening_records(case)
     numbers = {label: record_acoustics(p, T, primary.areas, primary.impedance)
                for label, p in records.items()}
     stem, title = Path(folder) / case_stem(case), _title(case, study.physics)
@@ -305,7 +296,7 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
     energies = {label: np.array(n["band_energy_j"]) for label, n in numbers.items()}
     band_md = Path(f"{stem}-bands.md")
     band_md.write_text(f"# One-third-octave band energies, {title}\n\nLevels in {LEVEL}, "
-                       f"from the pressure records at every macro grid point (T = {T:g} s)."
+                       f"from the pressure records sampled every {T:g} s."
                        f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
                                                                                 energies)))
     receiver = {label: acoustics.receiver_energies(p, T, primary.areas, primary.impedance)
@@ -318,7 +309,7 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
         "wav": acoustics.write_comparison_wav(f"{stem}-receiver-1.wav", records["uncontrolled"][0],
                                               records["controlled"][0], T)}
     radiator = {label: run.result.summary["radiated_energy_j"] for label, run in (
-        ("uncontrolled", study.uncontrolled[case.impact]), ("controlled", case.learning.best.run))}
+        ("uncontrolled", study.uncontrolled[case.impact]), ("controlled", case.learning.final.run))}
     u, c = numbers["uncontrolled"], numbers["controlled"]
     return {"impact": case.impact, "control": case.control, **numbers,
             "broadband_reduction_db": reduction_db(c["broadband_j"], u["broadband_j"]),
@@ -410,7 +401,7 @@ def _introduction(results: Mapping[str, dict], size_label: str) -> str:
         "linear model and its constrained variants, the optimum played in the full "
         "co-simulation (coupled verification, where the contact responds to the force) and "
         "iterative learning from the coupled runs; the active force (N); and the acoustics "
-        "of the best coupled run against the uncontrolled impact.\n\n"
+        "of the final learned run against the uncontrolled impact.\n\n"
         f"Study size: {size_label} ({'; '.join(sorted(sizes))}).\n")
 
 
@@ -419,8 +410,7 @@ def _results_section(result: Mapping, folder: Path) -> str:
     return (f"## Results, {result['physics']} physics\n\n{NOTE} Also as "
             f"{_link('CSV', tables['csv'], folder)} (full precision) and "
             f"{_link('Markdown', tables['md'], folder)}.\n\n{results_table(rows)}\n"
-            f"Constrained variants of the exact optimum ({REDUCTION}):\n\n"
-            f"{constrained_table(rows)}\n"
+            f"{CONSTRAINED_NOTE}\n\n{constrained_table(rows)}\n"
             f"!{_link('reductions, ' + result['physics'], result['summary_figure'], folder)}\n")
 
 
@@ -674,14 +664,15 @@ def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mappi
         _comparison_section(results),
         section("## Figures per case\n\nAs the thesis's figures 4.4 to 4.15: the active "
                 "force (whole record, first 0.1 s) and the LMS's relative error per "
-                "iteration; with the acoustics of the best coupled run.\n\n",
+                "iteration; with the acoustics of the final learned run.\n\n",
                 lambda r: _figures_section(r, folder)),
-        section(f"## Acoustics\n\nBest coupled run against the uncontrolled impact, from "
-                f"the pressure records at every macro grid point (broadband: all "
-                f"frequencies up to Nyquist; A-weighted: IEC 61672-1). Levels in {LEVEL}, "
-                f"reductions in {REDUCTION}. The sums over 0.2 ms samples differ from the "
-                f"radiator FMU's energy, integrated in continuous time between the samples "
-                f"(the last column, the tables' coupled figure).\n\n", _acoustics_section),
+        section(f"## Acoustics\n\nFinal learned run against the uncontrolled impact, from "
+                f"the radiator FMU's pressures sampled every 50 us (a quarter of the macro "
+                f"step: 0.2 ms samples alias the top of the radiated band; broadband: all "
+                f"frequencies up to the Nyquist frequency, 10 kHz; A-weighted: IEC 61672-1). "
+                f"Levels in {LEVEL}, reductions in {REDUCTION}. The last column is the "
+                f"radiator's own energy, integrated in continuous time (the tables' "
+                f"iterative-learning figure).\n\n", _acoustics_section),
         _timings_section(timings),
         differences(results)])
     path = folder / "report.md"

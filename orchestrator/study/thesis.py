@@ -31,6 +31,7 @@ import numpy as np
 from fmus.control.quadratic import QuadraticForm
 from fmus.physics.materials import GRAVITY
 
+from ..errors import StudyError
 from ..scenario import Scenario, scenario_from_dict
 from . import paths
 from .identification import Identification, Options, identify, rms
@@ -70,12 +71,16 @@ QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
              learning_iterations=3)
 
 
+LISTENING = 4  # samples per macro step of the records the acoustics are taken from
+
+
 @dataclass
 class Case:
     """One impact position and control position, and everything found for it."""
 
     impact: int
     control: int
+    scenario: Scenario
     identification: Identification
     learning: Learning
 
@@ -85,19 +90,21 @@ class Case:
 
     def row(self) -> dict[str, float | int | str]:
         """The case's line of the table: reductions in dB, forces in N."""
-        ident, best = self.identification, self.learning.best
+        ident, final = self.identification, self.learning.final
         return {
             "impact": self.impact, "control": self.control,
             "thesis_table_5_1_db": TABLE_5_1[(self.impact, self.control)],
             "thesis_lms_db": ident.lms_db, "accelerated_db": ident.accelerated_db,
             "exact_optimum_db": ident.optimum_db,
             "coupled_db": self.learning.runs[0].reduction_db,
-            "learning_db": best.reduction_db, "learning_runs": len(self.learning.runs),
+            "learning_db": final.reduction_db, "learning_runs": len(self.learning.runs),
             "latency_0.2ms_db": ident.latency.get(2e-4, math.nan),
             "latency_1ms_db": ident.latency.get(1e-3, math.nan),
             "effort_penalty_db": ident.effort["reduction_db"],
             "peak_limited_db": ident.peak["reduction_db"],
-            "force_rms_n": rms(best.record), "force_peak_n": float(np.abs(best.record).max()),
+            "force_rms_n": rms(final.record), "force_peak_n": float(np.abs(final.record).max()),
+            "eq246_lms_db": ident.eq246_db, "eq246_step_fraction": ident.eq246_fraction,
+            "lms_alpha_n2_per_pa2": ident.thesis_alpha,
         }
 
 
@@ -113,6 +120,21 @@ class Study:
     primary: dict[int, paths.Pressures] = field(default_factory=dict)
     origin: dict[int, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
+    listening: dict[int, np.ndarray] = field(default_factory=dict)  # impact -> uncontrolled
+
+    def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
+        """The uncontrolled and the controlled (final learned run) pressures (R, n k) in Pa
+        every T / k (k = LISTENING, and the interval dt in s): the radiator FMU stepped
+        within each macro step, fine enough to resolve the radiated band (to 2.5 kHz),
+        which 0.2 ms samples alias."""
+        with self.stage("listening records (radiation at T / 4)"):
+            if case.impact not in self.listening:
+                self.listening[case.impact] = paths.radiate(
+                    case.scenario, self.uncontrolled[case.impact].history, LISTENING).samples()
+            controlled = paths.radiate(case.scenario, case.learning.final.run.history,
+                                       LISTENING).samples()
+        return ({"uncontrolled": self.listening[case.impact], "controlled": controlled},
+                self.sample_period / LISTENING)
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -130,7 +152,8 @@ def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenar
     speed_squared = 2.0 * GRAVITY * (DROP_HEIGHT - size.start_height)
     fall = (math.sqrt(speed_squared + 2 * GRAVITY * size.start_height)
             - math.sqrt(speed_squared)) / GRAVITY
-    stop = round((fall + size.record) / 2e-4 + 1) * 2e-4
+    T = scenario_from_dict({}).run["macro_step"]
+    stop = round((fall + size.record) / T + 1) * T
     (ix, iy), (cx, cy) = IMPACTS[impact], CONTROLS[control]
     plate = {"impact_x": ix, "impact_y": iy, "control_x": cx, "control_y": cy,
              "thesis_literal": PHYSICS[physics]}
@@ -184,14 +207,16 @@ def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
         with study.stage("identification (linear model)"):
             form = QuadraticForm.from_channels(
                 paths.channels(study.primary[impact], secondary[control], origin), length)
-            ident = identify(form, T, size.options)
+            primary = study.primary[impact]
+            ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
+                             size.options)
         uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
         with study.stage("coupled verification"):
             first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0")
         with study.stage("iterative learning"):
             learning = learn(scenario, secondary[control], ident.optimum, origin, uncontrolled,
                              folder_case, iterations=size.learning_iterations, first_run=first)
-        study.cases.append(Case(impact, control, ident, learning))
+        study.cases.append(Case(impact, control, scenario, ident, learning))
     return study
 
 
@@ -224,7 +249,14 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(physics))),
                              mp_context=get_context("spawn")) as pool:
         futures = {name: pool.submit(_physics_job, name, folder, size) for name in physics}
-        results = {name: future.result() for name, future in futures.items()}
+        results, failures = {}, {}
+        for name, future in futures.items():
+            try:
+                results[name] = future.result()
+            except Exception as error:  # noqa: BLE001 - the other physics still gets reported
+                failures[name] = f"{type(error).__name__}: {error}"
+    if not results:
+        raise StudyError("; ".join(f"{name}: {why}" for name, why in failures.items()))
     timings: dict[str, float] = {}
     for _, stages in results.values():
         for stage, seconds in stages.items():
@@ -233,5 +265,9 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     (folder / "timings.txt").write_text("".join(f"  {stage:<45}{seconds:9.1f} s\n"
                                                 for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
-    return write_report(folder, {name: written for name, (written, _) in results.items()},
-                        timings, label)
+    report = write_report(folder, {name: written for name, (written, _) in results.items()},
+                          timings, label)
+    if failures:  # what finished is on disk and in the report; the failure is not hidden
+        raise StudyError(f"report {report} written without "
+                           + "; ".join(f"{name} ({why})" for name, why in failures.items()))
+    return report

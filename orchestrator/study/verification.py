@@ -10,7 +10,7 @@ Iterative learning: after a coupled run with record x, the contact-driven part o
 the plate's motion is the run's modal history less the plate's linear response to x
 (from the ModalPlate FMU); radiated, it is the new primary, and the exact optimum on
 it is the next record. It stops when the coupled reduction changes by less than
-``tolerance`` dB; the best coupled record is kept.
+``tolerance`` dB, or after ``iterations`` learned runs.
 """
 
 from __future__ import annotations
@@ -22,12 +22,11 @@ import numpy as np
 
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import QuadraticForm
+from fmus.lms_controller import PLAYBACK
 
 from ..scenario import Scenario, scenario_from_dict
 from . import paths
 from .identification import reduction_db
-
-PLAYBACK = 0
 
 
 @dataclass(frozen=True)
@@ -44,11 +43,11 @@ class Learning:
     """The coupled runs of iterative learning, first (the verification) to last."""
 
     runs: list[Coupled] = field(default_factory=list)
-    predicted_db: list[float] = field(default_factory=list)  # linear model, each record
 
     @property
-    def best(self) -> Coupled:
-        return min(self.runs, key=lambda run: run.reduction_db)
+    def final(self) -> Coupled:
+        """The last run: where learning converged (or stopped)."""
+        return self.runs[-1]
 
 
 def controlled_scenario(case: Scenario, record: np.ndarray, origin: int,
@@ -98,7 +97,6 @@ def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, 
         form = QuadraticForm.from_channels(paths.channels(primary, secondary, origin),
                                            current.record.size)
         record = exact_optimum(form, first)
-        learning.predicted_db.append(reduction_db(form.energy(record), uncontrolled))
         previous, current = current, coupled(case, record, origin, uncontrolled,
                                              folder / f"run{k}")
         learning.runs.append(current)

@@ -166,6 +166,27 @@ def test_playback_gives_the_plate_the_record_at_its_grid_times(fmu, tmp_path, mo
     assert np.any(obs["plate.control_displacement"] != 0.0)
 
 
+def test_an_impact_seen_at_a_records_last_sample_starts_the_next(open_slave, tmp_path):
+    """Periodic drops whose impact comes a little early land on the last sample of the
+    record: that impact starts the next period, it is not lost in the one ending."""
+    n = 6
+    record = np.array([0.0, 0.0, 3.0, 4.0, 5.0, 6.0])
+    np.save(tmp_path / "r.npy", record)
+    slave = controller(open_slave, {"record_file": str(tmp_path / "r.npy")},
+                       period=n * T, align_to_impact=True, first_sample=2)
+    impacts = {0: 1, n - 1: 2, 2 * n - 2: 3}  # each a sample early: at the last sample
+    count, out = 0, [slave.get("active_force")]
+    for step in range(3 * n):
+        count = impacts.get(step, count)
+        slave.set("impact_count", count)
+        slave.do_step(step * T, T)
+        out.append(slave.get("active_force"))
+    force = np.zeros(3 * n + 2)
+    for start in impacts:
+        force[start + 2:start + n] = record[2:]
+    np.testing.assert_array_equal(out, force[1:3 * n + 2])
+
+
 def test_impact_aligned_playback_starts_at_the_impact_seen(open_slave, tmp_path):
     n = 6
     record = np.array([0.0, 0.0, 3.0, 4.0, 5.0, 6.0])

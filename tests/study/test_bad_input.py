@@ -26,13 +26,13 @@ def run_cli(tmp_path, capsys, text, *arguments):
     return status, error
 
 
-def path_file(tmp_path, **changes):
+def path_file(tmp_path, receiver_count=4, **changes):
     plate = {"length_x": 0.8, "length_y": 0.7, "thickness": 0.035, "density": 1150.0,
              "youngs_modulus": 5.6e9, "poisson_ratio": 0.37, "loss_factor": 0.02,
              "thesis_literal": 0.0}
     plate.update(changes)
     model = PathModel(np.zeros((4, 10)), np.arange(1, 5), np.ones(4), 2e-4, (0.6, 0.2),
-                      {k: plate[k] for k in PLATE_KEYS}, 10.0, 340.0)
+                      {k: plate[k] for k in PLATE_KEYS}, 10.0, 340.0, receiver_count)
     return model.save(tmp_path / "paths.npz")
 
 
@@ -54,6 +54,22 @@ def test_path_file_for_another_plate(tmp_path, capsys):
     status, error = run_cli(tmp_path, capsys, f'[controller]\nmode = 1\npath_file = "{other}"\n')
     assert status == 2 and len(error.splitlines()) == 1
     assert "loss_factor = 0.05 in the path file, 0.02 in this system" in error
+
+
+def test_path_file_for_another_receiver_layout(tmp_path, capsys):
+    other = path_file(tmp_path, receiver_count=513)
+    status, error = run_cli(tmp_path, capsys, f'[controller]\nmode = 1\npath_file = "{other}"\n')
+    assert status == 2 and len(error.splitlines()) == 1
+    assert "receiver_count = 513 in the path file, 4 in this system" in error
+
+
+@pytest.mark.parametrize("content", [b"not numpy at all", b"PK\x03\x04truncated"])
+def test_path_file_that_is_not_an_npz(tmp_path, capsys, content):
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(content)
+    status, error = run_cli(tmp_path, capsys, f'[controller]\nmode = 1\npath_file = "{broken}"\n')
+    assert status == 2 and len(error.splitlines()) == 1
+    assert "path_file" in error and "not a readable .npz file" in error
 
 
 def test_path_file_of_the_wrong_shape(tmp_path, capsys):

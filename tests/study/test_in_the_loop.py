@@ -21,7 +21,7 @@ def test_lms_in_the_loop_quietens_each_period(tmp_path):
         "radiator": {"receiver_count": 16, "receiver_radius": 2.0},
     }
     plain = scenario_from_dict(tables)
-    secondary = paths.radiate(plain, paths.secondary_history(plain, PERIOD), nodes=False)
+    secondary = paths.radiate(plain, paths.secondary_history(plain, PERIOD), nodes=None)
     path_file = paths.path_model(plain, secondary).save(tmp_path / "paths.npz")
     tables["controller"] = {"mode": 1, "path_file": str(path_file), "period": PERIOD,
                             "align_to_impact": True, "first_sample": 2, "step_fraction": 0.25}

@@ -116,28 +116,40 @@ def test_band_energies_add_up_to_the_broadband_energy(study, result):
     primary = study.primary[1]
     for case, computed in zip(study.cases, result["cases"], strict=True):
         acoustic = computed["acoustics"]
-        records = report.case_records(study, case)
+        records, dt = study.listening_records(case)
         for label, pressure in records.items():
-            direct = float(primary.areas @ np.sum(pressure**2, axis=1)) * study.sample_period \
-                / primary.impedance
+            direct = float(primary.areas @ np.sum(pressure**2, axis=1)) * dt / primary.impedance
             numbers = acoustic[label]
             parts = sum(numbers["band_energy_j"]) + numbers["below_j"] + numbers["above_j"]
             assert parts == pytest.approx(direct, rel=1e-3)
             assert numbers["broadband_j"] == pytest.approx(direct, rel=1e-12)
-            nyquist = 0.5 / study.sample_period
+            nyquist = 0.5 / dt
             gain = report.acoustics.a_weighting_power(np.linspace(0.0, nyquist, 1001)).max()
             assert 0.0 < numbers["a_weighted_j"] < gain * direct  # A-weighting adds <= 1.3 dB
         assert acoustic["controlled"]["broadband_j"] < acoustic["uncontrolled"]["broadband_j"]
+        # 50 us samples of the radiator's pressure come nearer its continuous-time energy
+        # than 0.2 ms samples: the pressure jumps at grid points while the plate is forced
+        # (the radiator smears a force change over one sample period), measured -5 % and -9 %
+        # here on a damped plate whose sound is mostly that of the impact itself
+        radiator = acoustic["radiator_energy_j"]
+        for label, run in (("uncontrolled", study.uncontrolled[case.impact]),
+                           ("controlled", case.learning.final.run)):
+            coarse = float(primary.areas @ np.sum(run.pressure**2, axis=1)) \
+                * study.sample_period / primary.impedance
+            fine = acoustic[label]["broadband_j"]
+            assert abs(fine - radiator[label]) < abs(coarse - radiator[label])
+            assert fine == pytest.approx(radiator[label], rel=0.12)
         assert acoustic["radiator_reduction_db"] == pytest.approx(
-            case.learning.best.reduction_db, abs=1e-9)
+            case.learning.final.reduction_db, abs=1e-9)
 
 
 def test_wav_reads_back_at_its_rate(study, result):
-    pressure = study.uncontrolled[1].pressure
+    records, dt = study.listening_records(study.cases[0])
+    pressure = records["uncontrolled"]
     for computed in result["cases"]:
         rate, samples = scipy.io.wavfile.read(computed["acoustics"]["files"]["wav"])
         assert rate == 44100 and samples.dtype == np.float32
-        seconds = 2 * pressure.shape[1] * study.sample_period + 0.5
+        seconds = 2 * pressure.shape[1] * dt + 0.5
         assert samples.size == pytest.approx(seconds * rate, abs=10)
-        first = samples[:round(pressure.shape[1] * study.sample_period * rate)]
+        first = samples[:round(pressure.shape[1] * dt * rate)]
         assert np.max(np.abs(first)) == pytest.approx(np.max(np.abs(pressure[0])), rel=0.05)
