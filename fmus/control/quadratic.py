@@ -148,19 +148,21 @@ class QuadraticForm:
         return float(np.sum(self.receiver_energy(x)))
 
     def largest_eigenvalue(self) -> float:
-        """lambda_max of the total T (J/N^2), or a tight upper bound: the maximum of T's
-        symbol r0 + 2 sum_tau r(tau) cos(omega tau) (exact for a circulant T, whose
-        eigenvalues the symbol's values at omega = 2 pi k / N are)."""
+        """lambda_max of the total T (J/N^2), or an upper bound of it. The eigenvalues of T
+        lie within the range of its symbol S(w) = r0 + 2 sum_tau r(tau) cos(w tau); for a
+        circulant T they are S at w = 2 pi k / N (exact). Otherwise S is sampled every
+        2 pi / (64 N); by Bernstein's inequality it cannot exceed the largest sampled |S|
+        by more than a factor 1 / (1 - pi / 64) between the samples."""
         r = self.r.sum(axis=0)
         if self.periodic:
             return float(np.max(np.fft.rfft(r).real))
-        size = _fft_size(8 * r.size)
+        size = _fft_size(64 * r.size)
         symbol = 2.0 * np.fft.rfft(r, size).real - r[0]
-        return float(np.max(symbol))
+        return float(np.max(np.abs(symbol))) / (1.0 - np.pi / 64.0)
 
     def step_bound(self) -> float:
         """The LMS stability bound 2 / lambda_max(T) in N^2/J, for x <- x - alpha (T x + b)
-        (from the symbol's maximum: a step below it is stable)."""
+        (from ``largest_eigenvalue``: a step below it is stable)."""
         return 2.0 / self.largest_eigenvalue()
 
     def trace_bound(self) -> float:

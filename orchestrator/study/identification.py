@@ -4,8 +4,14 @@ The record's sample 0 is the first macro grid point at or after the contact's on
 With ``first = 0`` (the default) the force may ramp up from the grid point before it,
 less than one sample period T before the sphere touches: it starts at the impact,
 to the resolution of the linear hold. A detection latency L starts it round(L / T)
-samples later (0.2 ms: from the first grid point after the onset, the earliest a
-controller that sees the impact can act).
+samples later: 0.2 ms, from the first grid point after the onset; the LmsController
+FMU aligned to impacts by the contact's impact count starts from the second
+(``first_sample`` 2, 0.4 ms), since it sees an impact only at the grid point after it.
+
+The thesis's LMS is taken here on the energy of one whole event (the 1 s record is
+long enough for the sound to die away: the uncontrolled level falls by about 74 dB),
+the limit of its periodic repetition when the period's wrap-around is negligible; the
+periodic form itself, as the controller FMU runs it, is ``fmus.control.lms.periodic_lms``.
 """
 
 from __future__ import annotations

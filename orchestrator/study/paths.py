@@ -104,7 +104,7 @@ def cosimulate(scenario: Scenario, pressures: bool = False) -> CoSimulation:
         observers.append(MemoryObserver([f"radiator.pressure[{r}]"
                                          for r in range(1, count + 1)], T))
     result = run_scenario(scenario, observers=observers)
-    return CoSimulation(result, _history(scenario, modal.time, modal.values),
+    return CoSimulation(result, modal_history(scenario, modal.time, modal.values),
                         observers[1].values.T.copy() if pressures else None)
 
 
@@ -142,10 +142,12 @@ def forced_history(scenario: Scenario, active_force: np.ndarray | None = None,
             inputs.set(forces[n])
             plate.do_step(n * T, T)
             rows.append(outputs.get().copy())
-    return _history(scenario, np.arange(steps + 1) * T, np.array(rows))
+    return modal_history(scenario, np.arange(steps + 1) * T, np.array(rows))
 
 
-def _history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> ModalHistory:
+def modal_history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> ModalHistory:
+    """The ModalHistory of recorded MODAL_OUTPUTS (``values`` (n+1, 48), columns in that
+    order) at ``time`` (s), which must be the macro grid n T."""
     T = scenario.run["macro_step"]
     if not np.allclose(time, np.arange(time.size) * T, rtol=0.0, atol=1e-9 * T):
         raise ValueError("modal history: samples are not on the macro grid n T")

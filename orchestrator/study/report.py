@@ -575,40 +575,49 @@ def _collocated(rows: Mapping[str, Sequence[Row]]) -> str:
                  "cost is ill-conditioned there.")
     text += (" The exact optimum is limited because a force held linear between 0.2 ms "
              "samples cannot represent the contact's microsecond pulse, and what it cannot "
-             "represent radiates through the same paths: on the linear model it is the bound "
-             "of the cancellation.")
+             "represent radiates through the same paths: it is the limit of the linear model "
+             "for the contact force of the uncontrolled impact.")
     if any(g["coupled_db"] > CLOSE for g in gap.values()):
         text += (" In the co-simulation the contact responds to the active force, which costs "
                  "the coupled verification reduction")
         recovered = all(abs(_mean(cases, "learning_db", "exact_optimum_db")) <= CLOSE
                         for cases in same.values())
         text += ("; iterative learning recovers it, to within "
-                 f"{CLOSE:g} dB of the linear bound." if recovered else
+                 f"{CLOSE:g} dB of the linear optimum (it may pass it: the contact force, and "
+                 f"the primary sound with it, changes under control)." if recovered else
                  "; iterative learning recovers part of it." if
                  any(v < -CLOSE for v in learned.values()) else ".")
     return text + "\n"
 
 
 def _effort(rows: Mapping[str, Sequence[Row]]) -> str:
-    """What the forces cost: the learned record's rms against the effort-penalised one's."""
+    """What the forces cost away from the impact point: the learned records' rms against
+    the effort-penalised optimum's, and the reduction the penalty costs (everywhere)."""
     lines = []
     for physics, physics_rows in rows.items():
-        if not physics_rows:
+        apart, same = _split(physics_rows)
+        if not apart:
             continue
-        loud = max(physics_rows, key=lambda row: row["force_rms_n"])
-        lines.append(
-            f"{physics}: force rms up to {number(loud['force_rms_n'])} N (case "
-            f"{loud['impact']}-{loud['control']}, peak {number(loud['force_peak_n'])} N), with "
-            f"the effort penalty {number(loud['effort_rms_n'])} N for "
-            f"{number(loud['effort_penalty_db'] - loud['exact_optimum_db'], sign=True)} dB")
+        loud = max(apart, key=lambda row: row["force_rms_n"])
+        cost = [r["effort_penalty_db"] - r["exact_optimum_db"] for r in apart]
+        text = (f"{physics}: force rms up to {number(loud['force_rms_n'])} N (case "
+                f"{loud['impact']}-{loud['control']}, peak {number(loud['force_peak_n'])} N); "
+                f"with the penalty {number(min(r['effort_rms_n'] for r in apart))} to "
+                f"{number(max(r['effort_rms_n'] for r in apart))} N for "
+                f"{number(min(cost), 2)} to {number(max(cost), 2)} dB less reduction")
+        if same:
+            here = [r["effort_penalty_db"] - r["exact_optimum_db"] for r in same]
+            text += (f", and at the impact point {number(min(here))} to {number(max(here))} dB "
+                     f"less")
+        lines.append(text)
     if not lines:
         return ""
-    return ("- Effort. The exact optimum and the records learned from it carry a slowly "
-            "varying force that barely radiates (below the first mode the plate's acceleration, "
-            "and so its sound, is small), so the cost hardly sees it and the optimum is large "
-            "along it; the thesis's LMS, which converges slowest along those directions, leaves "
-            "it out. A small effort penalty (0.1 of T's diagonal) removes it for a fraction of "
-            "a dB: " + "; ".join(lines) + ".\n")
+    return ("- Effort. Away from the impact point the exact optimum, and the records learned "
+            "from it, carry a slowly varying force that barely radiates (below the first mode "
+            "the plate's acceleration, and so its sound, is small): the cost hardly sees it, "
+            "and the thesis's LMS, which converges slowest along those directions, leaves it "
+            "out. An effort penalty of 0.1 of T's diagonal removes it: " + "; ".join(lines)
+            + ".\n")
 
 
 def _size_note(results: Mapping[str, dict], order: Sequence[str]) -> str:

@@ -228,7 +228,7 @@ def _physics_job(physics: str, folder: Path, size: Size) -> tuple[dict, dict[str
         print(f"  {message}", flush=True)
 
     study = run_study(folder, physics, size, say=say)
-    with study.stage("report (tables, figures, acoustics)"):
+    with study.stage("report (tables, figures, acoustics, listening records included)"):
         written = write_study_report(study, folder / physics)
     return written, study.timings
 

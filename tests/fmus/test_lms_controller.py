@@ -6,9 +6,6 @@ of 1 (responses die out within a few ms), an AcousticRadiator with 6 receivers o
 hemisphere (bulk delay about 4 ms), and LmsController instances, stepped at 0.2 ms by
 the Jacobi FixedStepAlgorithm. A playback controller on the plate's contact_force is
 the prescribed primary force (the impact replaced by a given force).
-
-String parameters (record_file, path_file) are set through fmpy's FMU2Slave on the
-Slave's fmu object: orchestrator.slave.Slave.set handles only Real, Integer and Boolean.
 """
 
 from __future__ import annotations
@@ -44,16 +41,9 @@ PRESSURES = [f"pressure[{r}]" for r in range(1, RECEIVERS + 1)]
 
 # -- helpers ------------------------------------------------------------------------------
 
-def set_strings(slave: Slave, **values: str) -> None:
-    """fmi2SetString on a Slave (its Slave.set handles Real, Integer and Boolean only)."""
-    refs = [slave.variable(name, "String").valueReference for name in values]
-    slave._fmu.setString(refs, [str(v) for v in values.values()])
-
-
 def controller(open_slave, strings: dict[str, str] | None = None, initialize: bool = True,
                **parameters) -> Slave:
-    slave = open_slave(MODEL, initialize=False, **parameters)
-    set_strings(slave, **(strings or {}))
+    slave = open_slave(MODEL, initialize=False, **parameters, **(strings or {}))
     if initialize:
         slave.initialize(0.0)
     return slave
@@ -98,7 +88,7 @@ def run(system: System, steps: int, observed: list[str],
     instance = SystemInstance(system)
     try:
         for name, values in (strings or {}).items():
-            set_strings(instance.slaves[name], **values)
+            instance.slaves[name].set_values(values)
     except BaseException:
         instance.close()
         raise
