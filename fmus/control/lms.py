@@ -9,7 +9,7 @@ the gradient summed over receivers with their area weights (the thesis averages 
 its equal-area receivers: the same direction, and alpha g is the same). The step is
 a fraction of the stability bound 2 / lambda_max(T) (N^2/J). The thesis's eq. 2.46,
 alpha < 1 / (N sum_c w_c sum_i h_c(i)^2) = 1 / trace(T), is a sufficient bound
-below it, by the factor lambda_max / (2 trace(T)) (1/50 to 1/450 for a 1 s record):
+below it, by the factor lambda_max / (2 trace(T)) (1/50 to 1/430 for a 1 s record):
 100 iterations at a fraction of eq. 2.46 barely move. ``thesis_alpha`` converts a
 step to the thesis's units (N^2/Pa^2: unweighted sampled sums averaged over
 receivers, its alpha of about 1e2). Samples before ``first`` are held at zero (the
