@@ -56,7 +56,7 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
                  observers: Sequence[Observer] = ()) -> RunResult:
     """Run ``scenario``; with ``folder`` write its results there (created). Extra
     ``observers`` record what else a caller needs."""
-    run, extra = scenario.run, observers
+    run = scenario.run
     algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
     system = impact_system(scenario)
     acoustic = acoustic_variables(scenario)
@@ -66,19 +66,19 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
         (folder / "scenario.toml").write_text(scenario.resolved())
         contact = MatObserver(folder / "contact.mat", CONTACT_VARIABLES)
         acoustics = MatObserver(folder / "acoustics.mat", acoustic, run["output_interval"])
-        observers: list[Observer] = [
+        recorders: list[Observer] = [
             contact, acoustics, CsvObserver(folder / "contact.csv", CONTACT_VARIABLES),
             CsvObserver(folder / "acoustics.csv", acoustic, run["output_interval"])]
     else:
         contact = MemoryObserver(CONTACT_VARIABLES)
         acoustics = MemoryObserver(acoustic, run["output_interval"])
-        observers = [contact, acoustics]
-    observers += [*extra]
+        recorders = [contact, acoustics]
+    recorders += observers
     if progress:
-        observers.append(ProgressObserver(run["stop_time"]))
+        recorders.append(ProgressObserver(run["stop_time"]))
     start = wallclock.perf_counter()
     try:
-        algorithm.run(system, run["stop_time"], observers)
+        algorithm.run(system, run["stop_time"], recorders)
     finally:  # a failed run still leaves the summary and figures of what it computed
         summary = summarize(scenario, contact, acoustics, algorithm.counts,
                             wallclock.perf_counter() - start)
