@@ -21,10 +21,11 @@ from fmus.fmi_slave import POSITIVE, PhysicsSlave
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, declare_plate, declared_plate
 from fmus.physics.materials import Air
 from fmus.physics.plate import plate_modes
-from fmus.physics.radiation import Radiator
+from fmus.physics.radiation import Radiator, gauss_count
 from fmus.physics.receivers import hemisphere
 
 RECEIVER_SLOTS = 513  # pressure outputs, fixed when the FMU is built
+QUADRATURE_SLOTS = 12  # nodes of the interval pressures: f_max T up to 0.97
 
 
 class AcousticRadiator(PhysicsSlave):
@@ -62,6 +63,21 @@ class AcousticRadiator(PhysicsSlave):
         self._positions = np.zeros((3, RECEIVER_SLOTS))
         self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver",
                           lambda: self._pressure)
+        self._interval = np.zeros((QUADRATURE_SLOTS, RECEIVER_SLOTS))
+        self._interval_of = -2  # the completed interval held in _interval
+        self._rule = np.zeros((2, QUADRATURE_SLOTS))
+        self.output_block("interval_pressure", QUADRATURE_SLOTS * RECEIVER_SLOTS, "Pa",
+                          "Pressure at quadrature node g (row) of the last completed sample "
+                          "interval [t_n, t_n + sample_period], at receiver r (column); "
+                          "computed when read", self._interval_values, width=RECEIVER_SLOTS)
+        self.count("quadrature_count", "Nodes of the Gauss-Legendre rule of the energy "
+                   "integral over one sample interval (rows of interval_pressure in use)",
+                   lambda: int(np.count_nonzero(self._rule[1])))
+        for row, (name, text) in enumerate((("quadrature_offset", "Time of node g after the "
+                                              "start of its sample interval"),
+                                             ("quadrature_weight", "Weight of node g"))):
+            self.output_block(name, QUADRATURE_SLOTS, "s", text,
+                              lambda row=row: self._rule[row], causality="calculatedParameter")
         o = self.output
         o("power", "W", "Instantaneous radiated power sum dA p^2 / (rho0 c0)",
           lambda: self.radiator.power if self.radiator else 0.0)
@@ -95,6 +111,13 @@ class AcousticRadiator(PhysicsSlave):
             problems.append(f"parameter receiver_radius = {self.receiver_radius!r} m must exceed "
                             f"the plate's half diagonal by 2 sample periods of sound travel, "
                             f"{2 * self.sound_speed * self.sample_period:g} m")
+        nodes = gauss_count(4.0 * math.pi * self.acoustic_frequency_limit * self.sample_period)
+        if nodes > QUADRATURE_SLOTS:
+            problems.append(f"parameters acoustic_frequency_limit = "
+                            f"{self.acoustic_frequency_limit!r} Hz and sample_period = "
+                            f"{self.sample_period!r} s need {nodes} quadrature nodes per "
+                            f"interval; this FMU publishes at most {QUADRATURE_SLOTS} "
+                            f"(acoustic_frequency_limit * sample_period up to 0.97)")
         return problems
 
     def max_step(self) -> float:
@@ -114,6 +137,17 @@ class AcousticRadiator(PhysicsSlave):
             retarded_time=not self.thesis_literal)
         self._modes_f[:modes.count] = modes.frequency
         self._positions[:, :receivers.count] = receivers.positions.T
+        offsets, weights = self.radiator.quadrature_rule()
+        self._rule[:, :offsets.size] = offsets, weights
+
+    def _interval_values(self) -> np.ndarray:
+        """interval_pressure, node-major, evaluated once per completed interval."""
+        radiator = self.radiator
+        if radiator is not None and radiator.completed_interval != self._interval_of:
+            p = radiator.interval_pressure()
+            self._interval[:p.shape[0], :p.shape[1]] = p
+            self._interval_of = radiator.completed_interval
+        return self._interval.reshape(-1)
 
     def advance(self, time: float, step: float) -> None:
         k = self.radiator.modes.count
@@ -126,3 +160,4 @@ class AcousticRadiator(PhysicsSlave):
     def restore_model_state(self, state: dict) -> None:
         self.radiator.set_state(state["radiator"])
         self._pressure[:] = state["pressure"]
+        self._interval_of = -2  # evaluated again from the restored state when read

@@ -222,12 +222,15 @@ class PhysicsSlave(Fmi2Slave):
                            description=description, getter=getter), unit)
 
     def output_block(self, name: str, size: int, unit: str, description: str,
-                     values: Callable[[], np.ndarray], causality: str = "output") -> None:
-        """``size`` outputs name[1] .. name[size], elements of the array ``values()``."""
+                     values: Callable[[], np.ndarray], causality: str = "output",
+                     width: int | None = None) -> None:
+        """``size`` outputs name[1] .. name[size], elements of the array ``values()``; with
+        ``width``, a matrix in row-major order named name[i,j] (j = 1..width)."""
         first = len(self.vars)
         declare = self.output if causality == "output" else self.calculated_parameter
         for i in range(size):
-            declare(f"{name}[{i + 1}]", unit, f"{description} [{i + 1}]",
+            index = f"{i // width + 1},{i % width + 1}" if width else f"{i + 1}"
+            declare(f"{name}[{index}]", unit, f"{description} [{index}]",
                     lambda i=i: values()[i])
         block = _Block(first, size, values)
         self._block_of.update(dict.fromkeys(range(first, first + size), block))

@@ -185,6 +185,25 @@ class Radiator:
         """Energy level in dB re 1 pJ (LEVEL_FLOOR for zero energy)."""
         return level(self.energy, ENERGY_REFERENCE)
 
+    @property
+    def completed_interval(self) -> int:
+        """Index n of the last grid interval [t_n, t_n+1] the outputs have passed (-1: none)."""
+        return self._completed
+
+    def quadrature_rule(self) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets u_g (G,) in s within a grid interval and weights w_g (G,) in s of the
+        Gauss-Legendre rule the energy integral uses over one whole interval."""
+        return interval_rule(self._quadrature_frequency, 0.0, self.sample_period)
+
+    def interval_pressure(self) -> np.ndarray:
+        """Pressures (G, R) in Pa at t_n + u_g, the ``quadrature_rule`` nodes of the last
+        completed interval n (zeros before the first): the same values the energy
+        integral summed there when that interval was stepped whole."""
+        if self._completed < 0:
+            return np.zeros((self.quadrature_rule()[0].size, self.receivers.count))
+        nodes = self._quadrature(0.0, self.sample_period)[0][:, :-1]
+        return (nodes.T @ self._completed_coefficients).real
+
     # --------------------------------------------------------------- stepping
     def step(self, h: float, q: np.ndarray, v: np.ndarray) -> None:
         """Take q_k (m) and q_k' (m/s) of the acoustic modes at ``time``; advance to time + h s."""
@@ -207,6 +226,8 @@ class Radiator:
             nodes, weights = self._quadrature(u0, u1)
             p = (nodes.T @ self._coefficients(n)).real  # (G + 1, R): Gauss nodes, then u1
             self.exposure = self.exposure + weights @ (p[:-1] * p[:-1])
+            if x1 - n >= 1.0:  # interval n is complete
+                self._completed, self._completed_coefficients = n, self._coefficients_now
             if n == n_last:
                 self.pressure = p[-1]
                 break
@@ -230,6 +251,8 @@ class Radiator:
             "coefficients": self._coefficients_now.copy(),
             "exposure": self.exposure.copy(),
             "pressure": self.pressure.copy(),
+            "completed_interval": self._completed,
+            "completed_coefficients": self._completed_coefficients.copy(),
         }
 
     def set_state(self, state: dict) -> None:
@@ -237,7 +260,8 @@ class Radiator:
         k, r = self.modes.count, self.receivers.count
         shapes = {"input_q": (k,), "input_v": (k,), "grid_q": (k,), "grid_v": (k,),
                   "amplitude": (k,), "history": (self._history_length, k),
-                  "coefficients": (k, r), "exposure": (r,), "pressure": (r,)}
+                  "coefficients": (k, r), "exposure": (r,), "pressure": (r,),
+                  "completed_coefficients": (k, r)}
         for name, shape in shapes.items():
             if np.shape(state[name]) != shape:
                 raise ValueError(f"state[{name!r}] must have shape {shape}, "
@@ -255,6 +279,8 @@ class Radiator:
         self._coefficients_now = np.array(state["coefficients"], dtype=complex)
         self.exposure = np.array(state["exposure"], dtype=float)
         self.pressure = np.array(state["pressure"], dtype=float)
+        self._completed = int(state["completed_interval"])
+        self._completed_coefficients = np.array(state["completed_coefficients"], dtype=complex)
 
     # ---------------------------------------------------------------- private
     def _reset(self) -> None:
@@ -272,6 +298,8 @@ class Radiator:
         self._history = np.zeros((self._history_length, k), dtype=complex)  # I_k(n), ring
         self._coefficient_interval = -1  # N of P(N); P is zero before the first sample
         self._coefficients_now = np.zeros((k, r), dtype=complex)  # P(N) as (K, R)
+        self._completed = -1  # the last grid interval passed whole, and its P
+        self._completed_coefficients = self._coefficients_now
 
     def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
         array = np.array(value, dtype=float)  # a copy: the caller may reuse its buffer
@@ -420,15 +448,21 @@ def _hold_forces(modes: PlateModes, h: float, qa: np.ndarray, va: np.ndarray,
 def _exponentials(lam_bytes: bytes, frequency: float, u0: float,
                   u1: float) -> tuple[np.ndarray, np.ndarray]:
     lam = np.frombuffer(lam_bytes, dtype=complex)
-    length = u1 - u0
-    count = gauss_count(frequency * length)
-    x, w = np.polynomial.legendre.leggauss(count)
-    u = np.append(u0 + 0.5 * length * (x + 1.0), u1)
-    nodes = np.exp(np.multiply.outer(lam, u))
-    weights = 0.5 * length * w
+    offsets, weights = interval_rule(frequency, u0, u1)
+    nodes = np.exp(np.multiply.outer(lam, np.append(offsets, u1)))
     nodes.setflags(write=False)
-    weights.setflags(write=False)
     return nodes, weights
+
+
+def interval_rule(frequency: float, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes (G,) and weights (G,) on [u0, u1] (s) that integrate
+    exp(i ``frequency`` u) (rad/s) to _QUADRATURE_TOLERANCE."""
+    length = u1 - u0
+    x, w = np.polynomial.legendre.leggauss(gauss_count(frequency * length))
+    offsets, weights = u0 + 0.5 * length * (x + 1.0), 0.5 * length * w
+    offsets.setflags(write=False)
+    weights.setflags(write=False)
+    return offsets, weights
 
 
 def gauss_count(phase: float) -> int:

@@ -181,3 +181,54 @@ def test_bad_step_size_returns_fmi2error(open_slave, h):
         slave.do_step(0.0, h)
     assert info.value.status == 3
     assert "step size" in str(info.value)
+
+
+# ------------------------------------------------------------------ interval pressures
+def test_interval_pressures_are_right_whenever_read(shared, modes):
+    """interval_pressure (computed when read) after random steps, two intervals split
+    into 1 us sub-steps and a stretch rolled back through a saved state, equals a run that
+    reads it after every step; the last interval's node quadrature is the energy the
+    interval added (the nodes' agreement with the physics: tests/study/test_paths.py)."""
+    slave, initial = shared
+    slave.set_state(initial)
+    count = slave.get("quadrature_count")
+    assert count == 9
+    weights = slave.handle([f"quadrature_weight[{g}]" for g in range(1, count + 1)]).get()
+    assert weights.sum() == pytest.approx(MACRO, rel=1e-14)
+    receivers = receiver_names(slave, "pressure")
+    nodes = [f"interval_pressure[{g},{r}]" for g in range(1, count + 1)
+             for r in range(1, len(receivers) + 1)]
+    steps: list[float] = []
+    for n in range(260):  # the sound arrives after about 150 intervals
+        steps += [MACRO / 20] * 20 if n in (170, 171) else [MACRO]
+    inputs = list(free_vibration_inputs(modes, steps))
+    every, _ = feed(slave, inputs, nodes + ["energy"])
+
+    slave.set_state(initial)
+    read_at = set(np.random.default_rng(3).choice(len(inputs), 40, replace=False).tolist())
+    q, v, out = slave.handle(Q), slave.handle(V), slave.handle(nodes)
+    saved = None
+    t, i = 0.0, 0
+    while i < len(inputs):
+        if i == 200 and saved is None:
+            saved = (slave.get_state(), t)
+        h, qk, vk = inputs[i]
+        q.set(qk)
+        v.set(vk)
+        slave.do_step(t, h)
+        t += h
+        i += 1
+        if i - 1 in read_at or i == len(inputs):
+            assert np.array_equal(out.get(), every[i - 1, :-1]), f"after step {i - 1}"
+        if i == 230 and saved:
+            state, t = saved
+            slave.set_state(state)  # back to step 200, read there at once
+            slave.free_state(state)
+            saved, i = False, 200
+            assert np.array_equal(out.get(), every[199, :-1])
+    last = every[-1, :-1].reshape(count, -1)  # the last interval's nodes, (G, R)
+    assert np.abs(last).max() > 0
+    area = 2.0 * math.pi * slave.get("receiver_radius") ** 2 / len(receivers)
+    impedance = slave.get("air_density") * slave.get("sound_speed")
+    added = every[-1, -1] - every[-2, -1]
+    assert area * weights @ np.sum(last**2, axis=1) / impedance == pytest.approx(added, rel=1e-9)
