@@ -8,16 +8,19 @@
   1 N at t_1, 0 elsewhere), then radiated the same way. The plate keeps only its
   acoustic modes here: every mode moves independently, so they move exactly as in
   the full plate.
-- Radiation: the radiator FMU is stepped to every Gauss-Legendre node of every grid
-  interval and its pressures read there, so a channel (receiver, node) carries the
-  continuous-time pressure at that node, and the weighted sum of squares is the
-  radiator's own energy integral (``DESIGN.md`` section 6). The radiator uses only
-  the modal states at grid points (between them each mode moves under the linear
-  force that joins them), so the inputs at the nodes inside an interval are held.
+- Radiation: the radiator FMU publishes, after every sample interval, its pressures at
+  the Gauss-Legendre nodes of its own energy integral over that interval
+  (``interval_pressure``), so a channel (receiver, node) carries the continuous-time
+  pressure at that node and the weighted sum of squares is the radiator's own energy
+  (``DESIGN.md`` section 6). A co-simulation records them as it runs; a modal history
+  (the secondary path's) is radiated by the radiator FMU alone, one step per interval.
+  The radiator uses only the modal states at grid points (between them each mode moves
+  under the linear force that joins them), so both give the same pressures.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -27,9 +30,11 @@ from fmus.build import ensure_fmu
 from fmus.control.pathfile import PLATE_KEYS, PathModel
 from fmus.control.quadratic import Channels
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+from fmus.physics.plate import Plate, plate_modes
 from fmus.physics.radiation import gauss_count
 from fmus.physics.receivers import hemisphere
 
+from ..multirate import ImpactAlgorithm
 from ..observers import MemoryObserver
 from ..run import RunResult, run_scenario
 from ..scenario import Scenario
@@ -86,26 +91,81 @@ class Pressures:
 @dataclass(frozen=True)
 class CoSimulation:
     """An impact co-simulation: its result, its acoustic modal states and (if recorded)
-    the pressure (R, n+1) in Pa of every receiver at every macro grid point."""
+    the radiated ``pressures`` at every macro grid point and quadrature node."""
 
     result: RunResult
     history: ModalHistory
-    pressure: np.ndarray | None = None
+    pressures: Pressures | None = None
+
+    @property
+    def pressure(self) -> np.ndarray | None:
+        """Every receiver's pressure (R, n+1) in Pa at every macro grid point, if recorded."""
+        return None if self.pressures is None else self.pressures.grid
 
 
-def cosimulate(scenario: Scenario, pressures: bool = False) -> CoSimulation:
-    """Run the scenario's impact system, recording the acoustic modal states (and, with
-    ``pressures``, every receiver's pressure) at every macro grid point."""
+def quadrature_nodes(scenario: Scenario) -> int:
+    """Rows of the radiator FMU's ``interval_pressure`` in use: the nodes of its energy
+    rule, for the scenario's acoustic modes (checked against the FMU when radiated)."""
+    parameters = scenario.parameters["radiator"]
+    plate = Plate(*(parameters[name] for name in (
+        "length_x", "length_y", "thickness", "density", "youngs_modulus", "poisson_ratio",
+        "loss_factor")), bool(parameters["thesis_literal"]))
+    modes = plate_modes(plate, 2.0 * math.pi * parameters["acoustic_frequency_limit"])
+    return gauss_count(2.0 * float(modes.omega.max()) * float(parameters["sample_period"]))
+
+
+def pressure_variables(count: int, nodes: int) -> list[str]:
+    """The radiator's grid-point pressures, then its interval pressures node by node."""
+    return ([f"pressure[{r}]" for r in range(1, count + 1)]
+            + [f"interval_pressure[{g},{r}]" for g in range(1, nodes + 1)
+               for r in range(1, count + 1)])
+
+
+def rule_variables(nodes: int) -> list[str]:
+    """The radiator's quadrature node offsets, then their weights (s)."""
+    return ([f"quadrature_offset[{g}]" for g in range(1, nodes + 1)]
+            + [f"quadrature_weight[{g}]" for g in range(1, nodes + 1)])
+
+
+def cosimulate(scenario: Scenario, pressures: bool = False,
+               algorithm: ImpactAlgorithm | None = None) -> CoSimulation:
+    """Run the scenario's impact system (with ``algorithm``, the scenario's by default),
+    recording the acoustic modal states (and, with ``pressures``, the radiator FMU's
+    pressures) at every macro grid point."""
     T = scenario.run["macro_step"]
     modal = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)
     observers = [modal]
+    count = int(scenario.parameters["radiator"]["receiver_count"])
+    nodes = quadrature_nodes(scenario)
     if pressures:
-        count = int(scenario.parameters["radiator"]["receiver_count"])
-        observers.append(MemoryObserver([f"radiator.pressure[{r}]"
-                                         for r in range(1, count + 1)], T))
-    result = run_scenario(scenario, observers=observers)
-    return CoSimulation(result, modal_history(scenario, modal.time, modal.values),
-                        observers[1].values.T.copy() if pressures else None)
+        observers += [
+            MemoryObserver([f"radiator.{v}" for v in pressure_variables(count, nodes)], T),
+            MemoryObserver([f"radiator.{v}" for v in ["quadrature_count", *rule_variables(nodes)]],
+                           scenario.run["stop_time"])]
+    result = run_scenario(scenario, observers=observers, algorithm=algorithm)
+    history = modal_history(scenario, modal.time, modal.values)
+    if not pressures:
+        return CoSimulation(result, history)
+    radiated = _pressures(scenario, observers[1].values.T, observers[2].values[-1], count,
+                          float(result.summary["radiated_energy_j"]))
+    return CoSimulation(result, history, radiated)
+
+
+def _pressures(scenario: Scenario, values: np.ndarray, rule: np.ndarray, count: int,
+               energy: float) -> Pressures:
+    """Pressures from the radiator's ``pressure_variables`` sampled at t_0 .. t_n (columns
+    of ``values``) and its ``rule_variables``: interval n's nodes are read at t_(n+1)."""
+    nodes = (rule.size - 1) // 2
+    if int(rule[0]) != nodes:
+        raise ValueError(f"radiator: {int(rule[0])} quadrature nodes, {nodes} expected")
+    at_nodes = values[count:, 1:].reshape(nodes, count, -1).transpose(1, 2, 0)
+    parameters = scenario.parameters["radiator"]
+    receivers = hemisphere(count, float(parameters["receiver_radius"]),
+                           (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
+    return Pressures(np.ascontiguousarray(at_nodes), rule[1:nodes + 1], rule[nodes + 1:],
+                     values[:count].copy(), np.array(receivers.weights),
+                     np.array(receivers.positions),
+                     float(parameters["air_density"] * parameters["sound_speed"]), energy)
 
 
 def secondary_history(scenario: Scenario, duration: float | None = None) -> ModalHistory:
@@ -155,46 +215,42 @@ def modal_history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> M
     return ModalHistory(T, values[:, :half], values[:, half:])
 
 
-def radiate(scenario: Scenario, history: ModalHistory,
-            nodes: str | int | None = "gauss") -> Pressures:
-    """Pressures of ``history`` at every receiver, at the grid points and inside every grid
-    interval at ``nodes``: "gauss" the Gauss-Legendre nodes of the radiator's energy
-    integral, an integer k the k - 1 points j T / k (then ``samples``), None none;
-    through the AcousticRadiator FMU."""
+def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None) -> Pressures:
+    """Pressures of ``history`` at every receiver through the AcousticRadiator FMU: at the
+    grid points and the Gauss nodes of its energy rule (``nodes`` None), or at the grid
+    points and the k - 1 points j T / k of every interval (``nodes`` = k, then
+    ``samples``; the FMU stepped to each)."""
     parameters = scenario.parameters["radiator"]
     count = int(parameters["receiver_count"])
     T = history.sample_period
+    gauss = quadrature_nodes(scenario)
     with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
         radiator.set_values(parameters)
         radiator.initialize(0.0)
-        frequencies = radiator.handle([f"acoustic_mode_frequency[{k}]"
-                                       for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]).get()
-        phase = 2.0 * 2.0 * math.pi * float(frequencies.max()) * T  # p^2's top frequency * T
-        if nodes == "gauss":
-            x, w = np.polynomial.legendre.leggauss(gauss_count(phase))
-            offsets, node_weights = 0.5 * T * (x + 1.0), 0.5 * T * w
-        else:
-            offsets = T * np.arange(1, nodes or 1) / (nodes or 1)
-            node_weights = np.full(offsets.size, T / (nodes or 1))
+        rule = np.concatenate([[radiator.get("quadrature_count")],
+                               radiator.handle(rule_variables(gauss)).get()])
         inputs = radiator.handle(MODAL_OUTPUTS)
+        outputs = radiator.handle(pressure_variables(count, gauss))
+        values = np.empty((count * (gauss + 1), history.intervals + 1))
+        values[:, 0] = outputs.get()
+        offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
+        uniform = np.empty((count, history.intervals, offsets.size))
         pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
-        at_nodes = np.empty((count, history.intervals, offsets.size))
-        grid = np.zeros((count, history.intervals + 1))
         for n in range(history.intervals):
             inputs.set(np.concatenate([history.q[n], history.v[n]]))
             t = n * T
-            for g, u in enumerate(offsets):
+            for j, u in enumerate(offsets):
                 radiator.do_step(t, n * T + u - t)
                 t = n * T + u
-                at_nodes[:, n, g] = pressure.get()
+                uniform[:, n, j] = pressure.get()
             radiator.do_step(t, (n + 1) * T - t)
-            grid[:, n + 1] = pressure.get()
+            values[:, n + 1] = outputs.get()
         energy = float(radiator.get("energy"))
-    receivers = hemisphere(count, float(parameters["receiver_radius"]),
-                           (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
-    impedance = float(parameters["air_density"] * parameters["sound_speed"])
-    return Pressures(at_nodes, offsets, node_weights, grid, np.array(receivers.weights),
-                     np.array(receivers.positions), impedance, energy)
+    radiated = _pressures(scenario, values, rule, count, energy)
+    if not nodes:
+        return radiated
+    return dataclasses.replace(radiated, nodes=uniform, offsets=offsets,
+                               node_weights=np.full(offsets.size, T / nodes))
 
 
 def channels(primary: Pressures, secondary: Pressures, origin: int = 0) -> Channels:

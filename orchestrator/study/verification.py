@@ -6,19 +6,21 @@ The LmsController FMU plays the record (playback mode) from grid point ``origin`
 plate's active force; the contact is recomputed at 1 us against the plate that the
 force moves. The reduction is the radiator FMU's own energy over the uncontrolled.
 
-Iterative learning: after a coupled run with record x, the contact-driven part of
-the plate's motion is the run's modal history less the plate's linear response to x
-(from the ModalPlate FMU); radiated, it is the new primary, and the exact optimum on
-it is the next record. It stops when the coupled reduction changes by less than
-``tolerance`` dB, or after ``iterations`` learned runs.
+Iterative learning: after a coupled run with record x, the sound of the contact-driven
+part of the plate's motion is the run's radiated pressures (the radiator FMU's, at the
+nodes of its energy rule) less the secondary paths' response to x; it is the new
+primary, and the exact optimum on it is the next record. It stops when the coupled
+reduction changes by less than ``tolerance`` dB, or after ``iterations`` learned runs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import fftconvolve
 
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import QuadraticForm
@@ -36,6 +38,10 @@ class Coupled:
     record: np.ndarray
     reduction_db: float
     run: paths.CoSimulation
+
+    def without_pressures(self) -> Coupled:
+        """The same run without its recorded pressures (memory: R x n x G values)."""
+        return dataclasses.replace(self, run=dataclasses.replace(self.run, pressures=None))
 
 
 @dataclass
@@ -73,16 +79,21 @@ def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float
                                                   uncontrolled), run)
 
 
-def contact_part(case: Scenario, run: paths.CoSimulation, record: np.ndarray,
-                 origin: int) -> paths.ModalHistory:
-    """The modal motion of a coupled run less the plate's linear response to ``record``."""
-    steps = run.history.intervals
-    played = np.zeros(steps)  # end-of-step force: sample n is the force at t_(n+1)
-    span = slice(max(origin - 1, 0), min(origin - 1 + record.size, steps))
-    played[span] = record[span.start + 1 - origin:span.stop + 1 - origin]
-    response = paths.forced_history(case, active_force=played)
-    return paths.ModalHistory(run.history.sample_period, run.history.q - response.q,
-                              run.history.v - response.v)
+def contact_part(run: paths.Pressures, secondary: paths.Pressures, record: np.ndarray,
+                 origin: int) -> paths.Pressures:
+    """The pressures of a coupled run less the secondary path's response to ``record``
+    played from grid point ``origin``: by linearity, the sound of the contact's part of
+    the plate's motion (a channel's h(m) is its pressure m intervals after the hat's
+    centre, t_1; a grid point's, m - 1 points after it)."""
+    x = np.asarray(record, dtype=float)
+    nodes, grid = run.nodes.copy(), run.grid.copy()
+    response = fftconvolve(secondary.nodes[:, 1:, :], x[None, :, None], axes=1)
+    span = min(nodes.shape[1] - origin, response.shape[1])
+    nodes[:, origin:origin + span, :] -= response[:, :span, :]
+    response = fftconvolve(secondary.grid, x[None, :], axes=1)[:, 1:]  # grid k: index k-origin
+    span = min(grid.shape[1] - origin, response.shape[1])
+    grid[:, origin:origin + span] -= response[:, :span]
+    return dataclasses.replace(run, nodes=nodes, grid=grid, energy=float("nan"))
 
 
 def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
@@ -93,12 +104,13 @@ def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, 
     current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
     learning.runs.append(current)
     for k in range(1, iterations + 1):
-        primary = paths.radiate(case, contact_part(case, current.run, current.record, origin))
+        primary = contact_part(current.run.pressures, secondary, current.record, origin)
         form = QuadraticForm.from_channels(paths.channels(primary, secondary, origin),
                                            current.record.size)
         record = exact_optimum(form, first)
         previous, current = current, coupled(case, record, origin, uncontrolled,
                                              folder / f"run{k}")
+        learning.runs[-1] = previous.without_pressures()  # only the final run's are kept
         learning.runs.append(current)
         if abs(current.reduction_db - previous.reduction_db) < tolerance:
             break

@@ -92,6 +92,9 @@ def test_primary_radiated_through_the_fmu_keeps_the_cosimulation_energy(scenario
     primary = paths.radiate(scenario, run.history)
     energy = run.result.summary["radiated_energy_j"]
     assert primary.grid == pytest.approx(run.pressure, rel=1e-12, abs=1e-15)
+    scale = np.abs(primary.nodes).max()  # recorded in the co-simulation = radiated offline
+    assert np.max(np.abs(run.pressures.nodes - primary.nodes)) < 1e-12 * scale
+    assert run.pressures.offsets == pytest.approx(primary.offsets, rel=1e-15)
     assert energy > 0
     assert primary.energy == pytest.approx(energy, rel=1e-12)
     assert primary.quadrature_energy() == pytest.approx(energy, rel=1e-9)
@@ -139,26 +142,24 @@ def test_exact_optimum_energy_is_the_time_domain_sum_over_all_513_receivers():
 
 
 @pytest.mark.parametrize("always_fine", [False, True])
-def test_played_record_moves_the_plate_as_its_linear_response(tmp_path, always_fine):
+def test_played_record_sounds_as_its_secondary_path_response(tmp_path, always_fine):
     """No contact within the run: a record played by the controller in the impact
     co-simulation, stepped coarse or through 1 us sub-steps (the active force ramped across
-    each macro step), leaves nothing once the plate's linear response to it is subtracted:
-    the controller's timing, the ramp and verification.contact_part agree."""
+    each macro step), leaves no sound once the secondary paths' response to it is
+    subtracted, at the grid points and the quadrature nodes: the controller's timing, the
+    ramp, the paths and verification.contact_part agree."""
     from orchestrator.multirate import ImpactAlgorithm
-    from orchestrator.observers import MemoryObserver
-    from orchestrator.run import run_scenario
     from orchestrator.study import verification
 
-    case = scenario_from_dict({"run": {"stop_time": 0.01, "figures": False},
+    case = scenario_from_dict({"run": {"stop_time": 0.04, "figures": False},
                                "contact": {"drop_height": 0.05},  # touches at 0.1 s
                                "plate": {"control_x": CONTROL[0], "control_y": CONTROL[1]},
                                "radiator": {"receiver_count": 4}})
     record = np.random.default_rng(0).normal(size=30) * 100.0  # N, from grid point 5 on
     scenario = verification.controlled_scenario(case, record, 5, tmp_path / "record.npy")
-    modal = MemoryObserver([f"plate.{name}" for name in paths.MODAL_OUTPUTS], 2e-4)
-    run_scenario(scenario, observers=[modal], algorithm=ImpactAlgorithm(always_fine=always_fine))
-    history = paths.modal_history(scenario, modal.time, modal.values)
-    part = verification.contact_part(case, paths.CoSimulation(None, history), record, 5)
-    assert np.abs(history.q).max() > 0
-    assert np.abs(part.q).max() < 1e-11 * np.abs(history.q).max()
-    assert np.abs(part.v).max() < 1e-11 * np.abs(history.v).max()
+    run = paths.cosimulate(scenario, True, ImpactAlgorithm(always_fine=always_fine)).pressures
+    secondary = paths.radiate(case, paths.secondary_history(case))
+    part = verification.contact_part(run, secondary, record, 5)
+    assert np.abs(run.nodes).max() > 0
+    assert np.abs(part.nodes).max() < 1e-10 * np.abs(run.nodes).max()
+    assert np.abs(part.grid).max() < 1e-10 * np.abs(run.grid).max()
