@@ -163,7 +163,7 @@ def steepest_descent(form: QuadraticForm, iterations: int, step_fraction: float,
     x <- x - alpha (T x + b) with alpha = step_fraction * 2 / lambda_max(T)."""
     check_fraction(step_fraction)
     alpha = step_fraction * form.step_bound()
-    b = form.b.sum(axis=0)
+    b = form.linear
     x = np.zeros(form.length) if record is None else np.array(record, dtype=float)
     x[:first] = 0.0
     records, per_receiver = [], []

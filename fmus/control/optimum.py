@@ -15,7 +15,7 @@ from scipy.linalg import solve_toeplitz
 from scipy.optimize import minimize
 
 from .lms import Iterates
-from .quadratic import QuadraticForm, toeplitz_product
+from .quadratic import QuadraticForm, Toeplitz
 
 _REFINEMENTS = 3
 
@@ -26,17 +26,18 @@ def _restricted(form: QuadraticForm, first: int, effort: float) -> tuple[np.ndar
         raise ValueError(f"first sample {first} must be in [0, {form.length})")
     if effort < 0.0:
         raise ValueError(f"effort weight must be >= 0 J/N^2, got {effort!r}")
-    column = form.r.sum(axis=0)[:form.length - first].copy()
+    column = form.column[:form.length - first].copy()
     column[0] += effort
-    return column, form.b.sum(axis=0)[first:]
+    return column, form.linear[first:]
 
 
 def exact_optimum(form: QuadraticForm, first: int = 1, effort: float = 0.0) -> np.ndarray:
     """The record (N,) in N that minimises the cost exactly."""
     column, b = _restricted(form, first, effort)
+    product = Toeplitz(column)
     y = solve_toeplitz(column, -b)
     for _ in range(_REFINEMENTS):
-        y += solve_toeplitz(column, -b - toeplitz_product(column, y))
+        y += solve_toeplitz(column, -b - product(y))
     x = np.zeros(form.length)
     x[first:] = y
     return x
@@ -46,6 +47,7 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
                        effort: float = 0.0) -> Iterates:
     """``iterations`` steps of conjugate gradient from x = 0; energies are E(x) in J."""
     column, b = _restricted(form, first, effort)
+    matrix = Toeplitz(column)
     y = np.zeros(b.size)
     residual = -b.copy()
     direction = residual.copy()
@@ -58,7 +60,7 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
         per_receiver.append(form.receiver_energy(x))
         if k == iterations or rr == 0.0:
             break
-        product = toeplitz_product(column, direction)
+        product = matrix(direction)
         step = rr / (direction @ product)
         y = y + step * direction
         residual = residual - step * product
@@ -77,9 +79,10 @@ def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
         raise ValueError(f"peak force limit must be > 0 N, got {peak!r}")
     column, b = _restricted(form, first, effort)
     scale = float(column[0])  # J/N^2: makes the cost of order one
+    matrix = Toeplitz(column)
 
     def cost(y: np.ndarray) -> tuple[float, np.ndarray]:
-        ty = toeplitz_product(column, y)
+        ty = matrix(y)
         return float(y @ ty + 2.0 * b @ y) / scale, 2.0 * (ty + b) / scale
 
     start = np.clip(exact_optimum(form, first, effort)[first:], -peak, peak)

@@ -27,12 +27,12 @@ circulant.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.fft import next_fast_len
-from scipy.linalg import matmul_toeplitz
 
-_CHUNK = 64  # channels transformed at once
+_CHUNK = 128  # channels transformed at once
 
 
 @dataclass(frozen=True)
@@ -104,14 +104,17 @@ class QuadraticForm:
         count = channels.receivers
         r = np.zeros((count, length))
         b = np.zeros((count, length))
-        for start in range(0, d.shape[0], _CHUNK):
-            rows = slice(start, start + _CHUNK)
+        order = np.argsort(channels.receiver, kind="stable")  # each receiver's channels
+        for start in range(0, d.shape[0], _CHUNK):  # together, then summed per receiver
+            rows = order[start:start + _CHUNK]
             w = channels.weights[rows, None]
             hf = np.fft.rfft(h[rows], size)
             df = np.fft.rfft(d[rows], size)
             group = channels.receiver[rows]
-            np.add.at(r, group, w * np.fft.irfft(hf * hf.conj(), size)[:, :length])
-            np.add.at(b, group, w * np.fft.irfft(df * hf.conj(), size)[:, :length])
+            first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+            for out, spectrum in ((r, hf * hf.conj()), (b, df * hf.conj())):
+                lags = np.fft.irfft(spectrum, size)[:, :length]
+                out[group[first]] += np.add.reduceat(w * lags, first, axis=0)
         e0 = np.bincount(channels.receiver, channels.weights * np.sum(d * d, axis=1),
                          minlength=count)
         return cls(r, b, e0, periodic)
@@ -121,13 +124,28 @@ class QuadraticForm:
         """Record length N (samples)."""
         return self.r.shape[1]
 
+    @cached_property
+    def column(self) -> np.ndarray:
+        """First column of the total T (the sum over receivers), J/N^2."""
+        return self.r.sum(axis=0)
+
+    @cached_property
+    def linear(self) -> np.ndarray:
+        """The total b (the sum over receivers), J/N."""
+        return self.b.sum(axis=0)
+
+    @cached_property
+    def operator(self) -> Toeplitz:
+        """The total T as an operator."""
+        return Toeplitz(self.column, self.periodic)
+
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """T x (J/N) for the total energy."""
-        return toeplitz_product(self.r.sum(axis=0), x, self.periodic)
+        return self.operator(np.asarray(x, dtype=float))
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """dE/dx = 2 (T x + b) in J/N."""
-        return 2.0 * (self.matvec(x) + self.b.sum(axis=0))
+        return 2.0 * (self.matvec(x) + self.linear)
 
     def receiver_energy(self, x: np.ndarray) -> np.ndarray:
         """Energy per receiver (R,) in J: e0 + 2 b.x + x'Tx through x's autocorrelation."""
@@ -153,7 +171,7 @@ class QuadraticForm:
         circulant T they are S at w = 2 pi k / N (exact). Otherwise S is sampled every
         2 pi / (64 N); by Bernstein's inequality it cannot exceed the largest sampled |S|
         by more than a factor 1 / (1 - pi / 64) between the samples."""
-        r = self.r.sum(axis=0)
+        r = self.column
         if self.periodic:
             return float(np.max(np.fft.rfft(r).real))
         size = _fft_size(64 * r.size)
@@ -168,14 +186,29 @@ class QuadraticForm:
     def trace_bound(self) -> float:
         """The thesis's eq. 2.46 in this form: 1 / trace(T) = 1 / (N sum_c w_c sum_i h_c(i)^2),
         N^2/J, a sufficient bound, smaller than ``step_bound`` by lambda_max / (2 trace)."""
-        return 1.0 / (self.length * float(self.r.sum(axis=0)[0]))
+        return 1.0 / (self.length * float(self.column[0]))
 
 
-def toeplitz_product(column: np.ndarray, x: np.ndarray, periodic: bool = False) -> np.ndarray:
-    """T x for the symmetric Toeplitz (or, ``periodic``, circulant) T of first ``column``."""
-    if periodic:
-        return np.fft.irfft(np.fft.rfft(column) * np.fft.rfft(x), column.size)
-    return matmul_toeplitz(column, np.asarray(x, dtype=float))
+class Toeplitz:
+    """The symmetric Toeplitz (or, ``periodic``, circulant) matrix T of first ``column``
+    as an operator: ``T(x)`` is T x by FFT through a circulant embedding whose spectrum
+    is computed once."""
+
+    def __init__(self, column: np.ndarray, periodic: bool = False) -> None:
+        column = np.asarray(column, dtype=float)
+        self.size = column.size
+        if periodic:
+            embedding = column
+        else:
+            embedding = np.zeros(_fft_size(2 * self.size - 1))
+            embedding[:self.size] = column
+            embedding[embedding.size - self.size + 1:] = column[:0:-1]
+        self._length = embedding.size
+        self._spectrum = np.fft.rfft(embedding)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        product = np.fft.irfft(self._spectrum * np.fft.rfft(x, self._length), self._length)
+        return product[:self.size]
 
 
 def fold(records: np.ndarray, period: int) -> np.ndarray:

@@ -103,7 +103,7 @@ def identify(form: QuadraticForm, sample_period: float, sampled_weight: float,
     for latency in options.latencies:
         late = first + round(latency / sample_period)
         result.latency[latency] = result.reduction(exact_optimum(form, late))
-    weight = options.effort * float(form.r.sum(axis=0)[0])
+    weight = options.effort * float(form.column[0])
     penalised = exact_optimum(form, first, effort=weight)
     result.effort = {"weight_j_per_n2": weight, "reduction_db": result.reduction(penalised),
                      "rms_n": rms(penalised)}
