@@ -11,6 +11,7 @@ instance, the call, the time and the FMU's last log messages.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import shutil
 import stat
 import tempfile
@@ -136,6 +137,21 @@ class Handle:
             self.slave._fail(_SETTER[self.type], status, self.names)
 
 
+_DESCRIPTIONS: dict[tuple[bytes, bool], tuple[ModelDescription, dict[str, ScalarVariable]]] = {}
+
+
+def _model_description(folder: Path, validate: bool) -> tuple[ModelDescription,
+                                                              dict[str, ScalarVariable]]:
+    """The parsed modelDescription.xml of an extracted FMU and its variables by name, read
+    once per process for each distinct file content (large FMUs take 0.2 s to parse)."""
+    text = (folder / "modelDescription.xml").read_bytes()
+    key = (hashlib.sha256(text).digest(), validate)
+    if key not in _DESCRIPTIONS:
+        md = read_model_description(str(folder), validate=validate)
+        _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
+    return _DESCRIPTIONS[key]
+
+
 class Slave:
     """One FMU instance; use as a context manager so it is always freed.
 
@@ -174,13 +190,12 @@ class Slave:
 
     def _open(self, logging_on: bool, validate: bool) -> None:
         try:
-            md = read_model_description(str(self._tmpdir), validate=validate)
+            md, self.variables = _model_description(self._tmpdir, validate)
         except Exception as exc:
             raise FmuFileError(f"{self.fmu_path}: invalid modelDescription.xml: {exc}") from exc
         if md.coSimulation is None:
             raise FmuFileError(f"{self.fmu_path}: not an FMI 2.0 Co-Simulation FMU")
         self.model_description: ModelDescription = md
-        self.variables: dict[str, ScalarVariable] = {v.name: v for v in md.modelVariables}
         try:
             self._fmu = FMU2Slave(
                 guid=md.guid,
