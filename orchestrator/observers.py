@@ -89,6 +89,10 @@ class Observer(ABC):
         var = self._slaves[component].variable(variable)
         return var.causality == "parameter" and var.variability in ("fixed", "constant")
 
+    def __getstate__(self) -> dict:
+        """Settings and samples without the links to the slaves (for another process)."""
+        return {**self.__dict__, "_reads": [], "_slaves": {}}
+
     @abstractmethod
     def _open(self) -> None:
         """Prepare the sink (called by start)."""

@@ -30,7 +30,7 @@ from fmus.physics.materials import Plate
 from . import acoustics
 from .acoustics import save_figure
 from .identification import reduction_db
-from .thesis import FULL, TABLE_5_1, Case, Study
+from .thesis import FULL, TABLE_5_1, Case, Size, Study
 
 DIGITS = 1  # decimals of every dB value in the Markdown tables and text (the thesis's 0.1 dB)
 FORCE_DIGITS = 1  # decimals of forces in N
@@ -64,17 +64,14 @@ Row = dict[str, float | int | str]
 # ---------------------------------------------------------------------------- tables
 
 
-def case_rows(study: Study) -> list[Row]:
-    """One row per case (``Case.row``: reductions in dB re the uncontrolled energy, forces
-    in N) plus the physics, the thesis LMS's iterations, and the effort penalty's force rms
+def case_row(study: Study, case: Case) -> Row:
+    """The case's row (``Case.row``: reductions in dB re the uncontrolled energy, forces in
+    N) plus the physics, the thesis LMS's iterations, and the effort penalty's force rms
     (N) and the peak limit (N) of the constrained variants."""
-    rows = []
-    for case in study.cases:
-        ident = case.identification
-        rows.append({**case.row(), "physics": study.physics,
-                     "lms_iterations": ident.lms.records.shape[0] - 1,
-                     "effort_rms_n": ident.effort["rms_n"], "peak_limit_n": ident.peak["limit_n"]})
-    return rows
+    ident = case.identification
+    return {**case.row(), "physics": study.physics,
+            "lms_iterations": ident.lms.records.shape[0] - 1,
+            "effort_rms_n": ident.effort["rms_n"], "peak_limit_n": ident.peak["limit_n"]}
 
 
 def collocated(row: Mapping) -> bool:
@@ -339,29 +336,39 @@ def acoustic_rows(cases: Sequence[Mapping]) -> list[Row]:
 # ---------------------------------------------------------------------------- one physics
 
 
-def write_study_report(study: Study, folder: str | Path) -> dict:
-    """Everything of one physics into ``folder``: table.csv/.md, reductions.png, per case
-    the force and error figures and the acoustics, acoustics.csv. Returns the physics, the
-    study size (``Size`` as a dict), the rows, the table and summary-figure paths and per
-    case its figures and ``case_acoustics``."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    rows = case_rows(study)
-    cases = []
-    for case in study.cases:
-        stem = folder / case_stem(case)
-        cases.append({
-            "impact": case.impact, "control": case.control,
+def case_report(study: Study, case: Case, folder: str | Path) -> dict:
+    """One case into ``folder``: its force and error figures and ``case_acoustics``."""
+    stem = Path(folder) / case_stem(case)
+    return {"impact": case.impact, "control": case.control,
             "force": force_figure(case, study.sample_period, f"{stem}-force.png", study.physics),
             "error": error_figure(case, f"{stem}-error.png", study.physics),
-            "acoustics": case_acoustics(study, case, folder)})
-    return {"physics": study.physics, "size": dataclasses.asdict(study.size), "rows": rows,
+            "acoustics": case_acoustics(study, case, folder)}
+
+
+def physics_report(physics: str, size: Size, rows: Sequence[Row], cases: Sequence[dict],
+                   folder: str | Path) -> dict:
+    """The tables of one physics into ``folder`` (table.csv/.md, reductions.png,
+    acoustics.csv) from the ``case_row`` and ``case_report`` of every case. Returns the
+    physics, the study size (``Size`` as a dict), the rows, the table and summary-figure
+    paths and the cases."""
+    folder = Path(folder)
+    return {"physics": physics, "size": dataclasses.asdict(size), "rows": list(rows),
             "tables": write_table(rows, folder, "table"),
             "acoustics_csv": write_csv(acoustic_rows([c["acoustics"] for c in cases]),
                                        folder / "acoustics.csv"),
             "summary_figure": summary_figure(rows, folder / "reductions.png",
-                                             f"{study.physics}: reductions"),
-            "cases": cases}
+                                             f"{physics}: reductions"),
+            "cases": list(cases)}
+
+
+def write_study_report(study: Study, folder: str | Path) -> dict:
+    """Everything of one physics into ``folder``: ``case_report`` of every case, then
+    ``physics_report``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    cases = [case_report(study, case, folder) for case in study.cases]
+    return physics_report(study.physics, study.size,
+                          [case_row(study, case) for case in study.cases], cases, folder)
 
 
 # ---------------------------------------------------------------------------- report.md

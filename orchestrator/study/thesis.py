@@ -19,9 +19,11 @@ macro grid point after the contact's onset and lasts ``record`` seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +121,7 @@ class Study:
     uncontrolled: dict[int, paths.CoSimulation] = field(default_factory=dict)
     primary: dict[int, paths.Pressures] = field(default_factory=dict)
     origin: dict[int, int] = field(default_factory=dict)
+    secondary: dict[int, paths.Pressures] = field(default_factory=dict)  # control point ->
     timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
     listening: dict[int, np.ndarray] = field(default_factory=dict)  # impact -> uncontrolled
 
@@ -128,13 +131,15 @@ class Study:
         within each macro step, fine enough to resolve the radiated band (to 2.5 kHz),
         which 0.2 ms samples alias."""
         with self.stage("listening records (radiation at T / 4)"):
-            if case.impact not in self.listening:
-                self.listening[case.impact] = paths.radiate(
-                    case.scenario, self.uncontrolled[case.impact].history, LISTENING).samples()
             controlled = paths.radiate(case.scenario, case.learning.final.run.history,
                                        LISTENING).samples()
         return ({"uncontrolled": self.listening[case.impact], "controlled": controlled},
                 self.sample_period / LISTENING)
+
+    def add(self, timings: dict[str, float]) -> None:
+        """Add stage timings (s) measured elsewhere (another process)."""
+        for name, seconds in timings.items():
+            self.timings[name] = self.timings.get(name, 0.0) + seconds
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -174,100 +179,175 @@ def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
     return math.ceil(onset / sample_period - 1e-9)
 
 
-def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
-              cases: list[tuple[int, int]] | None = None,
-              say: Callable[[str], None] = print) -> Study:
-    """Run the study of one physics; work files go to ``folder``."""
+def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
+            say: Callable[[str], None] = print, pool: Executor | None = None) -> Study:
+    """What the cases of one physics share: each impact co-simulated uncontrolled (its
+    primary paths and listening record) and each control point's secondary path; the
+    runs go to ``pool`` when given."""
     if physics not in PHYSICS:
         raise ValueError(f"physics {physics!r} is not one of {sorted(PHYSICS)}")
-    chosen = cases or sorted(TABLE_5_1)
     T = case_scenario(size, physics, 1, 1).run["macro_step"]
     study = Study(physics, size, T)
-    for impact in sorted({i for i, _ in chosen}):
-        scenario = case_scenario(size, physics, impact, impact)
+    submit = pool.submit if pool is not None else _now
+    impacts = {i: submit(_uncontrolled, case_scenario(size, physics, i, i))
+               for i in sorted({i for i, _ in chosen})}
+    controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
+                for c in sorted({c for _, c in chosen})}
+    for impact, future in impacts.items():
+        run, study.listening[impact], timings = future.result()
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
-        with study.stage("uncontrolled co-simulation"):
-            run = study.uncontrolled[impact] = paths.cosimulate(scenario, pressures=True)
-        with study.stage("primary paths (radiation through the FMU)"):
-            study.primary[impact] = paths.radiate(scenario, run.history)
+        study.uncontrolled[impact], study.primary[impact] = run, run.pressures
         study.origin[impact] = onset_grid(run, T)
-    secondary = {}
-    for control in sorted({c for _, c in chosen}):
-        scenario = case_scenario(size, physics, 1, control)
+        study.add(timings)
+    for control, future in controls.items():
+        study.secondary[control], timings = future.result()
         say(f"{physics}: control {control}, secondary path")
-        with study.stage("secondary paths (plate and radiator FMUs)"):
-            secondary[control] = paths.radiate(scenario, paths.secondary_history(scenario))
-    length = round(size.record / T)
-    for impact, control in chosen:
-        say(f"{physics}: impact {impact}, control {control}: identification, verification, "
-            f"learning")
-        scenario = case_scenario(size, physics, impact, control)
-        origin = study.origin[impact]
-        folder_case = folder / physics / f"impact-{impact}-control-{control}"
-        with study.stage("identification (linear model)"):
-            form = QuadraticForm.from_channels(
-                paths.channels(study.primary[impact], secondary[control], origin), length)
-            primary = study.primary[impact]
-            ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
-                             size.options)
-        uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
-        with study.stage("coupled verification"):
-            first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0")
-        with study.stage("iterative learning"):
-            learning = learn(scenario, secondary[control], ident.optimum, origin, uncontrolled,
-                             folder_case, iterations=size.learning_iterations, first_run=first)
-        study.cases.append(Case(impact, control, scenario, ident, learning))
+        study.add(timings)
     return study
 
 
-def _physics_job(physics: str, folder: Path, size: Size) -> tuple[dict, dict[str, float]]:
-    """One physics's study and its report, in a worker process: (report, timings)."""
-    from .report import write_study_report
+def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
+    """Identify, verify and learn the force of one case; work files go to ``folder``."""
+    size, T = study.size, study.sample_period
+    scenario = case_scenario(size, study.physics, impact, control)
+    origin, primary = study.origin[impact], study.primary[impact]
+    folder_case = folder / study.physics / f"impact-{impact}-control-{control}"
+    with study.stage("identification (linear model)"):
+        length = round(size.record / T)
+        form = QuadraticForm.from_channels(
+            paths.channels(primary, study.secondary[control], origin), length)
+        ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
+                         size.options)
+    uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
+    with study.stage("coupled verification"):
+        first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0")
+    with study.stage("iterative learning"):
+        learning = learn(scenario, study.secondary[control], ident.optimum, origin,
+                         uncontrolled, folder_case, iterations=size.learning_iterations,
+                         first_run=first)
+    return Case(impact, control, scenario, ident, learning)
 
-    def say(message: str) -> None:
-        print(f"  {message}", flush=True)
 
-    study = run_study(folder, physics, size, say=say)
-    with study.stage("report (tables, figures, acoustics, listening records included)"):
-        written = write_study_report(study, folder / physics)
-    return written, study.timings
+def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
+              cases: list[tuple[int, int]] | None = None,
+              say: Callable[[str], None] = print) -> Study:
+    """Run the study of one physics in this process; work files go to ``folder``."""
+    chosen = cases or sorted(TABLE_5_1)
+    study = prepare(physics, size, chosen, say)
+    for impact, control in chosen:
+        say(f"{physics}: impact {impact}, control {control}: identification, verification, "
+            f"learning")
+        study.cases.append(run_case(study, impact, control, folder))
+    return study
+
+
+def _now(function: Callable, *args):  # noqa: ANN202 - Executor.submit's shape, at once
+    """A finished future of ``function(*args)``."""
+    future: Future = Future()
+    future.set_result(function(*args))
+    return future
+
+
+def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, np.ndarray, dict]:
+    """An impact's uncontrolled co-simulation with its pressures, its listening record
+    (``Study.listening_records``) and the stage timings."""
+    timer = Study("", FULL, 0.0)
+    with timer.stage("uncontrolled co-simulation (primary paths)"):
+        run = paths.cosimulate(scenario, pressures=True)
+    with timer.stage("listening records (radiation at T / 4)"):
+        listening = paths.radiate(scenario, run.history, LISTENING).samples()
+    return run, listening, timer.timings
+
+
+def _secondary(scenario: Scenario) -> tuple[paths.Pressures, dict]:
+    """A control point's secondary path (pressures of a unit hat force) and the timing."""
+    timer = Study("", FULL, 0.0)
+    with timer.stage("secondary paths (plate and radiator FMUs)"):
+        secondary = paths.radiate(scenario, paths.secondary_history(scenario))
+    return secondary, timer.timings
+
+
+REPORT_STAGE = "report (tables, figures, acoustics, listening records included)"
+_SHARED: dict[str, Study] = {}  # a case worker's studies, by physics (set as it starts)
+
+
+def _share(studies: dict[str, Study]) -> None:
+    """Case worker initialiser: the prepared studies (inherited when forked)."""
+    _SHARED.update(studies)
+
+
+def _case_job(physics: str, impact: int, control: int, folder: Path) -> tuple[dict, dict, dict]:
+    """One case and its figures and acoustics, in a worker: (row, report, stage timings)."""
+    from .report import case_report, case_row
+
+    shared = _SHARED[physics]
+    study = dataclasses.replace(shared, cases=[], timings={})
+    print(f"  {physics}: impact {impact}, control {control}: identification, verification, "
+          f"learning", flush=True)
+    case = run_case(study, impact, control, folder)
+    with study.stage(REPORT_STAGE):
+        written = case_report(study, case, folder / physics)
+    return case_row(study, case), written, study.timings
 
 
 def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tuple(PHYSICS),
                  jobs: int = 2) -> Path:
-    """The whole study: each physics in its own process (``jobs`` at once), then report.md."""
+    """The whole study, ``jobs`` processes at once: every physics's shared runs, then every
+    case (identification, verification, learning, its figures and acoustics), then the
+    tables and report.md. A case that fails is left out and named; the rest is reported."""
     from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
+    from multiprocessing import get_all_start_methods, get_context
 
-    from .report import write_report
+    from .report import physics_report, write_report
 
     unknown = [name for name in physics if name not in PHYSICS]
     if unknown:
         raise ValueError(f"physics {unknown} unknown; allowed: {sorted(PHYSICS)}")
     folder.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(physics))),
-                             mp_context=get_context("spawn")) as pool:
-        futures = {name: pool.submit(_physics_job, name, folder, size) for name in physics}
-        results, failures = {}, {}
-        for name, future in futures.items():
+    chosen = sorted(TABLE_5_1)
+    context = get_context("fork" if "fork" in get_all_start_methods() else "spawn")
+
+    def say(message: str) -> None:
+        print(f"  {message}", flush=True)
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        studies = {name: prepare(name, size, chosen, say, pool) for name in physics}
+    failures: list[str] = []
+    done: dict[str, list[tuple[dict, dict]]] = {name: [] for name in physics}
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_share,
+                             initargs=(studies,)) as pool:
+        for name in physics:
+            (folder / name).mkdir(parents=True, exist_ok=True)
+        futures = {(name, impact, control): pool.submit(_case_job, name, impact, control, folder)
+                   for name in physics for impact, control in chosen}
+        for (name, impact, control), future in futures.items():
             try:
-                results[name] = future.result()
-            except Exception as error:  # noqa: BLE001 - the other physics still gets reported
-                failures[name] = f"{type(error).__name__}: {error}"
+                row, written, timings = future.result()
+            except Exception as error:  # noqa: BLE001 - the other cases still get reported
+                failures.append(f"{name} case {impact}-{control} ({type(error).__name__}: "
+                                f"{error})")
+                continue
+            done[name].append((row, written))
+            studies[name].add(timings)
+    results = {}
+    for name, study in studies.items():
+        if done[name]:
+            with study.stage(REPORT_STAGE):
+                results[name] = physics_report(name, size, [row for row, _ in done[name]],
+                                               [written for _, written in done[name]],
+                                               folder / name)
     if not results:
-        raise StudyError("; ".join(f"{name}: {why}" for name, why in failures.items()))
+        raise StudyError("; ".join(failures))
     timings: dict[str, float] = {}
-    for _, stages in results.values():
-        for stage, seconds in stages.items():
+    for study in studies.values():
+        for stage, seconds in study.timings.items():
             timings[stage] = timings.get(stage, 0.0) + seconds
     timings["whole study (wall time)"] = time.perf_counter() - start
     (folder / "timings.txt").write_text("".join(f"  {stage:<45}{seconds:9.1f} s\n"
                                                 for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
-    report = write_report(folder, {name: written for name, (written, _) in results.items()},
-                          timings, label)
+    report = write_report(folder, results, timings, label)
     if failures:  # what finished is on disk and in the report; the failure is not hidden
-        raise StudyError(f"report {report} written without "
-                           + "; ".join(f"{name} ({why})" for name, why in failures.items()))
+        raise StudyError(f"report {report} written without " + "; ".join(failures))
     return report
