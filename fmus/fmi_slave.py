@@ -306,15 +306,19 @@ class PhysicsSlave(Fmi2Slave):
         self.failed = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        """Values of ``vrs``; a run of consecutive references into one array output is
-        one slice of one array evaluation."""
+        """Values of ``vrs``; consecutive references into array outputs are slices of
+        their arrays (each evaluated once)."""
         if len(vrs) == 1 and vrs[0] not in self._block_of:
             return [float(self.vars[vrs[0]].getter())]
-        block = self._block_of.get(vrs[0])
-        if block is not None and vrs[-1] < block.first + block.size \
-                and vrs == list(range(vrs[0], vrs[0] + len(vrs))):  # one slice of one block
-            offset = vrs[0] - block.first
-            return block.values()[offset:offset + len(vrs)].tolist()
+        first, last = vrs[0], vrs[-1]
+        if last - first == len(vrs) - 1 and vrs == list(range(first, last + 1)):
+            parts, vr = [], first  # consecutive: slices of the blocks that hold them
+            while vr <= last and (block := self._block_of.get(vr)) is not None:
+                end = min(last + 1, block.first + block.size)
+                parts.append(block.values()[vr - block.first:end - block.first])
+                vr = end
+            if vr > last:
+                return (parts[0] if len(parts) == 1 else np.concatenate(parts)).tolist()
         out: list[float] = []
         for i, j, block in _runs(vrs, self._block_of):
             if block is None:
