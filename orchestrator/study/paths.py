@@ -78,6 +78,29 @@ class Pressures:
         per_node = np.einsum("rng,g->r", self.nodes**2, self.node_weights)
         return float(self.areas @ per_node) / self.impedance
 
+    def resampled(self, k: int) -> np.ndarray:
+        """Pressures (R, n k) in Pa every T / k from t_0: the grid points, and in between
+        the Lagrange interpolant through each interval's quadrature nodes and its end.
+        Within an interval the radiator's pressure is a sum of damped exponentials of the
+        acoustic modes (below half a cycle per interval), which these nodes resolve to
+        about 1e-8 of its amplitude (tests/study/test_paths.py)."""
+        count, intervals, inner = self.nodes.shape
+        period = float(np.sum(self.node_weights))
+        points = np.append(self.offsets, period)  # interpolation nodes in an interval, s
+        targets = period * np.arange(1, k) / k
+        weights = np.array([1.0 / np.prod(p - np.delete(points, i))
+                            for i, p in enumerate(points)])  # barycentric weights
+        gaps = targets[:, None] - points[None, :]  # (k - 1, G + 1)
+        on_node = gaps == 0.0
+        terms = weights / np.where(on_node, 1.0, gaps)
+        lagrange = np.where(on_node.any(axis=1, keepdims=True), on_node,
+                            terms / terms.sum(axis=1, keepdims=True))
+        out = np.empty((count, intervals, k))
+        out[:, :, 0] = self.grid[:, :intervals]
+        out[:, :, 1:] = (np.einsum("rng,jg->rnj", self.nodes, lagrange[:, :inner])
+                         + self.grid[:, 1:, None] * lagrange[None, None, :, inner])
+        return out.reshape(count, -1)
+
     def samples(self) -> np.ndarray:
         """The pressures of uniformly spaced nodes (``radiate(..., nodes=k)``) with the grid
         points, in time order: (R, n k) Pa every T / k, from t_0."""

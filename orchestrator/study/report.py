@@ -683,8 +683,10 @@ def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mappi
                 "iteration; with the acoustics of the final learned run.\n\n",
                 lambda r: _figures_section(r, folder)),
         section(f"## Acoustics\n\nFinal learned run against the uncontrolled impact, from "
-                f"the radiator FMU's pressures sampled every 50 us (a quarter of the macro "
-                f"step: 0.2 ms samples alias the top of the radiated band; broadband: all "
+                f"the radiator FMU's pressures every 50 us (a quarter of the macro step, "
+                f"interpolated within each step through the FMU's pressures at the nodes "
+                f"of its energy rule; 0.2 ms samples alias the top of the radiated band; "
+                f"broadband: all "
                 f"frequencies up to the Nyquist frequency, 10 kHz; A-weighted: IEC 61672-1). "
                 f"Levels in {LEVEL}, reductions in {REDUCTION}. The last column is the "
                 f"radiator's own energy, integrated in continuous time (the tables' "

@@ -100,6 +100,7 @@ class Case:
             "exact_optimum_db": ident.optimum_db,
             "coupled_db": self.learning.runs[0].reduction_db,
             "learning_db": final.reduction_db, "learning_runs": len(self.learning.runs),
+            "learning_promised_db": self.learning.promised_db,
             "latency_0.2ms_db": ident.latency.get(2e-4, math.nan),
             "latency_1ms_db": ident.latency.get(1e-3, math.nan),
             "effort_penalty_db": ident.effort["reduction_db"],
@@ -123,17 +124,15 @@ class Study:
     origin: dict[int, int] = field(default_factory=dict)
     secondary: dict[int, paths.Pressures] = field(default_factory=dict)  # control point ->
     timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
-    listening: dict[int, np.ndarray] = field(default_factory=dict)  # impact -> uncontrolled
 
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
         """The uncontrolled and the controlled (final learned run) pressures (R, n k) in Pa
-        every T / k (k = LISTENING, and the interval dt in s): the radiator FMU stepped
-        within each macro step, fine enough to resolve the radiated band (to 2.5 kHz),
-        which 0.2 ms samples alias."""
-        with self.stage("listening records (radiation at T / 4)"):
-            controlled = paths.radiate(case.scenario, case.learning.final.run.history,
-                                       LISTENING).samples()
-        return ({"uncontrolled": self.listening[case.impact], "controlled": controlled},
+        every T / k (k = LISTENING, and the interval dt in s), resampled from the radiator
+        FMU's grid and quadrature-node pressures: fine enough to resolve the radiated band
+        (to 2.5 kHz), which 0.2 ms samples alias."""
+        runs = {"uncontrolled": self.uncontrolled[case.impact], "controlled":
+                case.learning.final.run}
+        return ({label: run.pressures.resampled(LISTENING) for label, run in runs.items()},
                 self.sample_period / LISTENING)
 
     def add(self, timings: dict[str, float]) -> None:
@@ -182,8 +181,8 @@ def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
 def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
             say: Callable[[str], None] = print, pool: Executor | None = None) -> Study:
     """What the cases of one physics share: each impact co-simulated uncontrolled (its
-    primary paths and listening record) and each control point's secondary path; the
-    runs go to ``pool`` when given."""
+    primary paths) and each control point's secondary path; the runs go to ``pool``
+    when given."""
     if physics not in PHYSICS:
         raise ValueError(f"physics {physics!r} is not one of {sorted(PHYSICS)}")
     T = case_scenario(size, physics, 1, 1).run["macro_step"]
@@ -194,7 +193,7 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
     controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
                 for c in sorted({c for _, c in chosen})}
     for impact, future in impacts.items():
-        run, study.listening[impact], timings = future.result()
+        run, timings = future.result()
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
         study.uncontrolled[impact], study.primary[impact] = run, run.pressures
         study.origin[impact] = onset_grid(run, T)
@@ -248,15 +247,12 @@ def _now(function: Callable, *args):  # noqa: ANN202 - Executor.submit's shape, 
     return future
 
 
-def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, np.ndarray, dict]:
-    """An impact's uncontrolled co-simulation with its pressures, its listening record
-    (``Study.listening_records``) and the stage timings."""
+def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, dict]:
+    """An impact's uncontrolled co-simulation with its pressures, and the stage timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("uncontrolled co-simulation (primary paths)"):
         run = paths.cosimulate(scenario, pressures=True)
-    with timer.stage("listening records (radiation at T / 4)"):
-        listening = paths.radiate(scenario, run.history, LISTENING).samples()
-    return run, listening, timer.timings
+    return run, timer.timings
 
 
 def _secondary(scenario: Scenario) -> tuple[paths.Pressures, dict]:

@@ -100,6 +100,17 @@ def test_primary_radiated_through_the_fmu_keeps_the_cosimulation_energy(scenario
     assert primary.quadrature_energy() == pytest.approx(energy, rel=1e-9)
 
 
+def test_resampled_pressures_are_the_radiator_stepped_to_every_point(scenario):
+    """Listening records: within each interval, the interpolant through the quadrature
+    nodes is the FMU's own pressure stepped to T / k, k = 2, 3, 4, 8 (impact included)."""
+    run = paths.cosimulate(scenario, pressures=True)
+    for k in (2, 3, 4, 8):
+        stepped = paths.radiate(scenario, run.history, k).samples()
+        assert np.abs(stepped).max() > 0
+        error = np.abs(run.pressures.resampled(k) - stepped).max() / np.abs(stepped).max()
+        assert error < 3e-8, k
+
+
 def test_collocated_linear_hold_primary_is_cancelled(scenario):
     """A primary force held linear between 0.2 ms points at the control point itself:
     the exact optimum is its negative and removes it to round-off (>= 60 dB). The plate
@@ -146,20 +157,22 @@ def test_played_record_sounds_as_its_secondary_path_response(tmp_path, always_fi
     """No contact within the run: a record played by the controller in the impact
     co-simulation, stepped coarse or through 1 us sub-steps (the active force ramped across
     each macro step), leaves no sound once the secondary paths' response to it is
-    subtracted, at the grid points and the quadrature nodes: the controller's timing, the
-    ramp, the paths and verification.contact_part agree."""
+    subtracted: the controller's timing, the ramp, the paths and the learning's
+    verification.contact_form agree; the form gives the run's own energy for the record."""
     from orchestrator.multirate import ImpactAlgorithm
     from orchestrator.study import verification
 
-    case = scenario_from_dict({"run": {"stop_time": 0.04, "figures": False},
-                               "contact": {"drop_height": 0.05},  # touches at 0.1 s
-                               "plate": {"control_x": CONTROL[0], "control_y": CONTROL[1]},
+    case = scenario_from_dict({"run": {"stop_time": 0.1, "figures": False},  # the sound
+                               "contact": {"drop_height": 0.1},  # dies away; touches later
+                               "plate": {"control_x": CONTROL[0], "control_y": CONTROL[1],
+                                         "loss_factor": 0.5},
                                "radiator": {"receiver_count": 4}})
     record = np.random.default_rng(0).normal(size=30) * 100.0  # N, from grid point 5 on
     scenario = verification.controlled_scenario(case, record, 5, tmp_path / "record.npy")
     run = paths.cosimulate(scenario, True, ImpactAlgorithm(always_fine=always_fine)).pressures
     secondary = paths.radiate(case, paths.secondary_history(case))
-    part = verification.contact_part(run, secondary, record, 5)
-    assert np.abs(run.nodes).max() > 0
-    assert np.abs(part.nodes).max() < 1e-10 * np.abs(run.nodes).max()
-    assert np.abs(part.grid).max() < 1e-10 * np.abs(run.grid).max()
+    form = verification.contact_form(run, secondary, record, 5)
+    energy = run.quadrature_energy()
+    assert energy > 0
+    assert form.energy(record) == pytest.approx(energy, rel=1e-9)
+    assert abs(form.energy(np.zeros(record.size))) < 1e-9 * energy
