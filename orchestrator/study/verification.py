@@ -9,8 +9,11 @@ force moves. The reduction is the radiator FMU's own energy over the uncontrolle
 Iterative learning: after a coupled run with record x, the sound of the contact-driven
 part of the plate's motion is the run's radiated pressures (the radiator FMU's, at the
 nodes of its energy rule) less the secondary paths' response to x; it is the new
-primary, and the exact optimum on it is the next record. It stops when the coupled
-reduction changes by less than ``tolerance`` dB, or after ``iterations`` learned runs.
+primary (``contact_form``), and the exact optimum on it is the next record. Learning
+stops when that record promises less than ``tolerance`` dB on the linear model of the
+last run (so a run that cannot change the result by the tolerance is not made), when a
+learned run changes the coupled reduction by less than ``tolerance`` dB, or after
+``iterations`` learned runs.
 """
 
 from __future__ import annotations
@@ -20,10 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from fmus.control.optimum import exact_optimum
-from fmus.control.quadratic import QuadraticForm
+from fmus.control.quadratic import QuadraticForm, Toeplitz
 from fmus.lms_controller import PLAYBACK
 
 from ..scenario import Scenario, scenario_from_dict
@@ -49,6 +51,7 @@ class Learning:
     """The coupled runs of iterative learning, first (the verification) to last."""
 
     runs: list[Coupled] = field(default_factory=list)
+    promised_db: float = float("nan")  # the gain of the record not run, dB, if it stopped so
 
     @property
     def final(self) -> Coupled:
@@ -79,21 +82,17 @@ def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float
                                                   uncontrolled), run)
 
 
-def contact_part(run: paths.Pressures, secondary: paths.Pressures, record: np.ndarray,
-                 origin: int) -> paths.Pressures:
-    """The pressures of a coupled run less the secondary path's response to ``record``
-    played from grid point ``origin``: by linearity, the sound of the contact's part of
-    the plate's motion (a channel's h(m) is its pressure m intervals after the hat's
-    centre, t_1; a grid point's, m - 1 points after it)."""
+def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.ndarray,
+                 origin: int) -> QuadraticForm:
+    """The linear model of the next record on the sound of the contact's part of a
+    coupled run played with ``record`` from grid point ``origin``: the run's own channels
+    (its pressures at the radiator's quadrature nodes) less the secondary paths'
+    response h * x. By linearity that shifts each receiver's b by -T_r x and e0 by
+    -2 b.x + x'T_r x; the form then gives the run's own energy for x itself."""
     x = np.asarray(record, dtype=float)
-    nodes, grid = run.nodes.copy(), run.grid.copy()
-    response = fftconvolve(secondary.nodes[:, 1:, :], x[None, :, None], axes=1)
-    span = min(nodes.shape[1] - origin, response.shape[1])
-    nodes[:, origin:origin + span, :] -= response[:, :span, :]
-    response = fftconvolve(secondary.grid, x[None, :], axes=1)[:, 1:]  # grid k: index k-origin
-    span = min(grid.shape[1] - origin, response.shape[1])
-    grid[:, origin:origin + span] -= response[:, :span]
-    return dataclasses.replace(run, nodes=nodes, grid=grid, energy=float("nan"))
+    form = QuadraticForm.from_channels(paths.channels(run, secondary, origin), x.size)
+    tx = np.stack([Toeplitz(column)(x) for column in form.r])  # (R, N), J/N per receiver
+    return QuadraticForm(form.r, form.b - tx, form.e0 - 2.0 * form.b @ x + tx @ x)
 
 
 def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
@@ -104,10 +103,12 @@ def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, 
     current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
     learning.runs.append(current)
     for k in range(1, iterations + 1):
-        primary = contact_part(current.run.pressures, secondary, current.record, origin)
-        form = QuadraticForm.from_channels(paths.channels(primary, secondary, origin),
-                                           current.record.size)
+        form = contact_form(current.run.pressures, secondary, current.record, origin)
         record = exact_optimum(form, first)
+        promised = reduction_db(form.energy(current.record), form.energy(record))
+        if promised < tolerance:
+            learning.promised_db = promised
+            break
         previous, current = current, coupled(case, record, origin, uncontrolled,
                                              folder / f"run{k}")
         learning.runs[-1] = previous.without_pressures()  # only the final run's are kept
