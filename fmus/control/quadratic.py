@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.fft
 from scipy.fft import next_fast_len
 
 _CHUNK = 128  # channels transformed at once
@@ -105,16 +106,16 @@ class QuadraticForm:
         r = np.zeros((count, length))
         b = np.zeros((count, length))
         order = np.argsort(channels.receiver, kind="stable")  # each receiver's channels
-        for start in range(0, d.shape[0], _CHUNK):  # together, then summed per receiver
-            rows = order[start:start + _CHUNK]
+        for start in range(0, d.shape[0], _CHUNK):  # together: their weighted spectra are
+            rows = order[start:start + _CHUNK]  # summed, then transformed back once
             w = channels.weights[rows, None]
-            hf = np.fft.rfft(h[rows], size)
-            df = np.fft.rfft(d[rows], size)
+            hf = scipy.fft.rfft(h[rows], size)
+            df = scipy.fft.rfft(d[rows], size)
             group = channels.receiver[rows]
             first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-            for out, spectrum in ((r, hf * hf.conj()), (b, df * hf.conj())):
-                lags = np.fft.irfft(spectrum, size)[:, :length]
-                out[group[first]] += np.add.reduceat(w * lags, first, axis=0)
+            for out, spectrum in ((r, w * (hf * hf.conj()).real), (b, w * df * hf.conj())):
+                summed = np.add.reduceat(spectrum, first, axis=0)
+                out[group[first]] += scipy.fft.irfft(summed, size)[:, :length]
         e0 = np.bincount(channels.receiver, channels.weights * np.sum(d * d, axis=1),
                          minlength=count)
         return cls(r, b, e0, periodic)
