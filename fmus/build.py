@@ -7,9 +7,12 @@ $IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 
 from pythonfmu.builder import FmuBuilder
@@ -57,6 +60,59 @@ def _stage_package(folder: Path) -> Path:
     return staged
 
 
+_IMPORT = re.compile(r"^(\s*)(from|import)\s+(fmus|pythonfmu)\b", re.MULTILINE)
+
+
+def self_contain(fmu: Path, model: str) -> str:
+    """Rewrite the Python code in ``fmu`` under names nothing else can clash with; return
+    the new package name.
+
+    pythonfmu puts the resources folder on the importer's ``sys.path`` and imports the
+    slave module by name, so two FMUs that carry a package of the same name (or a host
+    that imported its own pythonfmu) share one copy, which may be another version or
+    gone with the FMU that was freed first. Here the project's package and pythonfmu's
+    Python layer move into ``impactnoise_<model>_<digest>`` (digest: of the code
+    itself), the slave module is renamed the same way, and every import of ``fmus`` or
+    ``pythonfmu`` in the FMU points there.
+    """
+    with zipfile.ZipFile(fmu) as src:
+        entries = [(info, src.read(info)) for info in src.infolist()]
+    module = next(data for info, data in entries
+                  if info.filename == "resources/slavemodule.txt").decode().strip()
+    digest = hashlib.sha256()
+    for info, data in sorted(entries, key=lambda entry: entry[0].filename):
+        if info.filename.startswith("resources/") and info.filename.endswith(".py"):
+            digest.update(info.filename.encode() + b"\0" + data)
+    package = f"impactnoise_{model.lower()}_{digest.hexdigest()[:12]}"
+
+    def rewrite(data: bytes) -> bytes:
+        text = _IMPORT.sub(lambda m: f"{m[1]}{m[2]} {package}"
+                           + ("" if m[3] == "fmus" else ".pythonfmu"), data.decode())
+        return text.encode()
+
+    moves = {f"resources/{module}.py": f"resources/{module}_{digest.hexdigest()[:12]}.py",
+             "resources/fmus/": f"resources/{package}/",
+             "resources/pythonfmu/": f"resources/{package}/pythonfmu/"}
+    fd, temporary = tempfile.mkstemp(suffix=".fmu", dir=fmu.parent)
+    os.close(fd)
+    with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info, data in entries:
+            name = info.filename
+            for old, new in moves.items():
+                if name == old or (old.endswith("/") and name.startswith(old)):
+                    name = new + name[len(old):]
+                    break
+            if name == "resources/slavemodule.txt":
+                data = f"{module}_{digest.hexdigest()[:12]}".encode()
+            elif name.endswith(".py"):
+                data = rewrite(data)
+            moved = zipfile.ZipInfo(name, date_time=info.date_time)
+            moved.external_attr, moved.compress_type = info.external_attr, zipfile.ZIP_DEFLATED
+            dst.writestr(moved, data)
+    os.replace(temporary, fmu)
+    return package
+
+
 def build_fmu(model: str) -> Path:
     """Build one FMU and return its path (Linux x86-64: the error shim is built for it)."""
     dest = fmu_path(model)
@@ -65,6 +121,7 @@ def build_fmu(model: str) -> Path:
         package = _stage_package(Path(temp) / "stage")
         built = Path(FmuBuilder.build_FMU(SLAVES[model], dest=temp, project_files=[package],
                                           **OPTIONS))
+        self_contain(built, model)
         install_error_shim(built, build_dir() / "shim", failure_flag=FAILED_FLAG)
         built.replace(dest)
     return dest

@@ -120,8 +120,9 @@ def relative(a: np.ndarray, b: np.ndarray) -> float:
 def test_fmu_carries_the_control_library(fmu):
     with zipfile.ZipFile(fmu(MODEL)) as archive:
         names = set(archive.namelist())
+    package = next(n.split("/")[1] for n in names if n.startswith("resources/impactnoise_"))
     for module in ("lms.py", "pathfile.py", "quadratic.py", "__init__.py"):
-        assert f"resources/fmus/control/{module}" in names
+        assert f"resources/{package}/control/{module}" in names
 
 
 def test_string_parameters_through_slave_set_and_get(open_slave):

@@ -1,0 +1,197 @@
+"""The FMUs as another FMI tool loads them: in a clean process that cannot import the
+project, one after another in every order, side by side, two instances of one FMU, and
+under a host that imported a pythonfmu of its own first."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+MODELS = ("SphereContact", "ModalPlate", "AcousticRadiator")
+SETTINGS = {  # model -> (stop time s, step s, start values)
+    "SphereContact": (2e-3, 1e-6, {"drop_height": 1e-4}),
+    "ModalPlate": (2e-3, 2e-4, {"contact_force": 10.0, "impact_x": 0.3}),
+    "AcousticRadiator": (0.04, 2e-4, {"modal_velocity[1]": 1e-3, "receiver_count": 8}),
+}
+OUTPUTS = {
+    "SphereContact": ["contact_force", "sphere_position", "sphere_velocity"],
+    "ModalPlate": ["impact_displacement", "impact_velocity", "modal_velocity[1]"],
+    "AcousticRadiator": ["pressure[1]", "pressure[8]", "energy"],
+}
+
+# Runs in the child: the project cannot be imported there, so the FMUs run what they carry.
+PRELUDE = '''
+import importlib.abc, json, sys
+import numpy as np
+
+class Refuse(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("fmus", "orchestrator", "tests"):
+            raise ImportError(f"the project module {name} was imported")
+        return None
+
+sys.meta_path.insert(0, Refuse())
+SETTINGS, OUTPUTS, PATHS = json.loads(sys.argv[1]), json.loads(sys.argv[2]), json.loads(sys.argv[3])
+'''
+
+SIMULATE = '''
+def simulate(model, **changes):
+    import fmpy
+    stop, step, start = SETTINGS[model]
+    result = fmpy.simulate_fmu(PATHS[model], stop_time=stop, step_size=step,
+                               output_interval=step, start_values={**start, **changes},
+                               output=OUTPUTS[model])
+    return np.column_stack([result[name] for name in OUTPUTS[model]])
+'''
+
+
+def child(code: str, fmus: dict[str, Path], tmp_path: Path, host_path: Path | None = None
+          ) -> dict[str, np.ndarray]:
+    """Run ``code`` (after PRELUDE and SIMULATE; it saves arrays with ``save``) in a fresh
+    interpreter in isolated mode, ``host_path`` first on its path; the saved arrays."""
+    out = tmp_path / "out.npz"
+    head = f"import sys; sys.path.insert(0, {str(host_path)!r})\n" if host_path else ""
+    script = (head + PRELUDE + SIMULATE + "\nSAVED = {}\ndef save(key, value):\n"
+              "    SAVED[key] = value\n" + textwrap.dedent(code)
+              + f"\nnp.savez({str(out)!r}, **SAVED)\n")
+    settings = {m: [s[0], s[1], s[2]] for m, s in SETTINGS.items()}
+    run = subprocess.run(
+        [sys.executable, "-I", "-c", script, json.dumps(settings), json.dumps(OUTPUTS),
+         json.dumps({m: str(p) for m, p in fmus.items()})],
+        capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    with np.load(out) as saved:
+        return {key: saved[key] for key in saved.files}
+
+
+def in_process(fmu: Path, model: str, **changes) -> np.ndarray:
+    import fmpy
+    stop, step, start = SETTINGS[model]
+    result = fmpy.simulate_fmu(str(fmu), stop_time=stop, step_size=step, output_interval=step,
+                               start_values={**start, **changes}, output=OUTPUTS[model])
+    return np.column_stack([result[name] for name in OUTPUTS[model]])
+
+
+@pytest.fixture(scope="module")
+def fmus(fmu) -> dict[str, Path]:
+    return {model: fmu(model) for model in MODELS}
+
+
+@pytest.fixture(scope="module")
+def reference(fmus) -> dict[str, np.ndarray]:
+    """Each FMU simulated in this process (which imported the project)."""
+    return {model: in_process(path, model) for model, path in fmus.items()}
+
+
+def test_fmus_carry_their_code_under_their_own_names(fmus):
+    for model, path in fmus.items():
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+            module = archive.read("resources/slavemodule.txt").decode()
+            scripts = [n for n in names if n.endswith(".py")]
+            assert not any(n.startswith(("resources/fmus/", "resources/pythonfmu/"))
+                           for n in names), model
+            packages = {n.split("/")[1] for n in scripts if n.count("/") > 1}
+            assert len(packages) == 1, packages
+            package = packages.pop()
+            assert package.startswith(f"impactnoise_{model.lower()}_")
+            assert module.endswith(package.rsplit("_", 1)[1])  # the slave module's name too
+            for name in scripts:
+                text = archive.read(name).decode()
+                assert "from fmus" not in text and "import fmus" not in text, name
+                assert "from pythonfmu" not in text and "import pythonfmu" not in text, name
+
+
+def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):
+    orders = list(itertools.permutations(MODELS))
+    saved = child(f"""
+        for i, order in enumerate({orders!r}):
+            for model in order:
+                save(f"{{i}}-{{model}}", simulate(model))
+        """, fmus, tmp_path)
+    assert len(saved) == len(orders) * len(MODELS)
+    for key, values in saved.items():
+        model = key.split("-", 1)[1]
+        assert np.array_equal(values, reference[model]), key
+        assert np.abs(values).max() > 0, key
+
+
+def test_side_by_side_and_two_plates_in_a_clean_process(fmus, reference, tmp_path):
+    """All three instantiated at once and stepped in turn; then two ModalPlate instances
+    with different impact points stepped together: each keeps its own state."""
+    other = in_process(fmus["ModalPlate"], "ModalPlate", impact_x=0.5)
+    saved = child("""
+        from fmpy import read_model_description, extract
+        from fmpy.fmi2 import FMU2Slave
+        import shutil
+
+        def open_fmu(model, name, **changes):
+            md = read_model_description(PATHS[model])
+            folder = extract(PATHS[model])
+            refs = {v.name: v.valueReference for v in md.modelVariables}
+            slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            slave.instantiate()
+            stop, step, start = SETTINGS[model]
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            for key, value in {**start, **changes}.items():
+                kind = md.modelVariables[[v.name for v in md.modelVariables].index(key)].type
+                (slave.setInteger if kind == "Integer" else slave.setReal)([refs[key]], [value])
+            slave.exitInitializationMode()
+            outputs = [refs[n] for n in OUTPUTS[model]]
+            return slave, folder, outputs, stop, step
+
+        def together(opened, key):
+            rows = {name: [] for name in opened}
+            for name, (slave, _, outputs, stop, step) in opened.items():
+                rows[name].append(slave.getReal(outputs))
+            steps = {name: round(o[3] / o[4]) for name, o in opened.items()}
+            for n in range(max(steps.values())):
+                for name, (slave, _, outputs, stop, step) in opened.items():
+                    if n < steps[name]:  # FMPy's communication points: n * step
+                        slave.doStep(n * step, (n + 1) * step - n * step)
+                        rows[name].append(slave.getReal(outputs))
+            for name, (slave, folder, *_) in opened.items():
+                slave.terminate()
+                slave.freeInstance()
+                shutil.rmtree(folder, ignore_errors=True)
+                save(f"{key}-{name}", np.array(rows[name]))
+
+        together({m: open_fmu(m, m) for m in SETTINGS}, "side")
+        together({"near": open_fmu("ModalPlate", "near"),
+                  "far": open_fmu("ModalPlate", "far", impact_x=0.5)}, "plates")
+        """, fmus, tmp_path)
+    for model in MODELS:
+        assert np.array_equal(saved[f"side-{model}"], reference[model]), model
+    assert np.array_equal(saved["plates-near"], reference["ModalPlate"])
+    assert np.array_equal(saved["plates-far"], other)
+    assert not np.array_equal(other, reference["ModalPlate"])
+
+
+def test_a_host_with_its_own_pythonfmu_runs_the_fmus_unchanged(fmus, reference, tmp_path):
+    """A stand-in pythonfmu (another version's API) imported by the host first."""
+    host = tmp_path / "host"
+    (host / "pythonfmu").mkdir(parents=True)
+    (host / "pythonfmu" / "__init__.py").write_text(
+        "__version__ = '0.6.3'\n"
+        "class Fmi2Slave:\n"
+        "    def setup_experiment(self, start_time):\n"
+        "        raise RuntimeError('the host pythonfmu ran inside an FMU')\n")
+    saved = child("""
+        import pythonfmu
+        assert pythonfmu.__version__ == "0.6.3"
+        for model in SETTINGS:
+            save(model, simulate(model))
+        assert pythonfmu.__version__ == "0.6.3"
+        """, fmus, tmp_path, host_path=host)
+    for model in MODELS:
+        assert np.array_equal(saved[model], reference[model]), model
