@@ -71,6 +71,12 @@ def _parser() -> argparse.ArgumentParser:
                              "(without H: the scenario's fine_step)")
     export.set_defaults(command=_export_ssp)
 
+    env = commands.add_parser(
+        "fmi-env", help="print the LD_PRELOAD, PYTHONHOME and PYTHONPATH lines a C or C++ FMI "
+                        "importer needs to run the FMUs with this Python "
+                        "(eval \"$(impactnoise fmi-env)\")")
+    env.set_defaults(command=_fmi_env)
+
     identify = commands.add_parser(
         "identify-paths", help="co-simulate the secondary paths of a scenario's control point "
                                "into a path file for the LMS controller")
@@ -145,6 +151,13 @@ def _summary_lines(summary: dict) -> list[tuple[str, str]]:
             ("rebound velocity", show("rebound_velocity_m_s", 1.0, ".4f") + " m/s"),
             ("radiated energy", energy),
             ("wall time", show("wall_time_s", 1.0, ".1f") + " s")]
+
+
+def _fmi_env(args: argparse.Namespace) -> int:
+    from .fmi_env import fmi_environment, shell_lines
+
+    print(shell_lines(fmi_environment()), end="")
+    return 0
 
 
 def _identify_paths(args: argparse.Namespace) -> int:

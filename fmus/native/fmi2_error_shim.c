@@ -29,8 +29,9 @@
  * forwarded to the importer's (printf-style) logger.
  *
  * The inner library is loaded with RTLD_LOCAL; its Py* symbols must be resolvable in the
- * importing process (pythonfmu FMUs only run inside a Python process).  If they are not,
- * dlopen fails and fmi2Instantiate reports the dlerror() text instead of crashing later.
+ * importing process (a Python process, or libpython preloaded: `impactnoise fmi-env`).
+ * If they are not, dlopen fails and fmi2Instantiate reports the dlerror() text instead
+ * of crashing later. Unloading: see release_interpreter_state below.
  *
  * Build: cc -O2 -fPIC -shared -Wall -Wextra -Werror -pthread fmi2_error_shim.c -ldl
  */
@@ -222,6 +223,23 @@ __attribute__((format(printf, 1, 2))) static void load_failed(const char *format
     va_end(args);
 }
 
+/*
+ * pythonfmu (0.7) keeps its interpreter state in a global shared_ptr. Its C++ destructor
+ * runs among the exit handlers (registered when the library is loaded), and the ELF
+ * destructor finalizePythonInterpreter, which runs after every exit handler, resets the
+ * same pointer again: it releases the freed block a second time and corrupts the heap
+ * (numpy's runtime then aborts the importer at exit). The shim calls
+ * finalizePythonInterpreter itself from an exit handler registered after the library
+ * is loaded, which runs before the C++ destructor: both then find the pointer empty.
+ */
+static void (*g_release_state)(void);
+
+static void release_interpreter_state(void)
+{
+    if (g_release_state)
+        g_release_state();
+}
+
 static void load_inner(void)
 {
     Dl_info info;
@@ -266,6 +284,9 @@ static void load_inner(void)
     }
     g_api = api;
     g_handle = handle;
+    *(void **)&g_release_state = dlsym(handle, "finalizePythonInterpreter");
+    if (g_release_state)
+        atexit(release_interpreter_state);
 }
 
 /* Inner components abandoned after an fmi2Fatal (see Instance.dead). */
@@ -278,6 +299,7 @@ static int g_abandoned;
 __attribute__((destructor)) static void unload_inner(void)
 {
     if (g_handle && !__atomic_load_n(&g_abandoned, __ATOMIC_SEQ_CST)) {
+        release_interpreter_state(); /* before the library's own destructors, as at exit */
         dlclose(g_handle);
         g_handle = NULL;
     }

@@ -1,0 +1,98 @@
+"""The FMUs in a C importer, as most FMI tools are: a small program compiled with ``cc``
+(tests/fmus/c_importer/fmi2_run.c: dlopen, the FMI 2.0 calls in the standard order,
+fmi2FreeInstance, dlclose, exit) under exactly the environment ``impactnoise fmi-env``
+prints. Each FMU runs 20 times in a row; every run must exit 0 and print what FMPy
+computes."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import shlex
+import shutil
+import subprocess
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+
+from orchestrator.cli import main
+
+SOURCE = Path(__file__).resolve().parent / "c_importer" / "fmi2_run.c"
+RUNS = 20
+CASES = {  # model -> (stop time s, step s, Real start values, Real outputs)
+    "SphereContact": (5e-4, 1e-6, {"drop_height": 1e-4}, ["contact_force", "sphere_position"]),
+    "ModalPlate": (2e-3, 2e-4, {"contact_force": 10.0}, ["impact_displacement",
+                                                          "impact_velocity"]),
+    "AcousticRadiator": (0.03, 2e-4, {"modal_velocity[1]": 1e-3},
+                         ["pressure[1]", "energy"]),
+    "LmsController": (2e-3, 2e-4, {}, ["active_force"]),
+}
+
+
+@pytest.fixture(scope="module")
+def importer(tmp_path_factory) -> Path:
+    compiler = os.environ.get("CC", "cc")
+    if shutil.which(shlex.split(compiler)[0]) is None:
+        pytest.fail(f"no C compiler {compiler!r} (set $CC): the C importer cannot be built")
+    program = tmp_path_factory.mktemp("c_importer") / "fmi2_run"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([*shlex.split(compiler), "-O1", "-Wall", "-Wextra", "-Werror",
+                    f"-I{headers}", "-o", str(program), str(SOURCE), "-ldl"], check=True)
+    return program
+
+
+@pytest.fixture(scope="module")
+def environment(tmp_path_factory) -> dict[str, str]:
+    """This process's environment after the lines ``impactnoise fmi-env`` prints, as a
+    shell runs them."""
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        assert main(["fmi-env"]) == 0
+    lines = tmp_path_factory.mktemp("env") / "env.sh"
+    lines.write_text(buffer.getvalue())
+    shell = subprocess.run(["sh", "-c", f". {shlex.quote(str(lines))} && env -0"],
+                           capture_output=True, check=True)
+    return dict(item.split("=", 1) for item in shell.stdout.decode().split("\0") if "=" in item)
+
+
+def unpacked(fmu: Path, folder: Path) -> tuple[Path, str, str, dict[str, int]]:
+    """The FMU extracted: its binary, resources URI, GUID and value references."""
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(folder)
+    md = fmpy.read_model_description(str(fmu))
+    binary = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    return binary, (folder / "resources").as_uri(), md.guid, refs
+
+
+@pytest.mark.parametrize("model", sorted(CASES))
+def test_fmu_runs_in_a_c_importer_and_the_process_exits_cleanly(model, fmu, importer,
+                                                                environment, tmp_path):
+    stop, step, starts, outputs = CASES[model]
+    binary, uri, guid, refs = unpacked(fmu(model), tmp_path / "fmu")
+    command = [str(importer), str(binary), uri, guid, repr(stop), repr(step),
+               ",".join(f"{refs[k]}={v!r}" for k, v in starts.items()),
+               ",".join(str(refs[name]) for name in outputs)]
+
+    def run(_: int) -> subprocess.CompletedProcess:
+        return subprocess.run(command, capture_output=True, text=True, env=environment,
+                              timeout=300)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        runs = list(pool.map(run, range(RUNS)))
+    for k, result in enumerate(runs):
+        assert result.returncode == 0, (k, result.returncode, result.stderr[-2000:])
+    printed = np.array([[float(v) for v in line.split()] for line in runs[0].stdout.split("\n")
+                        if line])
+    assert all(result.stdout == runs[0].stdout for result in runs)
+    expected = fmpy.simulate_fmu(str(fmu(model)), stop_time=stop, step_size=step,
+                                 output_interval=step, start_values=starts, output=outputs)
+    assert printed.shape == (len(expected), 1 + len(outputs))
+    assert np.allclose(printed[:, 0], expected["time"], rtol=0.0, atol=1e-12)
+    for column, name in enumerate(outputs, start=1):
+        assert np.array_equal(printed[:, column], expected[name]), name
