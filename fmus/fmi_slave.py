@@ -127,6 +127,10 @@ class PhysicsSlave(Fmi2Slave):
         self._input_block_of: dict[int, _Block] = {}  # value reference -> its array input
         self._feedthrough: dict[str, tuple[str, ...]] = {}  # output -> inputs it reads
         self._calculated: list[int] = []  # value references of initial="calculated" variables
+        self._fixed: set[int] = set()  # value references of fixed parameters
+        self._input_ranges: dict[int, tuple[str, Range]] = {}  # checked when set
+        self._start_time = 0.0
+        self._clock = 0.0  # where the next communication step must begin, s
         self.started = False
         self.failed = False
         self.register_variable(Boolean(  # value reference 0: read by the error shim
@@ -171,8 +175,12 @@ class PhysicsSlave(Fmi2Slave):
                               variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
                               description=description, getter=getter), None)
 
-    def input(self, name: str, start: float, unit: str, description: str) -> None:
+    def input(self, name: str, start: float, unit: str, description: str,
+              allowed: Range | None = None) -> None:
+        """A Real input; one set outside ``allowed`` is refused with fmi2Error."""
         setattr(self, name, float(start))
+        if allowed is not None:
+            self._input_ranges[len(self.vars)] = (name, allowed)
         self._declare(Real(name, causality=Fmi2Causality.input, description=description),
                       unit, tunable=True)
 
@@ -240,6 +248,8 @@ class PhysicsSlave(Fmi2Slave):
         if unit is not None and unit not in UNITS:
             raise KeyError(f"unit {unit!r} is not in fmi_slave.UNITS")
         self.register_variable(var, nested=False)
+        if var.causality == Fmi2Causality.parameter and var.variability == Fmi2Variability.fixed:
+            self._fixed.add(var.value_reference)
         if unit is not None:
             self._units[var.name] = unit
         if tunable:
@@ -268,6 +278,10 @@ class PhysicsSlave(Fmi2Slave):
         raise NotImplementedError
 
     # -- FMI ----------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self._start_time = float(start_time)
+
     def exit_initialization_mode(self):
         try:
             problems = [
@@ -281,23 +295,53 @@ class PhysicsSlave(Fmi2Slave):
                 raise FmuError("; ".join(problems))
             self.start()
             self.started = True
+            self._clock = self._start_time
         except Exception as error:  # noqa: BLE001 - every failure must reach the importer
             self.report(error)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed or not self.started:
-            self.log(f"{self.instance_name}: doStep at t = {current_time!r} s refused: the "
-                     f"model has failed or was not initialised", Fmi2Status.error)
-            return False
+        """One communication step; refused (fmi2Error, logged, latched) before
+        initialisation, after a failure, or from a point that does not continue the last
+        step (to 1e-9 relative)."""
         try:
+            if not self.started:
+                raise FmuError("the FMU was not initialised (fmi2ExitInitializationMode)")
+            if self.failed:
+                raise FmuError("the FMU has failed; reset or free it")
+            if abs(current_time - self._clock) > 1e-9 * max(1.0, abs(self._clock)):
+                raise FmuError(f"the communication point does not continue the last step, "
+                               f"which ended at t = {self._clock!r} s")
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise FmuError(f"communication step size {step_size!r} s is not a finite "
                                f"number > 0")
             self.advance(current_time, step_size)
+            self._clock = current_time + step_size
         except Exception as error:  # noqa: BLE001
             self.report(error, f"doStep at t = {current_time!r} s: ")
             return False
         return True
+
+    def _check_settable(self, vrs: list[int]) -> None:
+        """Refuse (raise FmuError) a set of a fixed parameter after initialisation and of
+        the failure latch."""
+        if FAILED_FLAG in vrs:
+            raise FmuError("failed is the FMU's own failure latch; an importer cannot set it")
+        if self.started and not self._fixed.isdisjoint(vrs):
+            names = [self.vars[vr].name for vr in vrs if vr in self._fixed]
+            raise FmuError(f"parameter {', '.join(names)} is fixed: it cannot change after "
+                           f"initialisation (reset the FMU, or instantiate another)")
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._check_settable(vrs)
+        super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._check_settable(vrs)
+        super().set_boolean(vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._check_settable(vrs)
+        super().set_string(vrs, values)
 
     def report(self, error: Exception, context: str = "") -> None:
         """Log a failure with status fmi2Error and latch ``failed``."""
@@ -329,7 +373,17 @@ class PhysicsSlave(Fmi2Slave):
         return out
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        """Set ``vrs``; a run of consecutive references into one array input is one slice."""
+        """Set ``vrs``; a run of consecutive references into one array input is one slice.
+        A fixed parameter after initialisation, or an input outside its range, is refused."""
+        if self.started and not self._fixed.isdisjoint(vrs):
+            self._check_settable(vrs)
+        if self._input_ranges:
+            for vr, value in zip(vrs, values, strict=True):
+                if vr in self._input_ranges:
+                    name, allowed = self._input_ranges[vr]
+                    if not allowed.contains(value):
+                        raise FmuError(f"input {name} = {value!r} is outside the allowed "
+                                       f"range {allowed}")
         block = self._input_block_of.get(vrs[0])
         if block is not None and vrs[-1] < block.first + block.size \
                 and vrs == list(range(vrs[0], vrs[0] + len(vrs))):
@@ -348,6 +402,8 @@ class PhysicsSlave(Fmi2Slave):
             "variables": {name: getattr(self, name) for name in self._tunable},
             "inputs": {name: array.copy() for name, array in self._input_arrays.items()},
             "failed": self.failed,
+            "started": self.started,
+            "clock": self._clock,
             "model": copy.deepcopy(self.model_state()) if self.started else None,
         }
 
@@ -356,7 +412,7 @@ class PhysicsSlave(Fmi2Slave):
             setattr(self, name, value)
         for name, values in state["inputs"].items():
             self._input_arrays[name][:] = values
-        self.failed = state["failed"]
+        self.failed, self.started, self._clock = state["failed"], state["started"], state["clock"]
         if state["model"] is not None:
             self.restore_model_state(copy.deepcopy(state["model"]))
 

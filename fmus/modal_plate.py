@@ -18,7 +18,7 @@ import math
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave, Range
+from fmus.fmi_slave import POSITIVE, PhysicsSlave, Range
 from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateDynamics, plate_modes
 
@@ -72,7 +72,7 @@ class ModalPlate(PhysicsSlave):
         self.input("active_force", 0.0, "N",
                    "Active force on the plate at the control point, downward, at step end")
         self.input("prediction_step", 1e-6, "s",
-                   "Length of the coming step for the contact prediction outputs")
+                   "Length of the coming step for the contact prediction outputs", POSITIVE)
         self.dynamics: PlateDynamics | None = None
         self._acoustic_modes: int | None = None
         self._prediction_key: tuple | None = None
@@ -152,11 +152,7 @@ class ModalPlate(PhysicsSlave):
         if self.dynamics is None:
             return (0.0, 0.0, 0.0, 0.0)
         key = (self.prediction_step, self.active_force)
-        if key != self._prediction_key:
-            if not (self.prediction_step > 0.0 and math.isfinite(self.prediction_step)):
-                self.report(FmuError(f"input prediction_step = {self.prediction_step!r} s "
-                                     f"must be a finite number > 0"))
-                return (math.nan,) * 4
+        if key != self._prediction_key:  # prediction_step > 0: checked when it is set
             self._prediction = self.dynamics.prediction(
                 self.prediction_step, 0, np.array([0.0, self.active_force]))
             self._prediction_key = key

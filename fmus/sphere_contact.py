@@ -28,6 +28,8 @@ from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range
 from fmus.physics.contact import ContactIntegrator, SphereState, contact_force
 from fmus.physics.materials import GRAVITY, Plate, Sphere, contact_stiffness
 
+NEVER = 1e30  # s, time_to_contact when no contact lies ahead (every output stays finite)
+
 
 class SphereContact(PhysicsSlave):
     description = "Steel sphere dropped on a plate: free flight and Hertz + viscous contact"
@@ -90,7 +92,8 @@ class SphereContact(PhysicsSlave):
         o("sphere_velocity", "m/s", "Downward velocity of the sphere",
           lambda: self.state.velocity)
         o("time_to_contact", "s", "Free-flight time until the sphere reaches the plate, "
-          "counting the next release (0 in contact)", self._time_to_contact,
+          f"counting the next release (0 in contact, {NEVER:g} if it does not)",
+          self._time_to_contact,
           ("plate_free_displacement",))
         self.boolean_output("in_contact", "True while the contact force is positive",
                             lambda: self.force.total > 0.0)
@@ -174,17 +177,17 @@ class SphereContact(PhysicsSlave):
 
     def _time_to_contact(self) -> float:
         """Time (s) until free flight reaches the plate held at its present deflection, the
-        next release included: 0 in contact, inf if never."""
+        next release included: 0 in contact, NEVER if it does not (or before
+        initialisation)."""
         if not self.integrator:
-            return math.inf
+            return NEVER
         w = self.plate_free_displacement
         flight = math.inf if self.caught else self.integrator.time_to_contact(self.state, w)
-        if self.drop_period == 0.0:
-            return flight
-        wait = max(0.0, (self.releases + 1) * self.drop_period - self.time)  # to the release
-        if flight <= wait:
-            return flight
-        return wait + self.integrator.time_to_contact(self._dropped(), w)
+        if self.drop_period > 0.0:
+            wait = max(0.0, (self.releases + 1) * self.drop_period - self.time)  # to release
+            if flight > wait:
+                flight = wait + self.integrator.time_to_contact(self._dropped(), w)
+        return min(flight, NEVER)
 
     def _rise_to_apex(self, step: float) -> None:
         """Free flight of a caught sphere until its apex, then at rest there."""
