@@ -199,3 +199,28 @@ def test_error_shim_finds_its_flag_in_a_path_with_spaces(fmu, tmp_path, monkeypa
         with pytest.raises(SimulationError) as info:
             slave.initialize(0.0)
     assert info.value.status == 3
+
+
+def test_plate_fmu_mode_decays_at_eta_omega_over_two(open_slave):
+    """The FMU's code, not the library's: the (1, 1) mode alone (modes below 200 Hz), set
+    ringing by a 1 us force, is sampled a whole number of damped periods apart; the ratio
+    is exp(-delta t) with delta = eta omega / 2 from the plate's constants."""
+    plate = open_slave("ModalPlate", mode_frequency_limit=200.0, acoustic_frequency_limit=200.0)
+    eta, a, b, h = (plate.get(n) for n in ("loss_factor", "length_x", "length_y", "thickness"))
+    e, nu, rho = (plate.get(n) for n in ("youngs_modulus", "poisson_ratio", "density"))
+    omega = math.sqrt(e * h**3 / (12 * (1 - nu**2)) / (rho * h)) * ((math.pi / a) ** 2
+                                                                   + (math.pi / b) ** 2)
+    delta = eta * omega / 2
+    period = 2 * math.pi / math.sqrt(omega**2 - delta**2)
+    plate.set("contact_force", 100.0)
+    plate.do_step(0.0, 1e-6)
+    plate.set("contact_force", 0.0)
+    plate.do_step(1e-6, 1e-6)
+    t, samples = 2e-6, []
+    for _ in range(60):
+        samples.append(plate.get("impact_displacement"))
+        plate.do_step(t, period)
+        t += period
+    ratio = np.array(samples[1:]) / np.array(samples[:-1])
+    assert ratio == pytest.approx(math.exp(-delta * period), rel=1e-9)
+    assert samples[-1] / samples[0] == pytest.approx(math.exp(-delta * 59 * period), rel=1e-8)

@@ -99,3 +99,28 @@ def test_prediction_is_the_exact_step():
     assert plate.displacement(0) == pytest.approx(w_free + comp * f_end[0], rel=1e-12)
     assert plate.velocity(0) == pytest.approx(v_free + vcomp * f_end[0], rel=1e-12)
     assert comp > 0 and vcomp > 0
+
+
+def test_every_mode_decays_at_eta_omega_over_two():
+    """Each mode's decay rate and damped frequency from the plate's constants, written
+    here independently of the library: omega_nm = sqrt(D / (rho h)) ((n pi/a)^2 +
+    (m pi/b)^2), D = E h^3 / (12 (1 - nu^2)), delta = eta omega / 2, Theta = sqrt(omega^2 -
+    delta^2); and a mode left free decays by exp(-delta t) over 100 periods."""
+    a, b, h, rho, e, nu, eta = 0.8, 0.7, 0.035, 1150.0, 5.6e9, 0.37, 0.02
+    plate = Plate(a, b, h, rho, e, nu, eta)
+    modes = plate_modes(plate, 2 * math.pi * 2500.0)
+    stiffness = e * h**3 / (12 * (1 - nu**2))
+    omega = math.sqrt(stiffness / (rho * h)) * ((modes.n * math.pi / a) ** 2
+                                                + (modes.m * math.pi / b) ** 2)
+    assert modes.decay == pytest.approx(eta * omega / 2, rel=1e-13)
+    assert modes.damped_omega == pytest.approx(np.sqrt(omega**2 - (eta * omega / 2) ** 2),
+                                               rel=1e-13)
+    dynamics = PlateDynamics(modes, [(0.4, 0.35)])
+    dynamics.q[:] = 1e-6  # every mode displaced, at rest
+    periods = 100
+    period = 2 * math.pi / modes.damped_omega[0]
+    for _ in range(periods):
+        dynamics.step(period, np.zeros(1))
+    # q = q0 exp(-delta t) (cos Theta t + delta / Theta sin Theta t): q0 exp(-delta t) here
+    decayed = 1e-6 * math.exp(-eta * omega[0] / 2 * periods * period)
+    assert dynamics.q[0] == pytest.approx(decayed, rel=1e-9)
