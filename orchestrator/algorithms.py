@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SystemStructureError
+from .errors import SystemStructureError, Terminated
 from .observers import Observer
 from .slave import Handle, Slave
 from .ssp import System
@@ -147,7 +147,9 @@ class Algorithm(ABC):
         """Simulate from start_time (the system's when None) to stop_time [s].
 
         Returns the final time. Observers and slaves are closed in every path; a
-        failing FMI call raises SimulationError naming component, call and time.
+        failing FMI call raises SimulationError naming component, call and time. A
+        slave that asks to terminate (fmi2Discard, fmi2Terminated) ends the run at the
+        start of that step, kept in ``terminated``.
         """
         with ExitStack() as stack:
             instance = system if isinstance(system, SystemInstance) else SystemInstance(system)
@@ -160,9 +162,13 @@ class Algorithm(ABC):
             self.setup(instance, t, stop_time)
             for observer in observers:
                 observer.start(instance.slaves, t)
-            while not self.finished(t, stop_time):
-                t = self.step(instance, t)
-                self.notify(t)
+            self.terminated: Terminated | None = None
+            try:
+                while not self.finished(t, stop_time):
+                    t = self.step(instance, t)
+                    self.notify(t)
+            except Terminated as request:  # a slave ends the run: results up to t stand
+                self.terminated = request
             for observer in observers:
                 observer.observe(t, final=True)
             return t

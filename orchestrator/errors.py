@@ -60,6 +60,11 @@ class SimulationError(CosimError):
         super().__init__(text)
 
 
+class Terminated(SimulationError):
+    """A slave answered fmi2Discard to a step and asks to terminate (fmi2Terminated): the
+    run ends there, cleanly, with its results up to ``time`` [s]."""
+
+
 STATUS_NAMES = {
     0: "fmi2OK",
     1: "fmi2Warning",

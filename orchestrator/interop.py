@@ -37,11 +37,14 @@ def run_in_libcosim(ssp: str | Path, stop_time: float, base_step: float,
     for qualified in variables:
         component, variable = split_name(qualified)
         index = execution.slave_index_from_instance_name(component)
-        refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
-        if variable not in refs:
+        found = {v.name.decode(): v for v in execution.slave_variables(index)}
+        if variable not in found:
             raise ModelError(f"libcosim: component {component!r} has no variable {variable!r}")
-        series.start_time_series(index, refs[variable], CosimVariableType.REAL)
-        handles.append((qualified, index, refs[variable]))
+        if found[variable].type != CosimVariableType.REAL.value:  # libcosim would abort
+            raise ModelError(f"libcosim: {qualified} is not a Real; its time-series observer "
+                             f"records Real variables only")
+        series.start_time_series(index, found[variable].reference, CosimVariableType.REAL)
+        handles.append((qualified, index, found[variable].reference))
     if not execution.simulate_until(int(round(stop_time * 1e9))):
         raise RuntimeError(f"libcosim failed to simulate {ssp} to {stop_time} s")
     out = {}

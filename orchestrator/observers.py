@@ -14,14 +14,15 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
 from .errors import ModelError
-from .slave import Handle, Slave
+from .slave import Slave
 from .ssp import split_name
 
 _TIME_TOL = 1e-9  # relative to the interval: a sample counts as due this much early
@@ -35,7 +36,7 @@ class Observer(ABC):
             raise ValueError(f"observer interval must be positive, got {interval!r}")
         self.names = tuple(variables)
         self.interval = interval
-        self._reads: list[tuple[Handle, np.ndarray]] = []
+        self._reads: list[tuple[Callable[[], Sequence], np.ndarray]] = []
         self._row = np.zeros(len(self.names))
         self._start = 0.0
         self._next = -math.inf
@@ -52,13 +53,15 @@ class Observer(ABC):
                 raise ModelError(f"observer: no component named {component!r} ({qualified})")
             var_type = slaves[component].variable(variable).type
             groups.setdefault((component, var_type), []).append(column)
-        self._reads = [
-            (
-                slaves[comp].handle([split_name(self.names[c])[1] for c in columns]),
-                np.array(columns, dtype=np.intp),
-            )
-            for (comp, _), columns in groups.items()
-        ]
+        self._reads = []  # (read() -> the values, their columns), one per slave and type
+        for (comp, var_type), columns in groups.items():
+            names = [split_name(self.names[c])[1] for c in columns]
+            if var_type == "String":  # read by name, kept as text
+                self._row = self._row.astype(object)
+                read = partial(_text, slaves[comp], names)
+            else:
+                read = slaves[comp].handle(names).get
+            self._reads.append((read, np.array(columns, dtype=np.intp)))
         self._start = time
         self._next = -math.inf
         self._last = None
@@ -70,8 +73,8 @@ class Observer(ABC):
         samples the end of the run whatever the interval."""
         if (time < self._next and not final) or (self._last is not None and time <= self._last):
             return
-        for handle, columns in self._reads:
-            self._row[columns] = handle.get()
+        for read, columns in self._reads:
+            self._row[columns] = read()
         self._record(time, self._row)
         self._last = time
         if self.interval is not None:
@@ -106,6 +109,12 @@ class Observer(ABC):
         """Flush and close the sink; safe to call more than once."""
 
 
+def _text(slave: Slave, names: Sequence[str]) -> list[str]:
+    """String variables of a slave, in ``names`` order."""
+    values = slave.get_values(names)
+    return [values[name] for name in names]
+
+
 class MemoryObserver(Observer):
     """Keeps the samples in memory: ``time`` (n,), ``values`` (n, m), ``self[name]``."""
 
@@ -131,7 +140,8 @@ class MemoryObserver(Observer):
 
     @property
     def values(self) -> np.ndarray:
-        """Samples, one row per time, one column per variable (float64)."""
+        """Samples, one row per time, one column per variable (float64; objects if a
+        String variable is recorded)."""
         return np.array(self._rows).reshape(len(self._rows), len(self.names))
 
     def __getitem__(self, name: str) -> np.ndarray:

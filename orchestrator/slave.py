@@ -39,18 +39,27 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription, ScalarVariable
 
-from .errors import STATUS_NAMES, CosimError, FmuFileError, ModelError, SimulationError
+from .errors import (
+    STATUS_NAMES,
+    CosimError,
+    FmuFileError,
+    ModelError,
+    SimulationError,
+    Terminated,
+)
 
-_WARNING, _FATAL = 1, 4
+_WARNING, _DISCARD, _FATAL = 1, 2, 4
+_TERMINATED = 3  # fmi2StatusKind fmi2Terminated
 _LOG_KEEP = 200
 _LOG_IN_ERROR = 5
 _SETTABLE_CAUSALITIES = {"parameter", "input", "local"}
-_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}  # bulk handles
+_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean,
+          "Enumeration": fmi2Integer}  # bulk handles (an Enumeration is an Integer in FMI 2.0)
 _SCALAR_CTYPE = {**_CTYPE, "String": fmi2String}  # get/set by name
 _GETTER = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean",
-           "String": "fmi2GetString"}
+           "Enumeration": "fmi2GetInteger", "String": "fmi2GetString"}
 _SETTER = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean",
-           "String": "fmi2SetString"}
+           "Enumeration": "fmi2SetInteger", "String": "fmi2SetString"}
 
 
 def safe_extract(archive_path: str | Path, dest: str | Path, required: str) -> Path:
@@ -301,9 +310,18 @@ class Slave:
         """
         self.time = t
         status = self._dll.fmi2DoStep(self._component, t, h, 0 if may_roll_back else 1)
+        if status == _DISCARD and self._asks_to_terminate():
+            raise Terminated(self.instance_name, "fmi2DoStep", t, status,
+                             self._last_messages(), "the FMU asks to terminate")
         if status > _WARNING:
             self._fail("fmi2DoStep", status)
         self.time = t + h
+
+    def _asks_to_terminate(self) -> bool:
+        """fmi2GetBooleanStatus(fmi2Terminated), False if the FMU cannot tell."""
+        flag = fmi2Boolean()
+        status = self._dll.fmi2GetBooleanStatus(self._component, _TERMINATED, ctypes.byref(flag))
+        return status <= _WARNING and bool(flag.value)
 
     def terminate(self) -> None:
         """fmi2Terminate (once)."""
