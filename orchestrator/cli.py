@@ -71,6 +71,27 @@ def _parser() -> argparse.ArgumentParser:
                              "(without H: the scenario's fine_step)")
     export.set_defaults(command=_export_ssp)
 
+    sim = commands.add_parser(
+        "simulate", help="run any FMI 2.0 co-simulation FMU or SSP system at a fixed step "
+                         "and write its outputs (CSV and MAT)")
+    sim.add_argument("path", type=Path, metavar="PATH", help="an .fmu or an .ssp archive")
+    sim.add_argument("--stop", type=_step, metavar="S", help="stop time [s] (default: the "
+                     "SSP's DefaultExperiment, else the FMU's, else 1 s)")
+    sim.add_argument("--step", type=_step, metavar="H", help="communication step [s] "
+                     "(default: the SSP's base step, else the FMUs' DefaultExperiment step, "
+                     "else 1/500 of the run)")
+    sim.add_argument("--algorithm", choices=("jacobi", "gauss-seidel"), default="jacobi")
+    sim.add_argument("--input", type=Path, metavar="FILE.csv", help="inputs replayed from a "
+                     "CSV time series (FMPy's layout: \"time\", then one column per input)")
+    sim.add_argument("--interpolation", choices=("step", "linear"), default="step",
+                     help="between the input rows: hold (default) or linear (Real inputs)")
+    sim.add_argument("--output-variables", nargs="+", metavar="NAME",
+                     help="variables to record (component.variable; a bare name for one FMU; "
+                          "default: every output)")
+    sim.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
+                     help="results folder (default: runs/<file name>)")
+    sim.set_defaults(command=_simulate)
+
     env = commands.add_parser(
         "fmi-env", help="print the LD_PRELOAD, PYTHONHOME and PYTHONPATH lines a C or C++ FMI "
                         "importer needs to run the FMUs with this Python "
@@ -151,6 +172,15 @@ def _summary_lines(summary: dict) -> list[tuple[str, str]]:
             ("rebound velocity", show("rebound_velocity_m_s", 1.0, ".4f") + " m/s"),
             ("radiated energy", energy),
             ("wall time", show("wall_time_s", 1.0, ".1f") + " s")]
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from .simulate import describe, simulate
+
+    folder = args.output or Path("runs") / args.path.stem
+    print(describe(simulate(args.path, args.stop, args.step, args.algorithm, args.input,
+                            args.interpolation, args.output_variables, folder)), end="")
+    return 0
 
 
 def _fmi_env(args: argparse.Namespace) -> int:

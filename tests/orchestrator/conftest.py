@@ -13,7 +13,8 @@ from fmus.shim import install_error_shim
 from orchestrator.ssp import Component, Connection, System
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
-SOURCES = {"Mass": "mass.py", "SpringDamper": "spring_damper.py", "Faulty": "faulty.py"}
+SOURCES = {"Mass": "mass.py", "SpringDamper": "spring_damper.py", "Faulty": "faulty.py",
+           "Counter": "counter.py", "Stopper": "stopper.py"}
 
 # mass-spring-damper parameters: m [kg], k [N/m], c [N s/m], x0 [m], v0 [m/s]
 M, K, C, X0, V0 = 1.0, 10.0, 0.5, 1.0, 0.0

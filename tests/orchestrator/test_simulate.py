@@ -1,0 +1,113 @@
+"""``impactnoise simulate``: any FMU or SSP through the generic fixed-step master, each
+result checked against an independent computation."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.simulate import simulate
+from orchestrator.ssp import write_ssp
+
+
+def read_csv(path):
+    with path.open(newline="") as file:
+        rows = list(csv.reader(file, quoting=csv.QUOTE_NONNUMERIC))
+    return rows[0], rows[1:]
+
+
+def test_two_fmu_system_matches_the_analytic_oscillator(msd_system, msd_exact, tmp_path):
+    """The mass and the spring-damper of the fixtures as an SSP, Gauss-Seidel at 1 ms."""
+    ssp = write_ssp(msd_system, tmp_path / "msd.ssp")
+    assert main(["simulate", str(ssp), "--stop", "2", "--algorithm", "gauss-seidel",
+                 "--output-variables", "mass.x", "-o", str(tmp_path / "out")]) == 0
+    header, rows = read_csv(tmp_path / "out" / "results.csv")
+    assert header == ["time", "mass.x"]
+    t, x = np.array(rows).T
+    assert t[-1] == pytest.approx(2.0) and len(t) == 2001  # the SSP's base step, 1 ms
+    assert np.max(np.abs(x - msd_exact(t))) < 5e-3  # first-order coupling at 1 ms
+    assert (tmp_path / "out" / "results.mat").is_file()
+
+
+def test_outputs_keep_their_types(fmus, tmp_path):
+    result = simulate(fmus["Counter"], stop=0.5, step=0.1, folder=tmp_path)
+    assert result.values["Counter.n"] == [0, 1, 2, 3, 4, 5]
+    assert result.values["Counter.even"] == [True, False, True, False, True, False]
+    assert result.values["Counter.label"] == [f"step {n}" for n in range(6)]
+    assert result.values["Counter.t"] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    text = (tmp_path / "results.csv").read_text().splitlines()
+    assert text[0] == '"time","Counter.n","Counter.even","Counter.label","Counter.t"'
+    assert text[3].split(",")[1:4] == ["2", "1", '"step 2"']  # integers stay integers
+
+
+@pytest.mark.parametrize("interpolation", ["step", "linear"])
+def test_inputs_replayed_from_csv(fmus, tmp_path, interpolation):
+    """Faulty integrates its input by explicit Euler: y(t_n) = sum over k < n of
+    u(t_k) h, u taken from the CSV at each step's start."""
+    series = tmp_path / "u.csv"
+    series.write_text('"time","u"\n0.0,1.0\n0.25,3.0\n0.5,-2.0\n')
+    result = simulate(fmus["Faulty"], stop=1.0, step=0.05, inputs=series,
+                      interpolation=interpolation, outputs=["y"])
+    t = np.arange(21) * 0.05
+    if interpolation == "step":
+        u = np.select([t < 0.25, t < 0.5], [1.0, 3.0], -2.0)
+    else:
+        u = np.interp(t, [0.0, 0.25, 0.5], [1.0, 3.0, -2.0])
+    expected = np.concatenate([[0.0], np.cumsum(u[:-1] * 0.05)])
+    assert result.values["Faulty.y"] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+def test_stop_and_step_come_from_the_fmu_then_from_the_stated_defaults(fmus):
+    from fmus.build import ensure_fmu
+    radiator = simulate(ensure_fmu("AcousticRadiator"), outputs=["energy"])
+    assert radiator.sources == {"stop": "the system's DefaultExperiment",
+                                "step": "the FMUs' DefaultExperiment"}
+    assert (radiator.stop_time, radiator.step_size, len(radiator.time)) == (1.0, 2e-4, 5001)
+    counter = simulate(fmus["Counter"])  # gives neither
+    assert counter.sources == {"stop": "the default (1 s)", "step": "the default (500 steps)"}
+    assert counter.values["Counter.n"][-1] == 500
+
+
+@pytest.mark.parametrize("make, expected", [
+    (lambda d: (d / "notes.txt").write_text("x") and d / "notes.txt",
+     "expected an FMU (.fmu) or an SSP archive (.ssp), not a .txt file"),
+    (lambda d: (d / "broken.ssp").write_bytes(b"PK\x03\x04 not really") and d / "broken.ssp",
+     "not a zip archive"),
+])
+def test_wrong_files_get_one_line_and_status_2(tmp_path, capsys, make, expected):
+    assert main(["simulate", str(make(tmp_path))]) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and len(err.splitlines()) == 1
+
+
+def test_unknown_variable_gets_one_line_and_status_2(fmus, tmp_path, capsys):
+    assert main(["simulate", str(fmus["Counter"]), "--output-variables", "nothing",
+                 "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "nothing" in err and len(err.splitlines()) == 1
+
+
+def test_an_fmu_that_asks_to_terminate_ends_the_run_cleanly(fmus, tmp_path, capsys):
+    """fmi2Discard with fmi2Terminated at t = 0.3 s: the results up to then, and a word."""
+    assert main(["simulate", str(fmus["Stopper"]), "--stop", "1", "--step", "0.1",
+                 "-o", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "ended early: Stopper asks to terminate at t = 0.3" in out
+    header, rows = read_csv(tmp_path / "results.csv")
+    t, reached = np.array(rows).T
+    assert t == pytest.approx([0.0, 0.1, 0.2, 0.3]) and reached == pytest.approx(t)
+
+
+def test_libcosim_bridge_refuses_a_non_real_variable_without_aborting(fmus, tmp_path):
+    from orchestrator.errors import ModelError
+    from orchestrator.interop import run_in_libcosim
+    from orchestrator.ssp import Component, System
+
+    ssp = write_ssp(System("counter", [Component("counter", fmus["Counter"])],
+                           base_step_size=0.1), tmp_path / "counter.ssp")
+    with pytest.raises(ModelError, match="counter.n is not a Real"):
+        run_in_libcosim(ssp, 0.5, 0.1, ["counter.n"])
+    assert run_in_libcosim(ssp, 0.5, 0.1, ["counter.t"])["counter.t"][1][-1] == pytest.approx(0.4)
