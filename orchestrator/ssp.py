@@ -33,6 +33,7 @@ SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
+PARAMETERS_NAME = "resources/parameters.ssv"  # the bindings as one SSP parameter set
 SSD_NAME = "SystemStructure.ssd"
 _NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP}
 _TYPES = ("Real", "Integer", "Boolean", "String")  # parameter bindings and connectors
@@ -319,13 +320,17 @@ def _from_text(type_: str, text: str) -> Value:
 
 
 def write_ssp(system: System, path: str | Path) -> Path:
-    """Write system as an .ssp: SystemStructure.ssd plus resources/<fmu files>."""
+    """Write system as an .ssp: SystemStructure.ssd plus resources/<fmu files>, and every
+    parameter binding again as an SSP parameter set, PARAMETERS_NAME, for importers that
+    take bindings only as such (FMPy: ``simulate_ssp(..., parameter_set=
+    fmpy.ssp.ssd.read_ssv(path, PARAMETERS_NAME))``)."""
     system.validate()
     path = Path(path)
     sources = _resource_names(system)
     tree = _to_xml(system, {name: f"resources/{res}" for name, (_, res) in sources.items()})
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr(SSD_NAME, _xml_bytes(tree))
+        archive.writestr(PARAMETERS_NAME, _xml_bytes(_parameter_set(system)))
         for src, res in {v for v in sources.values()}:
             archive.write(src, f"resources/{res}")
     return path
@@ -381,7 +386,7 @@ def _to_xml(system: System, sources: dict[str, str]) -> ET.Element:
                 "type": "application/x-fmu-sharedlibrary",
             },
         )
-        _write_connectors(el, model_description(comp.source))
+        _write_connectors(el, model_description(comp.source), _used(system, comp))
         if comp.parameters:
             _write_parameters(system, comp, el)
         if comp.step_size_hint is not None:
@@ -421,10 +426,23 @@ def _osp_annotation(parent: ET.Element) -> ET.Element:
     return ET.SubElement(annotations, _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION_TYPE})
 
 
-def _write_connectors(component: ET.Element, md: ModelDescription) -> None:
+def _used(system: System, comp: Component) -> set[str]:
+    """The variables of ``comp`` the system connects: the only connectors written, so
+    that an importer that drives every declared input (FMPy's simulate_ssp feeds them 0)
+    finds none it should leave alone (bindings name their variables themselves)."""
+    used = set()
+    for c in system.connections:
+        if c.start_component == comp.name:
+            used.add(c.start_variable)
+        if c.end_component == comp.name:
+            used.add(c.end_variable)
+    return used
+
+
+def _write_connectors(component: ET.Element, md: ModelDescription, used: set[str]) -> None:
     connectors = ET.SubElement(component, _tag("ssd", "Connectors"))
     for var in md.modelVariables:
-        if var.causality in _KINDS and var.type in _TYPES:
+        if var.name in used and var.causality in _KINDS and var.type in _TYPES:
             el = ET.SubElement(
                 connectors, _tag("ssd", "Connector"), {"name": var.name, "kind": var.causality}
             )
@@ -445,6 +463,23 @@ def _write_parameters(system: System, comp: Component, component: ET.Element) ->
         type_ = system.variable(comp.name, name).type
         el = ET.SubElement(params, _tag("ssv", "Parameter"), {"name": name})
         ET.SubElement(el, _tag("ssv", type_), {"value": _to_text(type_, value)})
+
+
+def _parameter_set(system: System) -> ET.Element:
+    """An ssv:ParameterSet of the bindings that change a start value, named
+    'component.variable' (the others change nothing; leaving them out also spares FMPy,
+    which sets every Boolean binding true, "false" included)."""
+    pset = ET.Element(_tag("ssv", "ParameterSet"), {"version": "1.0", "name": system.name})
+    params = ET.SubElement(pset, _tag("ssv", "Parameters"))
+    for comp in system.components:
+        for name, value in comp.parameters.items():
+            var = system.variable(comp.name, name)
+            type_ = var.type
+            if var.start is not None and _from_text(type_, str(var.start)) == value:
+                continue
+            el = ET.SubElement(params, _tag("ssv", "Parameter"), {"name": f"{comp.name}.{name}"})
+            ET.SubElement(el, _tag("ssv", type_), {"value": _to_text(type_, value)})
+    return pset
 
 
 def _to_text(type_: str, value: Value) -> str:

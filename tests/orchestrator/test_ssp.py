@@ -6,6 +6,7 @@ import dataclasses
 import xml.etree.ElementTree as ET
 import zipfile
 
+import numpy as np
 import pytest
 
 from orchestrator.errors import FmuFileError, SystemStructureError
@@ -111,3 +112,35 @@ def test_ssp_traversal_refused(msd_system, tmp_path):
     with pytest.raises(FmuFileError, match="unsafe archive entry '../evil.txt'"):
         read_system(path, tmp_path / "out")
     assert not (tmp_path / "evil.txt").exists()
+
+
+def test_fmpy_simulate_ssp_runs_the_exported_impact_system_as_written(tmp_path):
+    """FMPy's own SSP master on our exported .ssp, its parameters from the archive's
+    parameter set: the contact and the plate as our fixed-step Jacobi master gives them
+    at 1 us (FMPy steps every component every step, the radiator too)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+
+    from orchestrator.algorithms import FixedStepAlgorithm
+    from orchestrator.cli import main
+    from orchestrator.observers import MemoryObserver
+    from orchestrator.scenario import scenario_from_dict
+    from orchestrator.ssp import PARAMETERS_NAME, read_system
+
+    scenario = scenario_from_dict({  # the sphere touches at 0.1 ms and leaves at 0.56 ms
+        "run": {"stop_time": 1e-3, "figures": False},
+        "contact": {"drop_height": 1e-4, "initial_velocity": 0.99},
+        "radiator": {"receiver_count": 4}})
+    (tmp_path / "impact.toml").write_text(scenario.resolved())
+    ssp = tmp_path / "impact.ssp"
+    assert main(["export-ssp", str(tmp_path / "impact.toml"), str(ssp), "--fixed-step"]) == 0
+    theirs = simulate_ssp(str(ssp), stop_time=1e-3, step_size=1e-6,
+                          parameter_set=read_ssv(str(ssp), PARAMETERS_NAME))
+    names = ["contact.contact_force", "plate.contact_free_displacement",
+             "contact.plate_compliance"]
+    ours = MemoryObserver(names)
+    FixedStepAlgorithm(1e-6, "jacobi").run(read_system(ssp), 1e-3, [ours])
+    assert theirs["contact.contact_force"].max() > 1000.0  # the whole impact
+    for column, name in enumerate(names):  # FMPy's row k: the values after step k
+        mine = ours.values[1:, column]
+        assert theirs[name] == pytest.approx(mine, rel=1e-12, abs=1e-12 * np.abs(mine).max())
