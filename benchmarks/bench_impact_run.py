@@ -3,9 +3,11 @@ against fixed 1 us stepping, in our own master and in libcosim, on the same syst
 
 Baseline: libcosimpy (the C++ Open Simulation Platform master) running the exported
 .ssp with contact and plate at a fixed 1 us and the radiator every 0.2 ms. Also: our
-fixed-step Jacobi master on the same .ssp at the same steps. Accuracy: the first
-contact against the monolithic reference solver (fmus/physics/impact.py) started at
-first touch. (tests/ hold the multi-rate run's radiated energy to the fixed-1-us one.)
+fixed-step Jacobi master on the same .ssp at the same steps, and the multi-rate run in
+process (the FMUs' models and the same algorithm without FMI: what the co-simulation
+costs beyond its physics). Accuracy: the first contact against the monolithic reference
+solver (fmus/physics/impact.py) started at first touch. (tests/ hold the multi-rate
+run's radiated energy to the fixed-1-us one.)
 
     python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
 
@@ -54,9 +56,16 @@ def main() -> None:
     reference = contact_figures(history.time, history.force, history.indentation,
                                 history.sphere_velocity)
 
-    start = time.perf_counter()
+    run_scenario(scenario, in_process=True)  # imports and caches warm for both runs
+    start, cpu = time.perf_counter(), time.process_time()
+    local = run_scenario(scenario, in_process=True)
+    local_wall, local_cpu = time.perf_counter() - start, time.process_time() - cpu
+    local_contact = contact_figures(local.contact.time, local.contact["contact.contact_force"],
+                                    local.contact["contact.indentation"],
+                                    local.contact["contact.sphere_velocity"])
+    start, cpu = time.perf_counter(), time.process_time()
     ours = run_scenario(scenario)
-    ours_wall = time.perf_counter() - start
+    ours_wall, ours_cpu = time.perf_counter() - start, time.process_time() - cpu
     ours_contact = contact_figures(ours.contact.time, ours.contact["contact.contact_force"],
                                    ours.contact["contact.indentation"],
                                    ours.contact["contact.sphere_velocity"])
@@ -92,12 +101,17 @@ def main() -> None:
          libcosim_contact),
         ("our Jacobi master, fixed 1 us", fixed_wall * scale, fixed_contact),
         ("our multi-rate master, 1 us / 0.2 ms", ours_wall, ours_contact),
+        ("the same, in process (no FMI)", local_wall, local_contact),
     ]
     for label, wall, (peak, duration, rebound) in rows:
         wall_text = f"{wall:9.2f}{libcosim_wall * scale / wall:12.1f}x" if wall else " " * 22
         print(f"{label:<44}{wall_text}{peak:10.2f}{peak / reference[0] - 1:+9.2%}"
               f"{duration * 1e6:9.2f}{duration / reference[1] - 1:+9.2%}"
               f"{rebound:9.4f}{rebound / reference[2] - 1:+9.2%}")
+    print(f"multi-rate co-simulation / in process: wall {ours_wall / local_wall:.2f}x "
+          f"(goal 1.3x); CPU/wall {ours_cpu / ours_wall:.2f} and "
+          f"{local_cpu / local_wall:.2f}; identical results: "
+          f"{(ours.contact.values == local.contact.values).all()}")
     print(f"multi-rate: {ours.summary['steps']}; radiated energy {energy:.6g} J "
           f"({ours.summary['radiated_energy_db_re_1pj']:.2f} dB re 1 pJ)")
 

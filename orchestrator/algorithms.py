@@ -15,7 +15,7 @@ with ``Slave.get_state``/``set_state`` and call ``self.notify(t)`` at sub-steps.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 
@@ -24,7 +24,7 @@ import numpy as np
 from .errors import SystemStructureError, Terminated
 from .observers import Observer
 from .slave import Handle, Slave
-from .ssp import System
+from .ssp import Component, System
 
 
 @dataclass
@@ -39,13 +39,16 @@ class _Feed:
 class SystemInstance:
     """The instantiated slaves of a system, in component order, with cached links."""
 
-    def __init__(self, system: System) -> None:
+    def __init__(self, system: System,
+                 make_slave: Callable[[Component], Slave] | None = None) -> None:
+        """``make_slave`` makes each component's slave (default: its FMU, through FMI;
+        ``orchestrator.local.local_slave`` runs the project's models in process)."""
         system.validate()
         self.system = system
         self.slaves: dict[str, Slave] = {}
         try:
             for comp in system.components:
-                slave = Slave(comp.source, comp.name)
+                slave = make_slave(comp) if make_slave else Slave(comp.source, comp.name)
                 self.slaves[comp.name] = slave
                 slave.set_values(comp.parameters)
             self._outputs, self._inputs = self._link()

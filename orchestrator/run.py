@@ -22,8 +22,10 @@ import numpy as np
 from fmus.physics.impact import summarize_contact
 from fmus.physics.radiation import ENERGY_REFERENCE, level
 
+from .algorithms import SystemInstance
 from .figures import plot_run
 from .impact_system import impact_system
+from .local import local_slave
 from .multirate import ImpactAlgorithm, StepCounts
 from .observers import CsvObserver, MatObserver, MemoryObserver, Observer, ProgressObserver
 from .scenario import Scenario
@@ -53,12 +55,15 @@ def acoustic_variables(scenario: Scenario) -> tuple[str, ...]:
 
 def run_scenario(scenario: Scenario, folder: str | Path | None = None,
                  progress: bool = False, algorithm: ImpactAlgorithm | None = None,
-                 observers: Sequence[Observer] = ()) -> RunResult:
+                 observers: Sequence[Observer] = (), in_process: bool = False) -> RunResult:
     """Run ``scenario``; with ``folder`` write its results there (created). Extra
-    ``observers`` record what else a caller needs."""
+    ``observers`` record what else a caller needs. ``in_process`` runs the same models
+    and algorithm without FMI (``orchestrator.local``)."""
     run = scenario.run
     algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
     system = impact_system(scenario)
+    if in_process:
+        system = SystemInstance(system, local_slave)
     acoustic = acoustic_variables(scenario)
     if folder is not None:
         folder = Path(folder)
