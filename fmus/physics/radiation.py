@@ -65,11 +65,14 @@ causal; it only shifts each receiver's signal in time).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
+from .cache import cached
 from .materials import Air
 from .plate import PlateModes, step_coefficients
 from .receivers import Receivers
@@ -81,6 +84,8 @@ _SNAP = 1e-5  # times closer than this (in sample periods) to a grid point are o
 _FREE_PHASE = 1.5 * math.pi  # Theta h above which a step is propagated freely
 _QUADRATURE_TOLERANCE = 1e-12
 _RECEIVER_CHUNK = 32
+_SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # the kernel's code, in
+# its cache key: a changed module never reads a kernel an older one built
 
 
 def level(value: float, reference: float) -> float:
@@ -139,7 +144,7 @@ class Radiator:
         self.retarded_time = bool(retarded_time)
         self._lam = -modes.decay + 1j * modes.damped_omega
         self._impedance = air.density * air.sound_speed
-        self._delay, self._kernel = self._build_kernel(float(element_size))
+        self._delay, self._kernel = self._kernel_of(float(element_size))
         self._bins = self._kernel.shape[2]
         self._history_length = self._delay + self._bins + 1
         self._amplitude_map = self._interval_amplitude_map()
@@ -381,6 +386,20 @@ class Radiator:
     def _quadrature(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:
         """exp(lambda u) at Gauss nodes in [u0, u1] and at u1 (K, G + 1), and weights (G,)."""
         return _exponentials(self._lam.tobytes(), self._quadrature_frequency, u0, u1)
+
+    def _kernel_of(self, element_size: float) -> tuple[int, np.ndarray]:
+        """``_build_kernel``, from the on-disk cache when it holds the same inputs."""
+        m, r = self.modes, self.receivers
+        parts = [_SOURCE, m.n, m.m, m.omega, m.decay, m.damped_omega, m.length_x,
+                 m.length_y, r.positions, self.air.density, self.air.sound_speed,
+                 element_size, self.sample_period, self.retarded_time]
+
+        def build() -> dict[str, np.ndarray]:
+            delay, kernel = self._build_kernel(element_size)
+            return {"delay": np.array(delay), "kernel": kernel}
+
+        arrays = cached("radiation-kernel", parts, build)
+        return int(arrays["delay"]), arrays["kernel"]
 
     def _build_kernel(self, element_size: float) -> tuple[int, np.ndarray]:
         """Bulk delay D (samples) and the kernel C as (K, R, J) complex, Pa per m/s^2."""
