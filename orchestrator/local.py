@@ -21,6 +21,7 @@ from fmus.build import SLAVES
 from fmus.fmi_slave import PhysicsSlave
 
 from .errors import ModelError, SimulationError
+from .slave import VariableLookup
 from .ssp import Component, model_description
 
 _GET = {"Real": "get_real", "Integer": "get_integer", "Boolean": "get_boolean",
@@ -73,7 +74,7 @@ class LocalHandle:
         self.slave.guarded("set", lambda: self._set(self._refs, data))
 
 
-class LocalSlave:
+class LocalSlave(VariableLookup):
     """One model instance of ``model_class`` (a PhysicsSlave) behind ``Slave``'s methods."""
 
     def __init__(self, model_class: type[PhysicsSlave], instance_name: str) -> None:
@@ -86,15 +87,6 @@ class LocalSlave:
                              v.variability.name if v.variability else "continuous",
                              v.description or "")
             for v in self.model.vars.values()}
-
-    def variable(self, name: str, type_: str | None = None) -> Variable:
-        try:
-            var = self.variables[name]
-        except KeyError:
-            raise ModelError(f"{self.instance_name}: no variable named {name!r}") from None
-        if type_ is not None and var.type != type_:
-            raise ModelError(f"{self.instance_name}.{name}: is of type {var.type}, not {type_}")
-        return var
 
     def handle(self, names: Sequence[str]) -> LocalHandle:
         return LocalHandle(self, names)

@@ -161,7 +161,24 @@ def _model_description(folder: Path, validate: bool) -> tuple[ModelDescription,
     return _DESCRIPTIONS[key]
 
 
-class Slave:
+class VariableLookup:
+    """``variable(name)`` over ``self.variables`` (name -> variable) of ``instance_name``."""
+
+    instance_name: str
+    variables: Mapping[str, ScalarVariable]
+
+    def variable(self, name: str, type_: str | None = None) -> ScalarVariable:
+        """The variable called name (optionally checking its type)."""
+        try:
+            var = self.variables[name]
+        except KeyError:
+            raise ModelError(f"{self.instance_name}: no variable named {name!r}") from None
+        if type_ is not None and var.type != type_:
+            raise ModelError(f"{self.instance_name}.{name}: is of type {var.type}, not {type_}")
+        return var
+
+
+class Slave(VariableLookup):
     """One FMU instance; use as a context manager so it is always freed.
 
     Life cycle: ``Slave(path, name)`` extracts and instantiates; set parameters and
@@ -259,18 +276,6 @@ class Slave:
             thunk()
         except FMICallException as exc:
             self._fail(call, exc.status)
-
-    # -- model description -------------------------------------------------------------
-
-    def variable(self, name: str, type_: str | None = None) -> ScalarVariable:
-        """The ScalarVariable called name (optionally checking its type)."""
-        try:
-            var = self.variables[name]
-        except KeyError:
-            raise ModelError(f"{self.instance_name}: no variable named {name!r}") from None
-        if type_ is not None and var.type != type_:
-            raise ModelError(f"{self.instance_name}.{name}: is of type {var.type}, not {type_}")
-        return var
 
     # -- life cycle ---------------------------------------------------------------------
 
