@@ -105,10 +105,12 @@ def test_radiated_energy_of_the_default_impact_equals_the_fixed_fine_run():
     assert multirate == pytest.approx(fine, rel=1e-3)
 
 
-def compare_with_libcosim(tmp_path, stop: float, names: list[str]) -> MemoryObserver:
+def compare_with_libcosim(tmp_path, stop: float, names: list[str],
+                          radiator: dict | None = None) -> MemoryObserver:
     """Export the impact system as SSP for a fixed 1 us step (radiator every 0.2 ms),
     run it in libcosim and in our Jacobi master; every sample agrees to 1e-9."""
-    scenario = scenario_from_dict({"contact": {"drop_height": 2e-5, "initial_velocity": 0.99}})
+    scenario = scenario_from_dict({"contact": {"drop_height": 2e-5, "initial_velocity": 0.99},
+                                   "radiator": radiator or {}})
     system = impact_system(scenario, base_step=1e-6)
     path = write_ssp(system, tmp_path / "impact.ssp")
     theirs = run_in_libcosim(path, stop, 1e-6, names)
@@ -131,9 +133,10 @@ def test_exported_ssp_runs_in_libcosim_like_our_jacobi(tmp_path):
     assert memory["contact.contact_force"].max() > 1000.0  # a real contact happened
 
 
-@pytest.mark.slow
 def test_exported_ssp_radiates_in_libcosim_like_our_jacobi(tmp_path):
-    """Long enough (35 ms) for the sound to reach the receivers 10 m away."""
-    memory = compare_with_libcosim(tmp_path, 0.035, [
-        "plate.impact_displacement", "radiator.energy", "radiator.pressure[1]"])
+    """Receivers 1 m away, so that 5 ms is long enough for the sound to reach them."""
+    memory = compare_with_libcosim(tmp_path, 0.005, [
+        "plate.impact_displacement", "radiator.energy", "radiator.pressure[1]"],
+        {"receiver_radius": 1.0, "receiver_count": 8})
     assert memory["radiator.energy"][-1] > 0.0
+    assert np.abs(memory["radiator.pressure[1]"]).max() > 0.0
