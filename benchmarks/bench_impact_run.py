@@ -18,6 +18,9 @@ time per simulated second); their wall times are then scaled to 1 s, said so.
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,6 +42,35 @@ FINE = 1e-6
 def contact_figures(time_s, force, indentation, velocity) -> tuple[float, float, float]:
     c = summarize_contact(time_s, force, indentation, velocity)
     return c.peak_force, c.duration, c.rebound_velocity
+
+
+STARTUP = """
+import json, sys, time
+from orchestrator.observers import MemoryObserver
+from orchestrator.run import run_scenario
+from orchestrator.scenario import load_scenario
+
+class FirstStep(MemoryObserver):
+    def _open(self):  # called as the run reaches its first macro step
+        super()._open()
+        self.at = time.time()
+
+scenario = load_scenario(sys.argv[1])
+scenario.run.update(stop_time=float(sys.argv[2]), figures=False)
+first = FirstStep([])
+run_scenario(scenario, observers=[first])
+print(json.dumps({"first_step": first.at, "end": time.time()}))
+"""
+
+
+def startup_share(stop: float) -> tuple[float, float]:
+    """Start-up (process start to the first macro step) and the whole run, wall s, of
+    ``impactnoise run``'s work in a new process (the kernel cache warm)."""
+    launch = time.time()
+    out = subprocess.run([sys.executable, "-c", STARTUP, str(SCENARIO), repr(stop)],
+                         capture_output=True, text=True, check=True).stdout
+    times = json.loads(out.splitlines()[-1])
+    return times["first_step"] - launch, times["end"] - launch
 
 
 def main() -> None:
@@ -108,6 +140,9 @@ def main() -> None:
         print(f"{label:<44}{wall_text}{peak:10.2f}{peak / reference[0] - 1:+9.2%}"
               f"{duration * 1e6:9.2f}{duration / reference[1] - 1:+9.2%}"
               f"{rebound:9.4f}{rebound / reference[2] - 1:+9.2%}")
+    startup, whole = startup_share(args.stop)
+    print(f"start-up (process start to the first macro step) {startup:.2f} s of a "
+          f"{whole:.2f} s run in a new process: {startup / whole:.1%} (goal at most 10 %)")
     print(f"multi-rate co-simulation / in process: wall {ours_wall / local_wall:.2f}x "
           f"(goal 1.3x); CPU/wall {ours_cpu / ours_wall:.2f} and "
           f"{local_cpu / local_wall:.2f}; identical results: "

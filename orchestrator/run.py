@@ -23,7 +23,6 @@ from fmus.physics.impact import summarize_contact
 from fmus.physics.radiation import ENERGY_REFERENCE, level
 
 from .algorithms import SystemInstance
-from .figures import plot_run
 from .impact_system import impact_system
 from .local import local_slave
 from .multirate import ImpactAlgorithm, StepCounts
@@ -91,6 +90,8 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
         if folder is not None:
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
             if run["figures"]:
+                from .figures import plot_run  # matplotlib: 0.3 s, only when drawing
+
                 plot_run(result, folder)
             result.files = sorted(folder.iterdir())
     return result
