@@ -67,10 +67,16 @@ class ModalPlate(PhysicsSlave):
         p("acoustic_frequency_limit", 2.5e3, "Hz",
           f"Publish the modes below this frequency to the radiator (at most "
           f"{ACOUSTIC_MODE_SLOTS})", POSITIVE)
+        self.flag("forces_at_step_start", False,
+                  "Read contact_force and active_force as their values at the start of the "
+                  "step (what a parallel, Jacobi master hands over) and extrapolate them "
+                  "linearly over it, instead of as their values at the step's end")
         self.input("contact_force", 0.0, "N",
-                   "Contact force on the plate at the impact point, downward, at step end")
+                   "Contact force on the plate at the impact point, downward, at step end "
+                   "(at step start with forces_at_step_start)")
         self.input("active_force", 0.0, "N",
-                   "Active force on the plate at the control point, downward, at step end")
+                   "Active force on the plate at the control point, downward, at step end "
+                   "(at step start with forces_at_step_start)")
         self.input("prediction_step", 1e-6, "s",
                    "Length of the coming step for the contact prediction outputs", POSITIVE)
         self.dynamics: PlateDynamics | None = None
@@ -142,9 +148,17 @@ class ModalPlate(PhysicsSlave):
         self.dynamics = PlateDynamics(
             modes, [(self.impact_x, self.impact_y), (self.control_x, self.control_y)])
         self.dynamics.forces = np.array([self.contact_force, self.active_force])
+        self._last_start = (self.dynamics.forces.copy(), None)  # (forces, step) read last
 
     def advance(self, time: float, step: float) -> None:
-        self.dynamics.step(step, np.array([self.contact_force, self.active_force]))
+        given = np.array([self.contact_force, self.active_force])
+        if self.forces_at_step_start:  # F(t) given at t: linear through F(t - h') and F(t)
+            previous, previous_step = self._last_start
+            slope = (given - previous) / previous_step if previous_step else 0.0 * given
+            self.dynamics.forces = given
+            self._last_start = (given, step)
+            given = given + slope * step
+        self.dynamics.step(step, given)
         self._prediction_key = None
 
     def prediction(self) -> tuple[float, float, float, float]:
@@ -189,9 +203,10 @@ class ModalPlate(PhysicsSlave):
 
     def model_state(self) -> dict:
         d = self.dynamics
-        return {"q": d.q, "v": d.v, "forces": d.forces}
+        return {"q": d.q, "v": d.v, "forces": d.forces, "last_start": self._last_start}
 
     def restore_model_state(self, state: dict) -> None:
         self.dynamics.q, self.dynamics.v = state["q"], state["v"]
         self.dynamics.forces = state["forces"]
+        self._last_start = state["last_start"]
         self._prediction_key = None

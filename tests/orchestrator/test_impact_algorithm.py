@@ -140,3 +140,28 @@ def test_exported_ssp_radiates_in_libcosim_like_our_jacobi(tmp_path):
         {"receiver_radius": 1.0, "receiver_count": 8})
     assert memory["radiator.energy"][-1] > 0.0
     assert np.abs(memory["radiator.pressure[1]"]).max() > 0.0
+
+
+@pytest.mark.parametrize("at_start, tolerance", [(False, None), (True, 1e-4)])
+def test_plate_reading_forces_at_step_start_couples_a_jacobi_master_without_lag(
+        reference, at_start, tolerance):
+    """Our fixed-step Jacobi master at 1 us hands the plate the contact force of the step's
+    start. Read as an end-of-step value it lags a step (peak +0.10 %, duration -0.09 %
+    measured); with forces_at_step_start the plate extrapolates it over the step, and
+    the contact is the monolithic reference's to about 3e-5 (tolerance three times that)."""
+    speed = impact_speed(0.05 - 2e-5)  # at touch: the reference's impact speed
+    scenario = scenario_from_dict({"contact": {"drop_height": 2e-5, "initial_velocity": speed},
+                                   "plate": {"forces_at_step_start": at_start},
+                                   "radiator": {"receiver_count": 4}})
+    names = ["contact.contact_force", "contact.indentation", "contact.sphere_velocity"]
+    memory = MemoryObserver(names)
+    FixedStepAlgorithm(1e-6, "jacobi").run(impact_system(scenario, base_step=1e-6), 6e-4,
+                                           [memory])
+    ours = summarize_contact(memory.time, *(memory[name] for name in names))
+    errors = [ours.peak_force / reference.peak_force - 1,
+              ours.duration / reference.duration - 1,
+              ours.rebound_velocity / reference.rebound_velocity - 1]
+    if tolerance is None:
+        assert errors[0] > 5e-4  # the lag of end-of-step reading
+    else:
+        assert max(abs(e) for e in errors) < tolerance
