@@ -73,6 +73,34 @@ def startup_share(stop: float) -> tuple[float, float]:
     return times["first_step"] - launch, times["end"] - launch
 
 
+PARTS = (  # (part, what the profiled functions' files contain), first match wins
+    ("contact (physics)", ("physics/contact.py", "sphere_contact.py")),
+    ("plate (physics)", ("physics/plate.py", "modal_plate.py")),
+    ("radiator (physics)", ("physics/radiation.py", "acoustic_radiator.py")),
+    ("observers", ("orchestrator/observers.py",)),
+    ("FMI layer (FMU side, importer side)", ("fmi_slave.py", "pythonfmu", "fmpy",
+                                            "orchestrator/slave.py")),
+    ("master (algorithm, system)", ("orchestrator/",)),
+)
+
+
+def breakdown(scenario) -> dict[str, float]:
+    """Own time (s) of the functions of each part in one profiled co-simulation, the rest
+    (numpy, the C layers' own time inside the FMI calls) under "other"."""
+    import cProfile
+    import pstats
+
+    profile = cProfile.Profile()
+    profile.runcall(run_scenario, scenario)
+    parts = dict.fromkeys([name for name, _ in PARTS] + ["other"], 0.0)
+    for (filename, _, function), (_, _, own, _, _) in pstats.Stats(profile).stats.items():
+        part = next((name for name, marks in PARTS if any(m in filename for m in marks)),
+                    "FMI layer (FMU side, importer side)" if function.startswith("fmi2")
+                    else "other")
+        parts[part] += own
+    return parts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop", type=float, default=1.0, help="simulated time, s")
@@ -140,6 +168,11 @@ def main() -> None:
         print(f"{label:<44}{wall_text}{peak:10.2f}{peak / reference[0] - 1:+9.2%}"
               f"{duration * 1e6:9.2f}{duration / reference[1] - 1:+9.2%}"
               f"{rebound:9.4f}{rebound / reference[2] - 1:+9.2%}")
+    parts = breakdown(scenario)
+    total = sum(parts.values())
+    print("co-simulation time by part (one profiled run, own time of each part's "
+          "functions): " + "; ".join(f"{name} {seconds:.2f} s ({seconds / total:.0%})"
+                                     for name, seconds in parts.items()))
     startup, whole = startup_share(args.stop)
     print(f"start-up (process start to the first macro step) {startup:.2f} s of a "
           f"{whole:.2f} s run in a new process: {startup / whole:.1%} (goal at most 10 %)")
