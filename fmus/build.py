@@ -26,7 +26,9 @@ SLAVES = {  # model identifier -> slave script
     "ModalPlate": PACKAGE / "modal_plate.py",
     "AcousticRadiator": PACKAGE / "acoustic_radiator.py",
     "LmsController": PACKAGE / "lms_controller.py",
+    "ImpactSystem": PACKAGE / "impact_system.py",
 }
+MASTER = PACKAGE.parent / "orchestrator"  # the impact algorithm, carried by ImpactSystem
 PACKAGES = ("physics", "control")  # subpackages the slaves import at run time
 OPTIONS = {  # written into the CoSimulation element of modelDescription.xml
     "needsExecutionTool": "false",
@@ -45,22 +47,30 @@ def fmu_path(model: str) -> Path:
 
 
 def _newest_source() -> float:
-    files = [f for f in PACKAGE.rglob("*") if f.suffix in {".py", ".c"}]
+    files = [f for folder in (PACKAGE, MASTER) for f in folder.rglob("*")
+             if f.suffix in {".py", ".c"}]
     return max(f.stat().st_mtime for f in files)
 
 
-def _stage_package(folder: Path) -> Path:
-    """A copy of what the slaves import at run time: the slave modules and PACKAGES."""
+def _stage_package(folder: Path, model: str) -> Path:
+    """A copy of what the slaves import at run time: the slave modules and PACKAGES, and
+    for ImpactSystem the master with the build tools it imports."""
     staged = folder / "fmus"
     for name in PACKAGES:
         shutil.copytree(PACKAGE / name, staged / name,
                         ignore=shutil.ignore_patterns("__pycache__"))
     for name in ("__init__.py", "fmi_slave.py", *(s.name for s in SLAVES.values())):
         shutil.copy2(PACKAGE / name, staged / name)
+    if model == "ImpactSystem":
+        shutil.copytree(MASTER, staged / "orchestrator",
+                        ignore=shutil.ignore_patterns("__pycache__", "study"))
+        for name in ("build.py", "shim.py"):
+            shutil.copy2(PACKAGE / name, staged / name)
     return staged
 
 
-_IMPORT = re.compile(r"^(\s*)(from|import)\s+(fmus|pythonfmu)\b", re.MULTILINE)
+_IMPORT = re.compile(r"^(\s*)(from|import)\s+(fmus|pythonfmu|orchestrator)\b",
+                     re.MULTILINE)
 
 
 def self_contain(fmu: Path, model: str) -> str:
@@ -87,7 +97,7 @@ def self_contain(fmu: Path, model: str) -> str:
 
     def rewrite(data: bytes) -> bytes:
         text = _IMPORT.sub(lambda m: f"{m[1]}{m[2]} {package}"
-                           + ("" if m[3] == "fmus" else ".pythonfmu"), data.decode())
+                           + ("" if m[3] == "fmus" else f".{m[3]}"), data.decode())
         return text.encode()
 
     moves = {f"resources/{module}.py": f"resources/{module}_{digest.hexdigest()[:12]}.py",
@@ -118,7 +128,7 @@ def build_fmu(model: str) -> Path:
     dest = fmu_path(model)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="impactnoise_fmu_") as temp:
-        package = _stage_package(Path(temp) / "stage")
+        package = _stage_package(Path(temp) / "stage", model)
         built = Path(FmuBuilder.build_FMU(SLAVES[model], dest=temp, project_files=[package],
                                           **OPTIONS))
         self_contain(built, model)

@@ -24,7 +24,7 @@ import numpy as np
 from .errors import SystemStructureError, Terminated
 from .observers import Observer
 from .slave import Handle, Slave
-from .ssp import Component, System
+from .ssp import Component, Connection, System
 
 
 @dataclass
@@ -55,6 +55,17 @@ class SystemInstance:
         except BaseException:
             self.close()
             raise
+
+    @classmethod
+    def of(cls, slaves: dict[str, Slave], connections: Sequence[Connection],
+           name: str = "system") -> SystemInstance:
+        """A running system of slaves made elsewhere (in process, say), with no FMU files
+        to validate against: the connections are taken as given."""
+        instance = cls.__new__(cls)
+        instance.system = System(name, [], list(connections))
+        instance.slaves = dict(slaves)
+        instance._outputs, instance._inputs = instance._link()
+        return instance
 
     def _link(self) -> tuple[dict[str, list[Handle]], dict[str, list[tuple[Handle, list[_Feed]]]]]:
         """Output handles per source slave; input handles with their feeds per target."""

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.build import SLAVES
 from fmus.fmi_slave import PhysicsSlave
 
 from .errors import ModelError, SimulationError
@@ -161,6 +160,8 @@ class LocalSlave(VariableLookup):
 
 def local_slave(component: Component) -> LocalSlave:
     """The local model of a component whose source is one of the project's FMUs."""
+    from fmus.build import SLAVES  # the build tools, only when FMU files are at hand
+
     identifier = model_description(component.source).coSimulation.modelIdentifier
     if identifier not in SLAVES:
         raise ModelError(f"{component.name}: {Path(component.source).name} is not one of the "

@@ -31,6 +31,7 @@ CASES = {  # model -> (stop time s, step s, Real start values, Real outputs)
     "AcousticRadiator": (0.03, 2e-4, {"modal_velocity[1]": 1e-3},
                          ["pressure[1]", "energy"]),
     "LmsController": (2e-3, 2e-4, {}, ["active_force"]),
+    "ImpactSystem": (2e-3, 2e-4, {"contact_drop_height": 1e-4}, ["contact_force", "energy"]),
 }
 
 

@@ -91,8 +91,8 @@ def reference(fmus) -> dict[str, np.ndarray]:
     return {model: in_process(path, model) for model, path in fmus.items()}
 
 
-def test_fmus_carry_their_code_under_their_own_names(fmus):
-    for model, path in fmus.items():
+def test_fmus_carry_their_code_under_their_own_names(fmus, fmu):
+    for model, path in {**fmus, "ImpactSystem": fmu("ImpactSystem")}.items():
         with zipfile.ZipFile(path) as archive:
             names = archive.namelist()
             module = archive.read("resources/slavemodule.txt").decode()
@@ -106,8 +106,8 @@ def test_fmus_carry_their_code_under_their_own_names(fmus):
             assert module.endswith(package.rsplit("_", 1)[1])  # the slave module's name too
             for name in scripts:
                 text = archive.read(name).decode()
-                assert "from fmus" not in text and "import fmus" not in text, name
-                assert "from pythonfmu" not in text and "import pythonfmu" not in text, name
+                for other in ("fmus", "pythonfmu", "orchestrator"):
+                    assert f"from {other}" not in text and f"import {other}" not in text, name
 
 
 def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):

@@ -123,11 +123,12 @@ def test_export_ssp_reads_back(tmp_path, capsys, flag, base_step):
 def test_validate_built_fmus(capsys):
     assert main(["validate"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 4 and all(line.endswith(": OK") for line in lines)
+    assert len(lines) == 5 and all(line.endswith(": OK") for line in lines)
 
 
 def test_build_fmus_without_force_prints_paths(capsys):
     assert main(["build-fmus", "--no-force"]) == 0
     paths = capsys.readouterr().out.split()
-    assert sorted(Path(p).name for p in paths) == ["AcousticRadiator.fmu", "LmsController.fmu",
-                                                  "ModalPlate.fmu", "SphereContact.fmu"]
+    assert sorted(Path(p).name for p in paths) == [
+        "AcousticRadiator.fmu", "ImpactSystem.fmu", "LmsController.fmu", "ModalPlate.fmu",
+        "SphereContact.fmu"]
