@@ -63,7 +63,7 @@ def test_a_contact_anywhere_inside_a_macro_step_is_caught():
         peaks.append(ours.peak_force)
         assert impact.counts.rollbacks == 0
     peaks = np.array(peaks)
-    assert (peaks.max() - peaks.min()) / peaks.mean() < 1e-3
+    assert (peaks.max() - peaks.min()) / peaks.mean() < 1.5e-4  # measured 4.5e-5
 
 
 def test_rollback_alone_catches_the_contact(reference):
@@ -90,12 +90,13 @@ def radiated_energies(scenario) -> list[float]:
 
 
 def test_radiated_energy_equals_the_fixed_fine_run():
-    """A short record (the sphere starts just above the plate): same energy to 0.1 %."""
+    """A short record (the sphere starts just above the plate): the same energy to
+    round-off (measured 1.3e-12), the coarse steps being exact."""
     scenario = scenario_from_dict({"contact": {"drop_height": 1e-4, "initial_velocity": 0.99},
                                    "run": {"stop_time": 0.045}})
     multirate, fine = radiated_energies(scenario)
     assert multirate > 0
-    assert multirate == pytest.approx(fine, rel=1e-3)
+    assert multirate == pytest.approx(fine, rel=1e-10)
 
 
 @pytest.mark.slow
