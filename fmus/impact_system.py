@@ -8,7 +8,7 @@ those of the three FMUs, prefixed with ``contact_``, ``plate_`` or ``radiator_``
 plate's material and size are given once (``plate_*``) and copied to the contact and
 the radiator, as a scenario does. Input: the active force at the control point, read
 as its value at the end of each step. The importer's Python needs numpy, scipy, fmpy
-and threadpoolctl.
+and threadpoolctl; loading the master pins the process's BLAS pool to one thread.
 """
 
 from __future__ import annotations
