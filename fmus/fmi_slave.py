@@ -408,6 +408,11 @@ class PhysicsSlave(Fmi2Slave):
         }
 
     def _set_fmu_state(self, state: dict) -> None:
+        if state["model"] is None and self.started:  # saved before initialisation: the
+            log = self.log_queue  # model built since is dropped, as if just instantiated
+            self.__init__(instance_name=self.instance_name, resources=self.resources,
+                          visible=self.visible)
+            self.log_queue = log
         for name, value in state["variables"].items():
             setattr(self, name, value)
         for name, values in state["inputs"].items():

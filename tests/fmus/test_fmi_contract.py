@@ -220,3 +220,59 @@ def test_two_instances_in_two_threads_then_the_process_exits_cleanly(fmu):
         run = subprocess.run([sys.executable, "-c", script, str(fmu("ModalPlate"))],
                              capture_output=True, text=True, timeout=300)
         assert run.returncode == 0, (k, run.returncode, run.stderr[-2000:])
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_state_saved_in_initialisation_mode_restores_it(raw, model):
+    """Saved before exitInitializationMode: restoring it later takes the FMU back there,
+    its outputs as they were, and initialising again repeats the first run exactly."""
+    fmu = raw(model)
+    fmu.fmu.setupExperiment(startTime=0.0)
+    fmu.fmu.enterInitializationMode()
+    fmu.set(**{"SphereContact": {"drop_height": 1e-6, "initial_velocity": 0.5},
+               "ModalPlate": {"contact_force": 50.0},
+               "AcousticRadiator": {"modal_velocity[1]": 1e-3}}.get(model, {}))
+    state = fmu.fmu.getFMUstate()
+    before = fmu.outputs()
+
+    def run():
+        fmu.fmu.exitInitializationMode()
+        rows, t = [], 0.0
+        for _ in range(5):
+            fmu.fmu.doStep(t, 2e-4)
+            t += 2e-4
+            rows.append(fmu.outputs())
+        return np.array(rows)
+
+    first = run()
+    fmu.fmu.setFMUstate(state)
+    assert np.array_equal(fmu.outputs(), before)
+    fmu.fmu.freeFMUstate(state)
+    assert np.any(first != before) or model == "AcousticRadiator"  # its sound: 28 ms away
+    error_of(lambda: fmu.fmu.doStep(1e-3, 2e-4))  # not initialised again yet
+
+
+@pytest.mark.parametrize("model", ["SphereContact", "ModalPlate"])
+def test_initialising_again_after_restoring_a_pre_initialisation_state(raw, model):
+    fmu = raw(model)
+    fmu.fmu.setupExperiment(startTime=0.0)
+    fmu.fmu.enterInitializationMode()
+    fmu.set(**({"drop_height": 1e-6, "initial_velocity": 0.5} if model == "SphereContact"
+               else {"contact_force": 50.0}))
+    state = fmu.fmu.getFMUstate()
+
+    def run():
+        fmu.fmu.exitInitializationMode()
+        rows, t = [], 0.0
+        for _ in range(5):
+            fmu.fmu.doStep(t, 1e-6)
+            t += 1e-6
+            rows.append(fmu.outputs())
+        return np.array(rows)
+
+    first = run()
+    fmu.fmu.setFMUstate(state)
+    second = run()
+    fmu.fmu.freeFMUstate(state)
+    assert np.any(first != 0.0)
+    np.testing.assert_array_equal(first, second)
