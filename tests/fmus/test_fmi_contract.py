@@ -222,29 +222,38 @@ def test_two_instances_in_two_threads_then_the_process_exits_cleanly(fmu):
         assert run.returncode == 0, (k, run.returncode, run.stderr[-2000:])
 
 
+IN_INITIALISATION = {"SphereContact": {"drop_height": 1e-6, "initial_velocity": 0.5},
+                     "ModalPlate": {"contact_force": 50.0},
+                     "AcousticRadiator": {"modal_velocity[1]": 1e-3}}
+
+
+def saved_in_initialisation(fmu: Raw, model: str):
+    """Set up, enter initialisation mode, set the model's values; the state saved there."""
+    fmu.fmu.setupExperiment(startTime=0.0)
+    fmu.fmu.enterInitializationMode()
+    fmu.set(**IN_INITIALISATION.get(model, {}))
+    return fmu.fmu.getFMUstate()
+
+
+def initialised_run(fmu: Raw, h: float) -> np.ndarray:
+    """Exit initialisation mode, then five steps of h s: every output after each."""
+    fmu.fmu.exitInitializationMode()
+    rows, t = [], 0.0
+    for _ in range(5):
+        fmu.fmu.doStep(t, h)
+        t += h
+        rows.append(fmu.outputs())
+    return np.array(rows)
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_state_saved_in_initialisation_mode_restores_it(raw, model):
     """Saved before exitInitializationMode: restoring it later takes the FMU back there,
-    its outputs as they were, and initialising again repeats the first run exactly."""
+    its outputs as they were and its steps refused until it is initialised again."""
     fmu = raw(model)
-    fmu.fmu.setupExperiment(startTime=0.0)
-    fmu.fmu.enterInitializationMode()
-    fmu.set(**{"SphereContact": {"drop_height": 1e-6, "initial_velocity": 0.5},
-               "ModalPlate": {"contact_force": 50.0},
-               "AcousticRadiator": {"modal_velocity[1]": 1e-3}}.get(model, {}))
-    state = fmu.fmu.getFMUstate()
+    state = saved_in_initialisation(fmu, model)
     before = fmu.outputs()
-
-    def run():
-        fmu.fmu.exitInitializationMode()
-        rows, t = [], 0.0
-        for _ in range(5):
-            fmu.fmu.doStep(t, 2e-4)
-            t += 2e-4
-            rows.append(fmu.outputs())
-        return np.array(rows)
-
-    first = run()
+    first = initialised_run(fmu, 2e-4)
     fmu.fmu.setFMUstate(state)
     assert np.array_equal(fmu.outputs(), before)
     fmu.fmu.freeFMUstate(state)
@@ -254,25 +263,12 @@ def test_state_saved_in_initialisation_mode_restores_it(raw, model):
 
 @pytest.mark.parametrize("model", ["SphereContact", "ModalPlate"])
 def test_initialising_again_after_restoring_a_pre_initialisation_state(raw, model):
+    """Initialising again from the restored state repeats the first run exactly."""
     fmu = raw(model)
-    fmu.fmu.setupExperiment(startTime=0.0)
-    fmu.fmu.enterInitializationMode()
-    fmu.set(**({"drop_height": 1e-6, "initial_velocity": 0.5} if model == "SphereContact"
-               else {"contact_force": 50.0}))
-    state = fmu.fmu.getFMUstate()
-
-    def run():
-        fmu.fmu.exitInitializationMode()
-        rows, t = [], 0.0
-        for _ in range(5):
-            fmu.fmu.doStep(t, 1e-6)
-            t += 1e-6
-            rows.append(fmu.outputs())
-        return np.array(rows)
-
-    first = run()
+    state = saved_in_initialisation(fmu, model)
+    first = initialised_run(fmu, 1e-6)
     fmu.fmu.setFMUstate(state)
-    second = run()
+    second = initialised_run(fmu, 1e-6)
     fmu.fmu.freeFMUstate(state)
     assert np.any(first != 0.0)
     np.testing.assert_array_equal(first, second)
