@@ -13,7 +13,9 @@ Pressure is positive for compression; receivers lie on a hemisphere of radius
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from pythonfmu import DefaultExperiment
@@ -65,6 +67,12 @@ class AcousticRadiator(PhysicsSlave):
         p("element_size", 0.02, "m", "Largest side of a plate element of the Rayleigh sum",
           POSITIVE)
         p("sample_period", 2e-4, "s", "Internal sample period of the modal history", POSITIVE)
+        self.string("pressure_record_file", "", "If not empty: an .npz file written at "
+                    "fmi2Terminate with every receiver's pressure at every sample point and at "
+                    "the quadrature nodes of every completed sample interval (the values of "
+                    "pressure and interval_pressure; relative names against the working "
+                    "directory). Needs communication points on every sample point and steps "
+                    "of at most sample_period")
         n = ACOUSTIC_MODE_SLOTS
         self._q = np.zeros(n)
         self._v = np.zeros(n)
@@ -73,6 +81,7 @@ class AcousticRadiator(PhysicsSlave):
         self.input_block("modal_velocity", "m/s",
                          "Modal velocity of acoustic mode k at the start of the step", self._v)
         self.radiator: Radiator | None = None
+        self.record: PressureRecord | None = None
         self._pressure = np.zeros(RECEIVER_SLOTS)
         self._modes_f = np.zeros(n)
         self._positions = np.zeros((3, RECEIVER_SLOTS))
@@ -146,6 +155,8 @@ class AcousticRadiator(PhysicsSlave):
         self._positions[:, :receivers.count] = receivers.positions.T
         offsets, weights = self.radiator.quadrature_rule()
         self._rule[:, :offsets.size] = offsets, weights
+        self.record = PressureRecord(self.radiator, self._stop_time) \
+            if self.pressure_record_file else None
 
     def _interval_values(self) -> np.ndarray:
         """interval_pressure, node-major, evaluated once per completed interval."""
@@ -160,11 +171,84 @@ class AcousticRadiator(PhysicsSlave):
         k = self.radiator.modes.count
         self.radiator.step(step, self._q[:k], self._v[:k])
         self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
+        if self.record is not None:
+            self.record.add()
 
     def model_state(self) -> dict:
-        return {"radiator": self.radiator.get_state(), "pressure": self._pressure}
+        return {"radiator": self.radiator.get_state(), "pressure": self._pressure,
+                "recorded": None if self.record is None else self.record.intervals}
 
     def restore_model_state(self, state: dict) -> None:
         self.radiator.set_state(state["radiator"])
         self._pressure[:] = state["pressure"]
         self._interval_of = -2  # evaluated again from the restored state when read
+        if self.record is not None:
+            self.record.truncate(state["recorded"])
+
+    def finish(self) -> None:
+        if self.record is not None:
+            path = Path(self.pressure_record_file).expanduser()
+            self.record.write(path if path.is_absolute() else Path.cwd() / path)
+
+
+class PressureRecord:
+    """The radiator's pressures kept for one file at the end of a run: ``grid`` (n+1, R)
+    Pa at the sample points t_0 .. t_n and ``nodes`` (n, G, R) Pa at the quadrature nodes
+    of intervals 0 .. n-1, the values the outputs pressure and interval_pressure take
+    there. FMI 2 moves one scalar a value reference, so an importer that needs all of
+    them every interval (a controller's identification, say) gets them here at a small
+    fraction of the cost of reading them."""
+
+    def __init__(self, radiator: Radiator, stop_time: float | None) -> None:
+        self.radiator = radiator
+        count = radiator.receivers.count
+        nodes = radiator.quadrature_rule()[0].size
+        span = None if stop_time is None else stop_time - radiator.start_time
+        capacity = 1024 if span is None else max(1, math.ceil(span / radiator.sample_period
+                                                             - 1e-6))
+        self.grid = np.zeros((capacity + 1, count))  # t_0: the plate at rest, no sound
+        self.nodes = np.zeros((capacity, nodes, count))
+        self.intervals = 0
+
+    def add(self) -> None:
+        """Keep the interval just completed (after a step that ends on its end point)."""
+        radiator = self.radiator
+        done = radiator.completed_interval + 1
+        if done == self.intervals:
+            return
+        position = (radiator.time - radiator.start_time) / radiator.sample_period
+        if done != self.intervals + 1 or abs(position - done) > 1e-6:
+            raise ValueError(
+                f"pressure_record_file: the step to t = {radiator.time!r} s does not end on "
+                f"the sample point it completes or passes more than one; record with "
+                f"communication points on every sample point t_n = n sample_period and "
+                f"steps of at most sample_period")
+        if done > self.nodes.shape[0]:
+            self.grid = np.concatenate([self.grid, np.zeros_like(self.grid[1:])])
+            self.nodes = np.concatenate([self.nodes, np.zeros_like(self.nodes)])
+        self.nodes[done - 1] = radiator.interval_pressure()
+        self.grid[done] = radiator.pressure
+        self.intervals = done
+
+    def truncate(self, intervals: int) -> None:
+        """Go back to the first ``intervals`` intervals (an FMU state restored)."""
+        if intervals > self.intervals:
+            raise ValueError(f"pressure_record_file: a state {intervals} intervals in cannot be "
+                             f"restored after the record went back to {self.intervals}")
+        self.intervals = intervals
+
+    def write(self, path: Path) -> None:
+        """Write the .npz (through a temporary file: a reader never sees half of it)."""
+        offsets, weights = self.radiator.quadrature_rule()
+        n = self.intervals
+        temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(temporary, "wb") as file:
+                np.savez(file, grid=self.grid[:n + 1], nodes=self.nodes[:n], offsets=offsets,
+                         weights=weights, sample_period=self.radiator.sample_period,
+                         start_time=self.radiator.start_time)
+            os.replace(temporary, path)
+        except OSError as error:
+            temporary.unlink(missing_ok=True)
+            raise ValueError(f"pressure_record_file {str(path)!r}: cannot write it "
+                             f"({error.strerror})") from None

@@ -132,6 +132,7 @@ class PhysicsSlave(Fmi2Slave):
         self._set_ranges: dict[int, tuple[str, Range, bool]] = {}  # checked when set: (what,
         # range, also before initialisation: a parameter's range is checked at its end)
         self._start_time = 0.0
+        self._stop_time: float | None = None  # s, if the importer gives it
         self._clock = 0.0  # where the next communication step must begin, s
         self.started = False
         self.failed = False
@@ -284,10 +285,14 @@ class PhysicsSlave(Fmi2Slave):
     def restore_model_state(self, state: dict) -> None:
         raise NotImplementedError
 
+    def finish(self) -> None:
+        """Write what the model keeps for after the run (called at fmi2Terminate)."""
+
     # -- FMI ----------------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
         self._start_time = float(start_time)
+        self._stop_time = None if stop_time is None else float(stop_time)
 
     def exit_initialization_mode(self):
         try:
@@ -305,6 +310,16 @@ class PhysicsSlave(Fmi2Slave):
             self._clock = self._start_time
         except Exception as error:  # noqa: BLE001 - every failure must reach the importer
             self.report(error)
+
+    def terminate(self) -> None:
+        """fmi2Terminate: ``finish``. A failure is logged and raised: the importer gets
+        fmi2Error and the instance can only be freed."""
+        try:
+            if self.started:
+                self.finish()
+        except Exception as error:
+            self.report(error, "fmi2Terminate: ")
+            raise
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         """One communication step; refused (fmi2Error, logged, latched) before

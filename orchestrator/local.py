@@ -80,6 +80,7 @@ class LocalSlave(VariableLookup):
         self.instance_name = instance_name
         self.model = model_class(instance_name=instance_name, resources=None)
         self.time: float | None = None
+        self._terminated = False
         self.variables = {  # FMI's defaults where a declaration leaves them out
             v.name: Variable(v.name, v.value_reference, type(v).__name__,
                              v.causality.name if v.causality else "local",
@@ -155,7 +156,10 @@ class LocalSlave(VariableLookup):
         """Nothing to free: a local state is a Python object."""
 
     def close(self) -> None:
-        """Nothing to release: the model is a Python object."""
+        """Terminate the model once (it writes its records); nothing else to release."""
+        if self.model.started and not self._terminated:
+            self._terminated = True
+            self.guarded("fmi2Terminate", self.model.terminate)
 
 
 def local_slave(component: Component) -> LocalSlave:

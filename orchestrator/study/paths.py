@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +39,7 @@ from fmus.physics.receivers import hemisphere
 from ..multirate import ImpactAlgorithm
 from ..observers import MemoryObserver
 from ..run import RunResult, run_scenario
-from ..scenario import Scenario
+from ..scenario import Scenario, scenario_from_dict
 from ..slave import Slave
 
 MODAL_OUTPUTS = tuple(f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
@@ -148,56 +150,43 @@ def quadrature_nodes(scenario: Scenario) -> int:
     return gauss_count(2.0 * omega * float(scenario.parameters["radiator"]["sample_period"]))
 
 
-def pressure_variables(count: int, nodes: int) -> list[str]:
-    """The radiator's grid-point pressures, then its interval pressures node by node."""
-    return ([f"pressure[{r}]" for r in range(1, count + 1)]
-            + [f"interval_pressure[{g},{r}]" for g in range(1, nodes + 1)
-               for r in range(1, count + 1)])
-
-
-def rule_variables(nodes: int) -> list[str]:
-    """The radiator's quadrature node offsets, then their weights (s)."""
-    return ([f"quadrature_offset[{g}]" for g in range(1, nodes + 1)]
-            + [f"quadrature_weight[{g}]" for g in range(1, nodes + 1)])
-
-
 def cosimulate(scenario: Scenario, pressures: bool = False,
                algorithm: ImpactAlgorithm | None = None) -> CoSimulation:
     """Run the scenario's impact system (with ``algorithm``, the scenario's by default),
     recording the acoustic modal states (and, with ``pressures``, the radiator FMU's
-    pressures) at every macro grid point."""
+    pressures: its ``pressure_record_file``) at every macro grid point."""
     T = scenario.run["macro_step"]
     modal = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)
-    observers = [modal]
-    count = int(scenario.parameters["radiator"]["receiver_count"])
-    nodes = quadrature_nodes(scenario)
-    if pressures:
-        observers += [
-            MemoryObserver([f"radiator.{v}" for v in pressure_variables(count, nodes)], T),
-            MemoryObserver([f"radiator.{v}" for v in ["quadrature_count", *rule_variables(nodes)]],
-                           scenario.run["stop_time"])]
-    result = run_scenario(scenario, observers=observers, algorithm=algorithm)
-    history = modal_history(scenario, modal.time, modal.values)
     if not pressures:
-        return CoSimulation(result, history)
-    radiated = _pressures(scenario, observers[1].values.T, observers[2].values[-1], count,
-                          float(result.summary["radiated_energy_j"]))
-    return CoSimulation(result, history, radiated)
+        result = run_scenario(scenario, observers=[modal], algorithm=algorithm)
+        return CoSimulation(result, modal_history(scenario, modal.time, modal.values))
+    with tempfile.TemporaryDirectory(prefix="impactnoise-pressures-") as folder:
+        record = Path(folder) / "pressures.npz"
+        given = {table: dict(values) for table, values in scenario.given.items()}
+        given.setdefault("radiator", {})["pressure_record_file"] = str(record)
+        result = run_scenario(scenario_from_dict(given, scenario.source), observers=[modal],
+                              algorithm=algorithm)
+        radiated = recorded_pressures(scenario, record,
+                                      float(result.summary["radiated_energy_j"]))
+    return CoSimulation(dataclasses.replace(result, scenario=scenario),
+                        modal_history(scenario, modal.time, modal.values), radiated)
 
 
-def _pressures(scenario: Scenario, values: np.ndarray, rule: np.ndarray, count: int,
-               energy: float) -> Pressures:
-    """Pressures from the radiator's ``pressure_variables`` sampled at t_0 .. t_n (columns
-    of ``values``) and its ``rule_variables``: interval n's nodes are read at t_(n+1)."""
-    nodes = (rule.size - 1) // 2
-    if int(rule[0]) != nodes:
-        raise ValueError(f"radiator: {int(rule[0])} quadrature nodes, {nodes} expected")
-    at_nodes = values[count:, 1:].reshape(nodes, count, -1).transpose(1, 2, 0)
+def recorded_pressures(scenario: Scenario, file: Path, energy: float) -> Pressures:
+    """The Pressures of a radiator FMU's ``pressure_record_file`` (``energy`` J, its
+    energy output at the end)."""
+    with np.load(file) as record:
+        grid, nodes = record["grid"], record["nodes"]
+        offsets, weights = record["offsets"], record["weights"]
+    if offsets.size != quadrature_nodes(scenario):
+        raise ValueError(f"radiator: {offsets.size} quadrature nodes, "
+                         f"{quadrature_nodes(scenario)} expected")
     parameters = scenario.parameters["radiator"]
+    count = grid.shape[1]
     receivers = hemisphere(count, float(parameters["receiver_radius"]),
                            (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
-    return Pressures(np.ascontiguousarray(at_nodes), rule[1:nodes + 1], rule[nodes + 1:],
-                     values[:count].copy(), np.array(receivers.weights),
+    return Pressures(np.ascontiguousarray(nodes.transpose(2, 0, 1)), offsets, weights,
+                     np.ascontiguousarray(grid.T), np.array(receivers.weights),
                      np.array(receivers.positions),
                      float(parameters["air_density"] * parameters["sound_speed"]), energy)
 
@@ -250,37 +239,34 @@ def modal_history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> M
 
 
 def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None) -> Pressures:
-    """Pressures of ``history`` at every receiver through the AcousticRadiator FMU: at the
-    grid points and the Gauss nodes of its energy rule (``nodes`` None), or at the grid
-    points and the k - 1 points j T / k of every interval (``nodes`` = k, then
-    ``samples``; the FMU stepped to each)."""
-    parameters = scenario.parameters["radiator"]
+    """Pressures of ``history`` at every receiver through the AcousticRadiator FMU (its
+    ``pressure_record_file``): at the grid points and the Gauss nodes of its energy rule
+    (``nodes`` None), or at the grid points and the k - 1 points j T / k of every
+    interval (``nodes`` = k, then ``samples``; the FMU stepped to each)."""
+    parameters = dict(scenario.parameters["radiator"])
     count = int(parameters["receiver_count"])
     T = history.sample_period
-    gauss = quadrature_nodes(scenario)
-    with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
-        radiator.set_values(parameters)
-        radiator.initialize(0.0)
-        rule = np.concatenate([[radiator.get("quadrature_count")],
-                               radiator.handle(rule_variables(gauss)).get()])
-        inputs = radiator.handle(MODAL_OUTPUTS)
-        outputs = radiator.handle(pressure_variables(count, gauss))
-        values = np.empty((count * (gauss + 1), history.intervals + 1))
-        values[:, 0] = outputs.get()
-        offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
-        uniform = np.empty((count, history.intervals, offsets.size))
-        pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
-        for n in range(history.intervals):
-            inputs.set(np.concatenate([history.q[n], history.v[n]]))
-            t = n * T
-            for j, u in enumerate(offsets):
-                radiator.do_step(t, n * T + u - t)
-                t = n * T + u
-                uniform[:, n, j] = pressure.get()
-            radiator.do_step(t, (n + 1) * T - t)
-            values[:, n + 1] = outputs.get()
-        energy = float(radiator.get("energy"))
-    radiated = _pressures(scenario, values, rule, count, energy)
+    offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
+    uniform = np.empty((count, history.intervals, offsets.size))
+    with tempfile.TemporaryDirectory(prefix="impactnoise-pressures-") as folder:
+        parameters["pressure_record_file"] = str(Path(folder) / "pressures.npz")
+        with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
+            radiator.set_values(parameters)
+            radiator.initialize(0.0, history.intervals * T)
+            inputs = radiator.handle(MODAL_OUTPUTS)
+            pressure = radiator.handle([f"pressure[{r}]" for r in range(1, count + 1)])
+            for n in range(history.intervals):
+                inputs.set(np.concatenate([history.q[n], history.v[n]]))
+                t = n * T
+                for j, u in enumerate(offsets):
+                    radiator.do_step(t, n * T + u - t)
+                    t = n * T + u
+                    uniform[:, n, j] = pressure.get()
+                radiator.do_step(t, (n + 1) * T - t)
+            energy = float(radiator.get("energy"))
+            radiator.terminate()
+        radiated = recorded_pressures(scenario, Path(parameters["pressure_record_file"]),
+                                      energy)
     if not nodes:
         return radiated
     return dataclasses.replace(radiated, nodes=uniform, offsets=offsets,

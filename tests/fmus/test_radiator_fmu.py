@@ -237,3 +237,71 @@ def test_interval_pressures_are_right_whenever_read(shared, modes):
     # measured 1.8e-13: round-off of a difference of the cumulative energy (up to 6e-13
     # on the intervals before)
     assert area * weights @ np.sum(last**2, axis=1) / impedance == pytest.approx(added, rel=1e-12)
+
+
+# ------------------------------------------------------------------ pressure record
+def test_pressure_record_holds_the_outputs_of_every_sample_point(open_slave, modes, tmp_path):
+    """The .npz of pressure_record_file, written at fmi2Terminate, holds what pressure
+    and interval_pressure give at every sample point, bit for bit, through 1 us
+    sub-steps and a stretch rolled back through a saved state."""
+    file = tmp_path / "pressures.npz"
+    slave = open_slave(MODEL, pressure_record_file=str(file))
+    count = slave.get("quadrature_count")
+    receivers = receiver_names(slave, "pressure")
+    nodes = [f"interval_pressure[{g},{r}]" for g in range(1, count + 1)
+             for r in range(1, len(receivers) + 1)]
+    steps: list[float] = []
+    for n in range(240):  # the sound arrives after about 150 intervals
+        steps += [MACRO / 20] * 20 if n in (170, 171) else [MACRO]
+    inputs = list(free_vibration_inputs(modes, steps))
+    q, v, out = slave.handle(Q), slave.handle(V), slave.handle(receivers + nodes)
+    grid, at_nodes, saved = [out.get()[:len(receivers)].copy()], [], None
+    t, i, elapsed = 0.0, 0, 0
+    while i < len(inputs):
+        if i == 200 and saved is None:
+            saved = (slave.get_state(), t, elapsed)
+        h, qk, vk = inputs[i]
+        q.set(qk)
+        v.set(vk)
+        slave.do_step(t, h)
+        t, i = t + h, i + 1
+        if abs(t / MACRO - round(t / MACRO)) < 1e-9:  # on a sample point
+            values = out.get().copy()
+            grid[elapsed + 1:] = [values[:len(receivers)]]
+            at_nodes[elapsed:] = [values[len(receivers):].reshape(count, -1)]
+            elapsed += 1
+        if i == 220 and saved:
+            state, t, elapsed = saved  # back to interval 200 of the record
+            slave.set_state(state)
+            slave.free_state(state)
+            saved, i = False, 200
+    slave.terminate()
+    with np.load(file) as record:
+        assert record["grid"].shape == (241, len(receivers))
+        assert np.array_equal(record["grid"], np.array(grid))
+        assert np.array_equal(record["nodes"], np.array(at_nodes))
+        assert np.abs(record["nodes"]).max() > 0
+        weights = slave.handle([f"quadrature_weight[{g}]" for g in range(1, count + 1)]).get()
+        assert np.array_equal(record["weights"], weights)
+        assert float(record["sample_period"]) == MACRO
+
+
+def test_pressure_record_refuses_a_step_that_skips_a_sample_point(open_slave, tmp_path):
+    slave = open_slave(MODEL, acoustic_frequency_limit=200.0, receiver_count=4,
+                       pressure_record_file=str(tmp_path / "p.npz"))
+    slave.do_step(0.0, 0.5 * MACRO)
+    with pytest.raises(SimulationError) as info:
+        slave.do_step(0.5 * MACRO, MACRO)  # ends between t_1 and t_2
+    assert info.value.status == 3
+    assert "pressure_record_file" in str(info.value) and "sample point" in str(info.value)
+
+
+def test_pressure_record_that_cannot_be_written_fails_terminate(open_slave, tmp_path):
+    file = tmp_path / "missing" / "p.npz"
+    slave = open_slave(MODEL, acoustic_frequency_limit=200.0, receiver_count=4,
+                       pressure_record_file=str(file))
+    slave.do_step(0.0, MACRO)
+    with pytest.raises(SimulationError) as info:
+        slave.terminate()
+    assert info.value.status == 3
+    assert "pressure_record_file" in str(info.value) and str(file) in str(info.value)
