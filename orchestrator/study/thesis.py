@@ -315,9 +315,12 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
                              initargs=(studies,)) as pool:
         for name in physics:
             (folder / name).mkdir(parents=True, exist_ok=True)
-        futures = {(name, impact, control): pool.submit(_case_job, name, impact, control, folder)
-                   for name in physics for impact, control in chosen}
-        for (name, impact, control), future in futures.items():
+        keys = [(name, impact, control) for name in physics for impact, control in chosen]
+        # the collocated cases learn over several coupled runs: the longest go first
+        futures = {key: pool.submit(_case_job, *key, folder)
+                   for key in sorted(keys, key=lambda key: key[1] != key[2])}
+        for key in keys:
+            (name, impact, control), future = key, futures[key]
             try:
                 row, written, timings = future.result()
             except Exception as error:  # noqa: BLE001 - the other cases still get reported
