@@ -53,8 +53,10 @@ DROP_HEIGHT = 0.05  # m, the thesis's
 @dataclass(frozen=True)
 class Size:
     """How big a study is: record length (s) after the impact, receivers, the sphere's
-    height above the plate at t = 0 (m; it moves at the thesis's impact speed), the
-    plate's loss factor (None: the thesis's 0.02) and the iteration counts.
+    height above the plate at t = 0 (m; it moves at the thesis's impact speed, so the
+    ballistic free fall from the drop height is not stepped through: 1 mm is 1 ms of it,
+    5 cm would be 0.1 s of silence in every run), the plate's loss factor (None: the
+    thesis's 0.02) and the iteration counts.
 
     The cost is the energy of the whole event, so the sound must die away within the
     record: it does in the thesis's 1 s (the uncontrolled level falls by about 74 dB);
@@ -62,15 +64,14 @@ class Size:
 
     record: float = 1.0
     receivers: int = 513
-    start_height: float = DROP_HEIGHT
+    start_height: float = 1e-3
     loss_factor: float | None = None
     options: Options = Options()
     learning_iterations: int = 5
 
 
 FULL = Size()
-QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
-             learning_iterations=3)
+QUICK = Size(record=0.05, receivers=16, loss_factor=0.5, learning_iterations=3)
 
 
 LISTENING = 4  # samples per macro step of the records the acoustics are taken from
