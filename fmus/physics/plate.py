@@ -167,7 +167,10 @@ class PlateDynamics:
         self.v = np.zeros(modes.count)  # modal velocity, m/s
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
         self._steps: dict[float, StepCoefficients] = {}
+        self._stacked: dict[float, tuple[np.ndarray, ...]] = {}
         self._predictors: dict[tuple[float, int], tuple[np.ndarray, ...]] = {}
+        self._work = np.empty((2, modes.count))  # scratch of a step
+        self._last_modal: tuple[bytes, np.ndarray] | None = None  # point forces, modal forces
 
     def modal_force(self, forces: np.ndarray) -> np.ndarray:
         """Modal forces f_k (N) of point forces (N)."""
@@ -176,7 +179,7 @@ class PlateDynamics:
     def modal_acceleration(self) -> np.ndarray:
         """q_k'' (m/s^2) at the current time, from the state and the current forces."""
         m = self.modes
-        return (self.modal_force(self.forces) / m.modal_mass - 2.0 * m.decay * self.v
+        return (self._modal_force_of(self.forces) / m.modal_mass - 2.0 * m.decay * self.v
                 - m.omega**2 * self.q)
 
     def coefficients(self, h: float) -> StepCoefficients:
@@ -185,25 +188,47 @@ class PlateDynamics:
         if c is None:
             if len(self._steps) >= 16:
                 self._steps.clear()
+                self._stacked.clear()
                 self._predictors.clear()
             c = self._steps[h] = step_coefficients(self.modes, h)
         return c
 
+    def _stacked_coefficients(self, h: float) -> tuple[np.ndarray, ...]:
+        """The step of ``h`` s as four (2, K) arrays, the rows mapping to q+ and v+: from
+        q, from v, from the start and from the end modal forces."""
+        stacked = self._stacked.get(h)
+        if stacked is None:
+            c = self.coefficients(h)
+            stacked = self._stacked[h] = (np.array([c.qq, c.vq]), np.array([c.qv, c.vv]),
+                                          np.array([c.q0, c.v0]), np.array([c.q1, c.v1]))
+        return stacked
+
+    def _modal_force_of(self, forces: np.ndarray) -> np.ndarray:
+        """modal_force(forces), reused while the point forces stay the same to the bit
+        (the end forces of a step are the start forces of the next)."""
+        key = forces.tobytes()
+        if self._last_modal is None or self._last_modal[0] != key:
+            self._last_modal = (key, self.modal_force(forces))
+        return self._last_modal[1]
+
     def step(self, h: float, forces_end: np.ndarray) -> None:
-        """Advance by ``h`` s with forces linear from their last values to ``forces_end``."""
-        c = self.coefficients(h)
-        q, v = self.q, self.v
-        self.q = c.qq * q + c.qv * v
-        self.v = c.vq * q + c.vv * v
-        if self.forces.any():
-            f0 = self.modal_force(self.forces)
-            self.q += c.q0 * f0
-            self.v += c.v0 * f0
+        """Advance by ``h`` s with forces linear from their last values to ``forces_end``.
+
+        The new state is a new array (states read before stay as they were); each mode
+        takes the same floating-point operations in the same order as
+        ``qq q + qv v + q0 f0 + q1 f1`` (and likewise for v), so the result is exact to
+        the bit whatever the grouping.
+        """
+        from_q, from_v, from_f0, from_f1 = self._stacked_coefficients(h)
+        work = self._work
+        state = np.multiply(from_q, self.q)  # rows: qq q, vq q
+        state += np.multiply(from_v, self.v, out=work)
+        if any(self.forces.tolist()):  # (cheaper than ndarray.any for a few forces)
+            state += np.multiply(from_f0, self._modal_force_of(self.forces), out=work)
         self.forces = np.array(forces_end, dtype=float)
-        if self.forces.any():
-            f1 = self.modal_force(self.forces)
-            self.q += c.q1 * f1
-            self.v += c.v1 * f1
+        if any(self.forces.tolist()):
+            state += np.multiply(from_f1, self._modal_force_of(self.forces), out=work)
+        self.q, self.v = state
 
     def displacement(self, point: int) -> float:
         """Deflection (m, downward) at the ``point``-th force point."""
