@@ -80,6 +80,7 @@ class Range:
         return f"{left}{self.low:g}, {self.high:g}{right}"
 
 
+_PLANS_KEPT = 256  # ways to read or write a list of value references kept, each
 FAILED_FLAG = 0  # value reference of the Boolean "failed", read by the error shim
 POSITIVE = Range(0.0)
 NONNEGATIVE = Range(0.0, math.inf, closed=True)
@@ -92,6 +93,13 @@ class _Block:
     first: int
     size: int
     values: Callable[[], np.ndarray]
+
+
+def _slice_setter(block: _Block, low: int, high: int) -> Callable[[list[float]], None]:
+    """A setter of the elements low:high of an array input."""
+    def set_slice(values: list[float]) -> None:
+        block.values()[low:high] = values
+    return set_slice
 
 
 def _runs(vrs: list[int], blocks: dict[int, _Block]):
@@ -128,7 +136,8 @@ class PhysicsSlave(Fmi2Slave):
         self._feedthrough: dict[str, tuple[str, ...]] = {}  # output -> inputs it reads
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self._fixed: set[int] = set()  # value references of fixed parameters
-        self._consecutive: list[int] = []  # the last consecutive run read by get_real
+        self._readers: dict[tuple[int, ...], Callable[[], list[float]]] = {}  # by get_real's
+        self._writers: dict[tuple[int, ...], Callable[[list[float]], None]] = {}  # references
         self._set_ranges: dict[int, tuple[str, Range, bool]] = {}  # checked when set: (what,
         # range, also before initialisation: a parameter's range is checked at its end)
         self._start_time = 0.0
@@ -358,54 +367,79 @@ class PhysicsSlave(Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         """Values of ``vrs``; consecutive references into array outputs are slices of
-        their arrays (each evaluated once)."""
-        if len(vrs) == 1 and vrs[0] not in self._block_of:
-            return [float(self.vars[vrs[0]].getter())]
-        first, last = vrs[0], vrs[-1]
-        if last - first == len(vrs) - 1 and (vrs == self._consecutive
-                                             or vrs == list(range(first, last + 1))):
-            self._consecutive = vrs  # an importer's bulk read repeats: compared, not rebuilt
-            parts, vr = [], first  # consecutive: slices of the blocks that hold them
-            while vr <= last and (block := self._block_of.get(vr)) is not None:
-                end = min(last + 1, block.first + block.size)
-                parts.append(block.values()[vr - block.first:end - block.first])
-                vr = end
-            if vr > last:
-                return (parts[0] if len(parts) == 1 else np.concatenate(parts)).tolist()
-        out: list[float] = []
-        for i, j, block in _runs(vrs, self._block_of):
-            if block is None:
-                out.append(float(self.vars[vrs[i]].getter()))
-            else:
-                offset = vrs[i] - block.first
-                out.extend(block.values()[offset:offset + j - i].tolist())
-        return out
+        their arrays (each evaluated once). How to read a list of references is worked
+        out on its first read and kept (an importer repeats the same lists)."""
+        read = self._readers.get(key := tuple(vrs))
+        if read is None:
+            read = self._readers[key] = self._reader(key)
+        return read()
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set ``vrs``; a run of consecutive references into one array input is one slice.
         A fixed parameter after initialisation, or an input or tunable parameter outside
-        its range, is refused."""
-        if self.started and not self._fixed.isdisjoint(vrs):
-            self._check_settable(vrs)
-        if self._set_ranges:
-            for vr, value in zip(vrs, values, strict=True):
-                if vr in self._set_ranges:
-                    name, allowed, always = self._set_ranges[vr]
-                    if (always or self.started) and not allowed.contains(value):
-                        raise FmuError(f"{name} = {value!r} is outside the allowed "
-                                       f"range {allowed}")
-        block = self._input_block_of.get(vrs[0])
-        if block is not None and vrs[-1] < block.first + block.size \
-                and vrs == list(range(vrs[0], vrs[0] + len(vrs))):
-            offset = vrs[0] - block.first
-            block.values()[offset:offset + len(vrs)] = values
-            return
-        for i, j, block in _runs(vrs, self._input_block_of):
+        its range, is refused (nothing is set)."""
+        write = self._writers.get(key := tuple(vrs))
+        if write is None:
+            write = self._writers[key] = self._writer(key)
+        write(values)
+
+    def _reader(self, vrs: tuple[int, ...]) -> Callable[[], list[float]]:
+        """A function reading ``vrs``: getters of single variables, slices of arrays."""
+        if len(self._readers) >= _PLANS_KEPT:
+            self._readers.clear()
+        parts: list[Callable[[], float] | tuple[Callable[[], np.ndarray], int, int]] = []
+        for i, j, block in _runs(list(vrs), self._block_of):
             if block is None:
-                self.vars[vrs[i]].setter(values[i])
+                parts.append(self.vars[vrs[i]].getter)
             else:
-                offset = vrs[i] - block.first
-                block.values()[offset:offset + j - i] = values[i:j]
+                parts.append((block.values, vrs[i] - block.first, vrs[i] - block.first + j - i))
+        if not any(isinstance(part, tuple) for part in parts):
+            if len(parts) == 1:
+                getter = parts[0]
+                return lambda: [float(getter())]
+            return lambda: [float(getter()) for getter in parts]
+        if len(parts) == 1:
+            values, low, high = parts[0]
+            return lambda: values()[low:high].tolist()
+
+        def read() -> list[float]:
+            out: list[float] = []
+            for part in parts:
+                if isinstance(part, tuple):
+                    out.extend(part[0]()[part[1]:part[2]].tolist())
+                else:
+                    out.append(float(part()))
+            return out
+        return read
+
+    def _writer(self, vrs: tuple[int, ...]) -> Callable[[list[float]], None]:
+        """A function setting ``vrs`` after the checks ``set_real`` makes."""
+        if len(self._writers) >= _PLANS_KEPT:
+            self._writers.clear()
+        refs = list(vrs)
+        fixed = not self._fixed.isdisjoint(refs)
+        checks = [(i, *self._set_ranges[vr]) for i, vr in enumerate(refs)
+                  if vr in self._set_ranges]
+        parts: list[tuple[int | slice, Callable]] = []  # (where in values, its setter)
+        for i, j, block in _runs(refs, self._input_block_of):
+            if block is None:
+                parts.append((i, self.vars[refs[i]].setter))
+            else:
+                offset = refs[i] - block.first
+                parts.append((slice(i, j), _slice_setter(block, offset, offset + j - i)))
+
+        def write(values: list[float]) -> None:
+            if len(values) != len(refs):
+                raise ValueError(f"{len(refs)} value references, {len(values)} values")
+            if fixed and self.started:
+                self._check_settable(refs)
+            for i, name, allowed, always in checks:
+                if (always or self.started) and not allowed.contains(values[i]):
+                    raise FmuError(f"{name} = {values[i]!r} is outside the allowed "
+                                   f"range {allowed}")
+            for where, setter in parts:
+                setter(values[where])
+        return write
 
     def _get_fmu_state(self) -> dict:
         return {

@@ -64,8 +64,9 @@ def install_error_shim(fmu_path: Path, work_dir: Path, failure_flag: int | None 
     """Put the error shim in front of pythonfmu's binary in ``fmu_path`` (rewritten in place).
 
     ``failure_flag`` is the value reference of a Boolean the slave latches on failure
-    instead of raising; after fmi2ExitInitializationMode and fmi2DoStep the shim reads
-    it and answers fmi2Error when it is set.
+    instead of raising (its failed do_step answering False, so fmi2Discard); after
+    fmi2ExitInitializationMode and after an fmi2DoStep that answered fmi2Discard the shim
+    reads it and answers fmi2Error when it is set.
 
     ``binaries/linux64/<modelIdentifier>.so`` is stored as
     ``binaries/linux64/pythonfmu-export.so`` and the shim compiled in ``work_dir`` takes its

@@ -440,12 +440,20 @@ static fmi2Status checked(Instance *self, fmi2Status status)
     return fmi2Error;
 }
 
-/* A slave that latched its failure flag answers fmi2Error for initialisation and steps. */
+/*
+ * A slave that latched its failure flag answers fmi2Error for initialisation and steps.
+ * A step the slave finished (fmi2OK, fmi2Warning) has not failed: the slave's do_step
+ * answers False, so fmi2Discard, whenever it fails or has failed, and the flag is read
+ * only then (it costs a call into Python).
+ */
 static fmi2Status latched(Instance *self, const char *function, fmi2Status status)
 {
     if (!self->has_flag || self->dead || status > fmi2Discard) return status;
-    if (strcmp(function, "fmi2ExitInitializationMode") != 0 && strcmp(function, "fmi2DoStep") != 0)
+    if (strcmp(function, "fmi2DoStep") == 0) {
+        if (status != fmi2Discard) return status;
+    } else if (strcmp(function, "fmi2ExitInitializationMode") != 0) {
         return status;
+    }
     fmi2Boolean failed = fmi2False;
     if (checked(self, g_api.fmi2GetBoolean(self->inner, &self->flag_vr, 1, &failed)) > fmi2Warning)
         return fmi2Error;
