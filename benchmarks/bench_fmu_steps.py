@@ -3,7 +3,9 @@
 Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.slave
 (fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms steps. The baseline,
 timed in the same run, is the cheapest call into a pythonfmu FMU: fmi2GetReal of one
-variable through a cached handle. Figures are medians of single calls, in microseconds.
+variable through a cached handle (its ``read``: the call itself, whatever the handle's
+cache would skip; the sets and gets below are timed so too). Figures are medians of
+single calls, in microseconds.
 """
 
 from __future__ import annotations
@@ -58,11 +60,12 @@ class Case:
                 self.slave.set_state(self.rollback)
                 self.time = start_time
             t0 = time.perf_counter()
-            self.inputs.set(self.rows[i % len(self.rows)])
+            self.inputs.values[:] = self.rows[i % len(self.rows)]
+            self.inputs.write()
             t1 = time.perf_counter()
             self.slave.do_step(self.time, h)
             t2 = time.perf_counter()
-            self.outputs.get()
+            self.outputs.read()
             t3 = time.perf_counter()
             self.time += h
             step[i], trip[i] = t2 - t1, t3 - t0
@@ -124,7 +127,7 @@ def main() -> None:
     plate = open_slave("ModalPlate", "plate")
     assert plate.get("mode_count") == 5748
     one = plate.handle(["impact_displacement"])
-    baseline = median_us(one.get)
+    baseline = median_us(one.read)
     by_name = median_us(lambda: plate.get("impact_displacement"))
     print(f"baseline: fmi2GetReal of 1 variable through a handle {baseline:.2f} us "
           f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x)")

@@ -2,8 +2,8 @@
 
 :class:`SystemInstance` instantiates the slaves of a :class:`~orchestrator.ssp.System`,
 applies the parameter bindings and caches one value handle per slave and type for its
-connected outputs and inputs, so a data exchange is one fmi2Get*/fmi2Set* call per
-slave and type.
+connected outputs and inputs, so a data exchange is at most one fmi2Get*/fmi2Set* call
+per slave and type (none for values the slave cannot have changed, or already has).
 
 :class:`Algorithm` is the plug-in interface: ``run(system, stop_time, observers,
 manipulators=...)`` initializes, calls ``setup`` once and ``step`` until the stop time
@@ -79,6 +79,7 @@ class SystemInstance:
             if c.start_variable not in names:
                 names.append(c.start_variable)
         out_handles = {key: self.slaves[key[0]].handle(names) for key, names in out_names.items()}
+        self._handles = {(key[0], handle.names): handle for key, handle in out_handles.items()}
         in_conns: dict[tuple[str, str], list] = {}
         for c in self.system.connections:
             var_type = self.slaves[c.end_component].variable(c.end_variable).type
@@ -89,6 +90,7 @@ class SystemInstance:
         inputs: dict[str, list[tuple[Handle, list[_Feed]]]] = {name: [] for name in self.slaves}
         for (comp, var_type), conns in in_conns.items():
             target = self.slaves[comp].handle([c.end_variable for c in conns])
+            self._handles[(comp, target.names)] = target
             by_source: dict[str, tuple[list[int], list[int]]] = {}
             for position, c in enumerate(conns):
                 src, dst = by_source.setdefault(c.start_component, ([], []))
@@ -100,6 +102,18 @@ class SystemInstance:
             ]
             inputs[comp].append((target, feeds))
         return outputs, inputs
+
+    def handle(self, component: str, names: Sequence[str]) -> Handle:
+        """The system's own handle of exactly these variables of a component (its
+        connected outputs or inputs of one type) if it has one, else a new handle.
+
+        Sharing it lets the handle skip a read of values it already holds, or a write
+        of values the slave already has; only for an algorithm whose own reads and
+        writes of these variables agree with the data exchange (the values a step
+        reads are those the exchange would see).
+        """
+        shared = self._handles.get((component, tuple(names)))
+        return shared if shared is not None else self.slaves[component].handle(names)
 
     def read_outputs(self, names: Iterable[str] | None = None) -> None:
         """Read the connected outputs of the named slaves (all when None) into the cache."""

@@ -11,7 +11,7 @@ round-off (``tests/orchestrator/test_local.py``).
 from __future__ import annotations
 
 import importlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +20,7 @@ import numpy as np
 from fmus.fmi_slave import PhysicsSlave
 
 from .errors import ModelError, SimulationError
-from .slave import VariableLookup
+from .slave import CachedHandle, ChangeCount, VariableLookup
 from .ssp import Component, model_description
 
 _GET = {"Real": "get_real", "Integer": "get_integer", "Boolean": "get_boolean",
@@ -42,10 +42,11 @@ class Variable:
     description: str
 
 
-class LocalHandle:
+class LocalHandle(CachedHandle):
     """A fixed list of variables of one type, read and written as one call."""
 
     def __init__(self, slave: LocalSlave, names: Sequence[str]) -> None:
+        super().__init__()
         if not names:
             raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
         self.slave = slave
@@ -62,18 +63,16 @@ class LocalHandle:
     def __len__(self) -> int:
         return len(self.names)
 
-    def get(self) -> np.ndarray:
+    def read(self) -> np.ndarray:
         self.values[:] = self.slave.guarded("get", lambda: self._get(self._refs))
         return self.values
 
-    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
-        if values is not None:
-            self.values[:] = values
+    def write(self) -> None:
         data = self.values.tolist()
         self.slave.guarded("set", lambda: self._set(self._refs, data))
 
 
-class LocalSlave(VariableLookup):
+class LocalSlave(VariableLookup, ChangeCount):
     """One model instance of ``model_class`` (a PhysicsSlave) behind ``Slave``'s methods."""
 
     def __init__(self, model_class: type[PhysicsSlave], instance_name: str) -> None:
@@ -105,6 +104,7 @@ class LocalSlave(VariableLookup):
         return [str(message) for message in self.model.log_queue[-5:]]
 
     def set_values(self, values: Mapping[str, float | int | bool | str]) -> None:
+        self.changed()
         for name, value in values.items():
             var = self.variable(name)
             self.guarded("set", lambda var=var, value=value: getattr(
@@ -126,12 +126,15 @@ class LocalSlave(VariableLookup):
 
     def setup_experiment(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self.time = start_time
+        self.changed()
         self.model.setup_experiment(start_time, stop_time, None)
 
     def enter_initialization_mode(self) -> None:
+        self.changed()
         self.model.enter_initialization_mode()
 
     def exit_initialization_mode(self) -> None:
+        self.changed()
         self.guarded("fmi2ExitInitializationMode", self.model.exit_initialization_mode)
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
@@ -141,6 +144,7 @@ class LocalSlave(VariableLookup):
 
     def do_step(self, t: float, h: float, may_roll_back: bool = False) -> None:
         self.time = t
+        self.changed(inputs=False)
         if not self.model.do_step(t, h):
             raise SimulationError(self.instance_name, "fmi2DoStep", t, 3, self._messages())
         self.time = t + h
@@ -149,6 +153,7 @@ class LocalSlave(VariableLookup):
         return self.model._get_fmu_state()
 
     def set_state(self, state: dict) -> None:
+        self.changed()
         self.model._set_fmu_state(state)
 
     def free_state(self, state: dict) -> None:

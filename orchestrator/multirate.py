@@ -89,10 +89,11 @@ class ImpactAlgorithm(Algorithm):
                                            f"{name!r} (components: {sorted(system.slaves)})")
         self.contact = system.slaves[self.contact_name]
         self.plate = system.slaves[self.plate_name]
-        self._prediction = self.plate.handle(PREDICTION)
-        self._plate_inputs = self.contact.handle(PLATE_INPUTS)
-        self._force_out = self.contact.handle(["contact_force"])
-        self._force_in = self.plate.handle(["contact_force"])
+        shared = system.handle  # the exchange's own handles where they match: the calls
+        self._prediction = shared(self.plate_name, PREDICTION)  # that change nothing skipped
+        self._plate_inputs = shared(self.contact_name, PLATE_INPUTS)
+        self._force_out = shared(self.contact_name, ["contact_force"])
+        self._force_in = shared(self.plate_name, ["contact_force"])
         self._state = self.contact.handle(["time_to_contact"])
         self._touching = self.contact.handle(["in_contact"])
         self._pair = (self.contact_name, self.plate_name)
@@ -106,8 +107,8 @@ class ImpactAlgorithm(Algorithm):
                                            f"{self.follower_name!r} must be fed by "
                                            f"{self.contact_name!r} alone")
             if feeds:
-                self._follow = (self.contact.handle([c.start_variable for c in feeds]),
-                                self._follower.handle([c.end_variable for c in feeds]))
+                self._follow = (shared(self.contact_name, [c.start_variable for c in feeds]),
+                                shared(self.follower_name, [c.end_variable for c in feeds]))
         self._slow = [name for name in system.slaves
                       if name not in self._pair and name != self.follower_name]
         slow = {c.end_variable for c in system.system.connections

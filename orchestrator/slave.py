@@ -16,6 +16,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path, PurePosixPath
@@ -100,15 +101,80 @@ def _check_entry(archive_path: Path, dest: Path, info: zipfile.ZipInfo) -> None:
         raise FmuFileError(f"{archive_path}: unsafe archive entry {name!r} refused")
 
 
-class Handle:
-    """A fixed list of variables of one type read or written in one FMI call.
+class ChangeCount:
+    """What a handle of a slave needs to skip a call that cannot change anything.
 
-    ``values`` is a numpy array (float64 for Real, int32 for Integer and Boolean)
-    sharing memory with the ctypes buffer passed to fmi2Get*/fmi2Set*, so neither
-    call allocates. Value references are cached as a ctypes array.
+    ``changes`` counts the calls that may change an output (a step, a set, a state
+    restored, initialisation), ``input_changes`` those that may change an input (a set,
+    a state restored): FMI 2.0 keeps every input until it is set again, and an output
+    changes only when the slave steps or an input or its state is set.
+    """
+
+    changes = 0
+    input_changes = 0
+
+    def changed(self, inputs: bool = True) -> None:
+        """Count a call that may change the outputs (and the inputs, with ``inputs``)."""
+        self.changes += 1
+        if inputs:
+            self.input_changes += 1
+
+
+class CachedHandle(ABC):
+    """A fixed list of variables of one slave read and written in one call each.
+
+    ``get`` reads only if the slave may have changed since this handle last read or
+    set; ``set`` writes only if the values differ (to the bit) from those this handle
+    last wrote or the slave's inputs may have changed since. ``values`` is the buffer
+    both use: change it only to set it.
+    """
+
+    values: np.ndarray
+    slave: ChangeCount
+
+    def __init__(self) -> None:
+        self._read_at = -1  # slave.changes when values last matched the slave
+        self._sent_at = -1  # slave.input_changes after this handle's last write
+        self._sent = b""  # the values of that write
+
+    @abstractmethod
+    def read(self) -> np.ndarray:
+        """Read the variables into ``values`` (returned) in one call, whatever the cache."""
+
+    @abstractmethod
+    def write(self) -> None:
+        """Write ``values`` in one call, whatever the cache."""
+
+    def get(self) -> np.ndarray:
+        """The variables' values (``values``, not copied), read if they may have changed."""
+        if self._read_at != self.slave.changes:
+            self.read()
+            self._read_at = self.slave.changes
+        return self.values
+
+    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
+        """Set the variables to ``values`` (copied into ``values`` first, if given)."""
+        if values is not None:
+            self.values[:] = values
+        slave = self.slave
+        sent = self.values.tobytes()
+        if self._sent_at == slave.input_changes and sent == self._sent:
+            return
+        self._sent_at = -1
+        slave.changed()
+        self.write()
+        self._sent, self._sent_at = sent, slave.input_changes
+
+
+class Handle(CachedHandle):
+    """A handle of an FMU's variables: ``values`` is a numpy array (float64 for Real,
+    int32 for Integer and Boolean) sharing memory with the ctypes buffer passed to
+    fmi2Get*/fmi2Set*, so neither call allocates. Value references are cached as a
+    ctypes array.
     """
 
     def __init__(self, slave: Slave, names: Sequence[str]) -> None:
+        super().__init__()
         if not names:
             raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
         self.slave = slave
@@ -130,17 +196,15 @@ class Handle:
     def __len__(self) -> int:
         return self._n
 
-    def get(self) -> np.ndarray:
-        """Read the variables into ``values`` (returned, not copied)."""
+    def read(self) -> np.ndarray:
+        """fmi2Get* of the variables into ``values`` (returned, not copied)."""
         status = self._get(self.slave._component, self._vrs, self._n, self._buffer)
         if status > _WARNING:
             self.slave._fail(_GETTER[self.type], status, self.names)
         return self.values
 
-    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
-        """Write ``values`` (after copying the given values into it, if any)."""
-        if values is not None:
-            self.values[:] = values
+    def write(self) -> None:
+        """fmi2Set* of ``values``."""
         status = self._set(self.slave._component, self._vrs, self._n, self._buffer)
         if status > _WARNING:
             self.slave._fail(_SETTER[self.type], status, self.names)
@@ -178,7 +242,7 @@ class VariableLookup:
         return var
 
 
-class Slave(VariableLookup):
+class Slave(VariableLookup, ChangeCount):
     """One FMU instance; use as a context manager so it is always freed.
 
     Life cycle: ``Slave(path, name)`` extracts and instantiates; set parameters and
@@ -287,6 +351,7 @@ class Slave(VariableLookup):
     ) -> None:
         """fmi2SetupExperiment; start and stop time in s."""
         self.time = start_time
+        self.changed()
         self._call(
             lambda: self._fmu.setupExperiment(tolerance, start_time, stop_time),
             "fmi2SetupExperiment",
@@ -294,10 +359,12 @@ class Slave(VariableLookup):
 
     def enter_initialization_mode(self) -> None:
         """fmi2EnterInitializationMode."""
+        self.changed()
         self._call(self._fmu.enterInitializationMode, "fmi2EnterInitializationMode")
 
     def exit_initialization_mode(self) -> None:
         """fmi2ExitInitializationMode."""
+        self.changed()
         self._call(self._fmu.exitInitializationMode, "fmi2ExitInitializationMode")
         self._initialized = True
 
@@ -314,6 +381,7 @@ class Slave(VariableLookup):
         (noSetFMUStatePriorToCurrentPoint = false).
         """
         self.time = t
+        self.changed(inputs=False)
         status = self._dll.fmi2DoStep(self._component, t, h, 0 if may_roll_back else 1)
         if status == _DISCARD and self._asks_to_terminate():
             raise Terminated(self.instance_name, "fmi2DoStep", t, status,
@@ -378,6 +446,7 @@ class Slave(VariableLookup):
 
     def set_values(self, values: Mapping[str, float | int | bool | str]) -> None:
         """Set parameters/inputs/start values by name, type-checked, one call per type."""
+        self.changed()
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
             var = self.variable(name)
@@ -447,6 +516,7 @@ class Slave(VariableLookup):
 
     def set_state(self, state: fmi2FMUstate) -> None:
         """fmi2SetFMUstate: roll the FMU back (or forward) to state; time is unknown."""
+        self.changed()
         status = self._dll.fmi2SetFMUstate(self._component, state)
         if status > _WARNING:
             self._fail("fmi2SetFMUstate", status)
