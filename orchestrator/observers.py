@@ -20,7 +20,6 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-import scipy.io
 
 from .errors import ModelError
 from .slave import Slave
@@ -237,6 +236,7 @@ def write_dymola_mat(
     parameters: Sequence[bool],
 ) -> Path:
     """Write a Dymola 'binTrans' MAT v4 file: time (n,) [s], values (n, m)."""
+    import scipy.io  # here: its import takes a fifth of a second of every run's start-up
     time = np.asarray(time, dtype=float)
     values = np.asarray(values, dtype=float).reshape(len(time), len(names))
     span = time[[0, -1]] if len(time) else np.zeros(2)
@@ -271,6 +271,8 @@ def read_dymola_mat(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
     A time series comes with the time row of data_2; a parameter with data_1's start
     and end times.
     """
+    import scipy.io
+
     mat = scipy.io.loadmat(str(path), chars_as_strings=False)
     names = ["".join(column).rstrip() for column in mat["name"].T]
     series = {}
