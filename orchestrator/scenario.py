@@ -38,6 +38,8 @@ setting, defaults included: running that file again replays the run bit for bit.
 
 from __future__ import annotations
 
+import copy
+import importlib
 import math
 import re
 import tomllib
@@ -45,10 +47,14 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import tomli_w
 
 from .manipulators import read_series
+
+if TYPE_CHECKING:
+    from fmus.fmi_slave import PhysicsSlave
 
 COMPONENTS = {"contact": "SphereContact", "plate": "ModalPlate", "radiator": "AcousticRadiator"}
 OPTIONAL = {"controller": "LmsController",  # in the system when the scenario has its table
@@ -130,22 +136,31 @@ class Parameter:
         return float(value) if self.type is float else value
 
 
-def slave_class(table: str) -> type:
-    """The pythonfmu slave class of a component (the FMU's source)."""
-    from fmus.acoustic_radiator import AcousticRadiator
-    from fmus.lms_controller import LmsController
-    from fmus.modal_plate import ModalPlate
-    from fmus.sphere_contact import SphereContact
-    from fmus.sphere_radiator import SphereRadiator
+SLAVE_CLASSES = {"contact": ("sphere_contact", "SphereContact"),
+                 "plate": ("modal_plate", "ModalPlate"),
+                 "radiator": ("acoustic_radiator", "AcousticRadiator"),
+                 "controller": ("lms_controller", "LmsController"),
+                 "sphere_radiator": ("sphere_radiator", "SphereRadiator")}
 
-    return {"contact": SphereContact, "plate": ModalPlate, "radiator": AcousticRadiator,
-            "controller": LmsController, "sphere_radiator": SphereRadiator}[table]
+
+def slave_class(table: str) -> type:
+    """The pythonfmu slave class of a component (the FMU's source), its module imported
+    only when asked for (the controller's imports scipy)."""
+    module, name = SLAVE_CLASSES[table]
+    return getattr(importlib.import_module(f"fmus.{module}"), name)
+
+
+@cache
+def _declared(table: str) -> PhysicsSlave:
+    """An instance of a component's slave class as declared: every default (made once, a
+    radiator's 8,000 variables take a fifth of a second; not to be changed)."""
+    return slave_class(table)(instance_name="scenario")
 
 
 @cache
 def component_parameters(table: str) -> dict[str, Parameter]:
     """The parameters of a component's FMU, read from its slave class (no FMU built)."""
-    slave = slave_class(table)(instance_name="scenario")
+    slave = _declared(table)
     parameters = {}
     for var in slave.vars.values():
         if var.causality is None or var.causality.name != "parameter":
@@ -162,7 +177,7 @@ def component_parameters(table: str) -> dict[str, Parameter]:
 @cache
 def component_inputs(table: str) -> dict[str, Parameter]:
     """The inputs of a component's FMU (array elements as name[k]), from its slave class."""
-    slave = slave_class(table)(instance_name="scenario")
+    slave = _declared(table)
     kinds = {"Real": float, "Integer": int, "Boolean": bool}
     inputs = {}
     for vr, var in slave.vars.items():
@@ -427,7 +442,7 @@ def _check_combinations(parameters: dict, run: dict, where: str) -> None:
     """What each FMU would refuse at initialisation, and steps the radiator cannot take."""
     slaves = {}
     for table in parameters:
-        slave = slaves[table] = slave_class(table)(instance_name="scenario")
+        slave = slaves[table] = copy.copy(_declared(table))  # its own parameter values
         for key, value in parameters[table].items():
             setattr(slave, key, value)
         problems = slave.check()
