@@ -213,14 +213,15 @@ class Handle(CachedHandle):
 _DESCRIPTIONS: dict[tuple[bytes, bool], tuple[ModelDescription, dict[str, ScalarVariable]]] = {}
 
 
-def _model_description(folder: Path, validate: bool) -> tuple[ModelDescription,
-                                                              dict[str, ScalarVariable]]:
-    """The parsed modelDescription.xml of an extracted FMU and its variables by name, read
-    once per process for each distinct file content (large FMUs take 0.2 s to parse)."""
-    text = (folder / "modelDescription.xml").read_bytes()
+def described(source: str | Path, text: bytes, validate: bool = True
+              ) -> tuple[ModelDescription, dict[str, ScalarVariable]]:
+    """The parsed model description of an FMU (``source``: the .fmu file or its extracted
+    folder) whose modelDescription.xml is ``text``, and its variables by name: parsed
+    once per process for each distinct content (a large FMU's takes 0.2 s), whether the
+    system's check or the slave asks first."""
     key = (hashlib.sha256(text).digest(), validate)
     if key not in _DESCRIPTIONS:
-        md = read_model_description(str(folder), validate=validate)
+        md = read_model_description(str(source), validate=validate)
         _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
     return _DESCRIPTIONS[key]
 
@@ -280,7 +281,8 @@ class Slave(VariableLookup, ChangeCount):
 
     def _open(self, logging_on: bool, validate: bool) -> None:
         try:
-            md, self.variables = _model_description(self._tmpdir, validate)
+            md, self.variables = described(
+                self._tmpdir, (self._tmpdir / "modelDescription.xml").read_bytes(), validate)
         except Exception as exc:
             raise FmuFileError(f"{self.fmu_path}: invalid modelDescription.xml: {exc}") from exc
         if md.coSimulation is None:

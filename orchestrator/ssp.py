@@ -22,11 +22,10 @@ from functools import lru_cache
 from pathlib import Path
 from urllib.parse import quote, unquote
 
-from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from .errors import FmuFileError, SystemStructureError
-from .slave import safe_extract
+from .slave import described, safe_extract
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -144,7 +143,9 @@ def split_name(qualified: str) -> tuple[str, str]:
 @lru_cache(maxsize=64)
 def _cached_model_description(path: str, mtime: float) -> ModelDescription:
     try:
-        return read_model_description(path)
+        with zipfile.ZipFile(path) as fmu:
+            text = fmu.read("modelDescription.xml")
+        return described(path, text)[0]
     except FileNotFoundError:
         raise FmuFileError(f"FMU file not found: {path}") from None
     except zipfile.BadZipFile as exc:
