@@ -105,15 +105,26 @@ class SystemInstance:
 
     def handle(self, component: str, names: Sequence[str]) -> Handle:
         """The system's own handle of exactly these variables of a component (its
-        connected outputs or inputs of one type) if it has one, else a new handle.
+        connected outputs or inputs of one type) if it has one, else a new handle, which
+        takes its values from a system handle holding them all while that one is up to
+        date.
 
-        Sharing it lets the handle skip a read of values it already holds, or a write
-        of values the slave already has; only for an algorithm whose own reads and
-        writes of these variables agree with the data exchange (the values a step
-        reads are those the exchange would see).
+        Sharing lets a handle skip a read of values already read, or a write of values
+        the slave already has; only for an algorithm whose own reads and writes of these
+        variables agree with the data exchange (the values a step reads are those the
+        exchange would see).
         """
-        shared = self._handles.get((component, tuple(names)))
-        return shared if shared is not None else self.slaves[component].handle(names)
+        names = tuple(names)
+        shared = self._handles.get((component, names))
+        if shared is not None:
+            return shared
+        handle = self.slaves[component].handle(names)
+        holder = next((h for (c, held), h in self._handles.items()
+                       if c == component and h.type == handle.type and set(names) <= set(held)),
+                      None)
+        if holder is not None:
+            handle.within(holder)
+        return handle
 
     def read_outputs(self, names: Iterable[str] | None = None) -> None:
         """Read the connected outputs of the named slaves (all when None) into the cache."""

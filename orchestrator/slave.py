@@ -129,6 +129,7 @@ class CachedHandle(ABC):
     both use: change it only to set it.
     """
 
+    names: tuple[str, ...]
     values: np.ndarray
     slave: ChangeCount
 
@@ -136,6 +137,12 @@ class CachedHandle(ABC):
         self._read_at = -1  # slave.changes when values last matched the slave
         self._sent_at = -1  # slave.input_changes after this handle's last write
         self._sent = b""  # the values of that write
+        self._within: tuple[CachedHandle, np.ndarray] | None = None
+
+    def within(self, other: CachedHandle) -> None:
+        """Take the values from ``other`` (a handle of the same slave holding all of this
+        one's variables) when it holds them up to date, instead of reading."""
+        self._within = (other, np.array([other.names.index(n) for n in self.names], np.intp))
 
     @abstractmethod
     def read(self) -> np.ndarray:
@@ -147,9 +154,14 @@ class CachedHandle(ABC):
 
     def get(self) -> np.ndarray:
         """The variables' values (``values``, not copied), read if they may have changed."""
-        if self._read_at != self.slave.changes:
-            self.read()
-            self._read_at = self.slave.changes
+        changes = self.slave.changes
+        if self._read_at != changes:
+            within = self._within
+            if within is not None and within[0]._read_at == changes:
+                self.values[:] = within[0].values[within[1]]
+            else:
+                self.read()
+            self._read_at = changes
         return self.values
 
     def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
