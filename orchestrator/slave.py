@@ -3,7 +3,8 @@
 The slave extracts its .fmu safely into a private folder, reads the model
 description, instantiates with a logger that keeps the FMU's messages, and offers
 get/set by name (type-checked), fast bulk access to variable vectors through cached
-value-reference arrays (:class:`Handle`), stepping and FMU-state rollback.
+value-reference arrays (:class:`Handle`, which skips a read or a write that could not
+change anything), stepping and FMU-state rollback.
 Every failed FMI call raises :class:`~orchestrator.errors.SimulationError` naming the
 instance, the call, the time and the FMU's last log messages.
 """
