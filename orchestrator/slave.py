@@ -3,7 +3,8 @@
 The slave extracts its .fmu safely into a private folder, reads the model
 description, instantiates with a logger that keeps the FMU's messages, and offers
 get/set by name (type-checked), fast bulk access to variable vectors through cached
-value-reference arrays (:class:`Handle`), stepping and FMU-state rollback.
+value-reference arrays (:class:`Handle`, which skips a read or a write that could not
+change anything), stepping and FMU-state rollback.
 Every failed FMI call raises :class:`~orchestrator.errors.SimulationError` naming the
 instance, the call, the time and the FMU's last log messages.
 """
@@ -16,6 +17,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path, PurePosixPath
@@ -100,15 +102,92 @@ def _check_entry(archive_path: Path, dest: Path, info: zipfile.ZipInfo) -> None:
         raise FmuFileError(f"{archive_path}: unsafe archive entry {name!r} refused")
 
 
-class Handle:
-    """A fixed list of variables of one type read or written in one FMI call.
+class ChangeCount:
+    """What a handle of a slave needs to skip a call that cannot change anything.
 
-    ``values`` is a numpy array (float64 for Real, int32 for Integer and Boolean)
-    sharing memory with the ctypes buffer passed to fmi2Get*/fmi2Set*, so neither
-    call allocates. Value references are cached as a ctypes array.
+    ``changes`` counts the calls that may change an output (a step, a set, a state
+    restored, initialisation), ``input_changes`` those that may change an input (a set,
+    a state restored): FMI 2.0 keeps every input until it is set again, and an output
+    changes only when the slave steps or an input or its state is set.
+    """
+
+    changes = 0
+    input_changes = 0
+
+    def changed(self, inputs: bool = True) -> None:
+        """Count a call that may change the outputs (and the inputs, with ``inputs``)."""
+        self.changes += 1
+        if inputs:
+            self.input_changes += 1
+
+
+class CachedHandle(ABC):
+    """A fixed list of variables of one slave read and written in one call each.
+
+    ``get`` reads only if the slave may have changed since this handle last read or
+    set; ``set`` writes only if the values differ (to the bit) from those this handle
+    last wrote or the slave's inputs may have changed since. ``values`` is the buffer
+    both use: change it only to set it.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    slave: ChangeCount
+
+    def __init__(self) -> None:
+        self._read_at = -1  # slave.changes when values last matched the slave
+        self._sent_at = -1  # slave.input_changes after this handle's last write
+        self._sent = b""  # the values of that write
+        self._within: tuple[CachedHandle, np.ndarray] | None = None
+
+    def within(self, other: CachedHandle) -> None:
+        """Take the values from ``other`` (a handle of the same slave holding all of this
+        one's variables) when it holds them up to date, instead of reading."""
+        self._within = (other, np.array([other.names.index(n) for n in self.names], np.intp))
+
+    @abstractmethod
+    def read(self) -> np.ndarray:
+        """Read the variables into ``values`` (returned) in one call, whatever the cache."""
+
+    @abstractmethod
+    def write(self) -> None:
+        """Write ``values`` in one call, whatever the cache."""
+
+    def get(self) -> np.ndarray:
+        """The variables' values (``values``, not copied), read if they may have changed."""
+        changes = self.slave.changes
+        if self._read_at != changes:
+            within = self._within
+            if within is not None and within[0]._read_at == changes:
+                self.values[:] = within[0].values[within[1]]
+            else:
+                self.read()
+            self._read_at = changes
+        return self.values
+
+    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
+        """Set the variables to ``values`` (copied into ``values`` first, if given)."""
+        if values is not None:
+            self.values[:] = values
+        slave = self.slave
+        sent = self.values.tobytes()
+        if self._sent_at == slave.input_changes and sent == self._sent:
+            return
+        self._sent_at = -1
+        slave.changed()
+        self.write()
+        self._sent, self._sent_at = sent, slave.input_changes
+
+
+class Handle(CachedHandle):
+    """A handle of an FMU's variables: ``values`` is a numpy array (float64 for Real,
+    int32 for Integer and Boolean) sharing memory with the ctypes buffer passed to
+    fmi2Get*/fmi2Set*, so neither call allocates. Value references are cached as a
+    ctypes array.
     """
 
     def __init__(self, slave: Slave, names: Sequence[str]) -> None:
+        super().__init__()
         if not names:
             raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
         self.slave = slave
@@ -130,17 +209,15 @@ class Handle:
     def __len__(self) -> int:
         return self._n
 
-    def get(self) -> np.ndarray:
-        """Read the variables into ``values`` (returned, not copied)."""
+    def read(self) -> np.ndarray:
+        """fmi2Get* of the variables into ``values`` (returned, not copied)."""
         status = self._get(self.slave._component, self._vrs, self._n, self._buffer)
         if status > _WARNING:
             self.slave._fail(_GETTER[self.type], status, self.names)
         return self.values
 
-    def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
-        """Write ``values`` (after copying the given values into it, if any)."""
-        if values is not None:
-            self.values[:] = values
+    def write(self) -> None:
+        """fmi2Set* of ``values``."""
         status = self._set(self.slave._component, self._vrs, self._n, self._buffer)
         if status > _WARNING:
             self.slave._fail(_SETTER[self.type], status, self.names)
@@ -149,14 +226,15 @@ class Handle:
 _DESCRIPTIONS: dict[tuple[bytes, bool], tuple[ModelDescription, dict[str, ScalarVariable]]] = {}
 
 
-def _model_description(folder: Path, validate: bool) -> tuple[ModelDescription,
-                                                              dict[str, ScalarVariable]]:
-    """The parsed modelDescription.xml of an extracted FMU and its variables by name, read
-    once per process for each distinct file content (large FMUs take 0.2 s to parse)."""
-    text = (folder / "modelDescription.xml").read_bytes()
+def described(source: str | Path, text: bytes, validate: bool = True
+              ) -> tuple[ModelDescription, dict[str, ScalarVariable]]:
+    """The parsed model description of an FMU (``source``: the .fmu file or its extracted
+    folder) whose modelDescription.xml is ``text``, and its variables by name: parsed
+    once per process for each distinct content (a large FMU's takes 0.2 s), whether the
+    system's check or the slave asks first."""
     key = (hashlib.sha256(text).digest(), validate)
     if key not in _DESCRIPTIONS:
-        md = read_model_description(str(folder), validate=validate)
+        md = read_model_description(str(source), validate=validate)
         _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
     return _DESCRIPTIONS[key]
 
@@ -178,7 +256,7 @@ class VariableLookup:
         return var
 
 
-class Slave(VariableLookup):
+class Slave(VariableLookup, ChangeCount):
     """One FMU instance; use as a context manager so it is always freed.
 
     Life cycle: ``Slave(path, name)`` extracts and instantiates; set parameters and
@@ -216,7 +294,8 @@ class Slave(VariableLookup):
 
     def _open(self, logging_on: bool, validate: bool) -> None:
         try:
-            md, self.variables = _model_description(self._tmpdir, validate)
+            md, self.variables = described(
+                self._tmpdir, (self._tmpdir / "modelDescription.xml").read_bytes(), validate)
         except Exception as exc:
             raise FmuFileError(f"{self.fmu_path}: invalid modelDescription.xml: {exc}") from exc
         if md.coSimulation is None:
@@ -287,6 +366,7 @@ class Slave(VariableLookup):
     ) -> None:
         """fmi2SetupExperiment; start and stop time in s."""
         self.time = start_time
+        self.changed()
         self._call(
             lambda: self._fmu.setupExperiment(tolerance, start_time, stop_time),
             "fmi2SetupExperiment",
@@ -294,10 +374,12 @@ class Slave(VariableLookup):
 
     def enter_initialization_mode(self) -> None:
         """fmi2EnterInitializationMode."""
+        self.changed()
         self._call(self._fmu.enterInitializationMode, "fmi2EnterInitializationMode")
 
     def exit_initialization_mode(self) -> None:
         """fmi2ExitInitializationMode."""
+        self.changed()
         self._call(self._fmu.exitInitializationMode, "fmi2ExitInitializationMode")
         self._initialized = True
 
@@ -314,6 +396,7 @@ class Slave(VariableLookup):
         (noSetFMUStatePriorToCurrentPoint = false).
         """
         self.time = t
+        self.changed(inputs=False)
         status = self._dll.fmi2DoStep(self._component, t, h, 0 if may_roll_back else 1)
         if status == _DISCARD and self._asks_to_terminate():
             raise Terminated(self.instance_name, "fmi2DoStep", t, status,
@@ -378,6 +461,7 @@ class Slave(VariableLookup):
 
     def set_values(self, values: Mapping[str, float | int | bool | str]) -> None:
         """Set parameters/inputs/start values by name, type-checked, one call per type."""
+        self.changed()
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
             var = self.variable(name)
@@ -447,6 +531,7 @@ class Slave(VariableLookup):
 
     def set_state(self, state: fmi2FMUstate) -> None:
         """fmi2SetFMUstate: roll the FMU back (or forward) to state; time is unknown."""
+        self.changed()
         status = self._dll.fmi2SetFMUstate(self._component, state)
         if status > _WARNING:
             self._fail("fmi2SetFMUstate", status)
