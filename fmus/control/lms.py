@@ -172,12 +172,11 @@ def steepest_descent(form: QuadraticForm, iterations: int, step_fraction: float,
     b = form.linear
     x = np.zeros(form.length) if record is None else np.array(record, dtype=float)
     x[:first] = 0.0
-    records, per_receiver = [], []
-    for k in range(iterations + 1):
-        records.append(x.copy())
-        per_receiver.append(form.receiver_energy(x))
-        if k < iterations:
-            x = x - alpha * (form.matvec(x) + b)
-            x[:first] = 0.0
-    per_receiver = np.array(per_receiver)
-    return Iterates(np.array(records), per_receiver.sum(axis=1), per_receiver, alpha, form.e0)
+    records = [x]
+    for _ in range(iterations):
+        x = x - alpha * (form.matvec(x) + b)
+        x[:first] = 0.0
+        records.append(x)
+    records = np.array(records)
+    per_receiver = form.receiver_energies(records)
+    return Iterates(records, per_receiver.sum(axis=1), per_receiver, alpha, form.e0)

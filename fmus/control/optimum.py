@@ -52,12 +52,11 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
     residual = -b.copy()
     direction = residual.copy()
     rr = residual @ residual
-    records, per_receiver = [], []
+    records = []
     for k in range(iterations + 1):
         x = np.zeros(form.length)
         x[first:] = y
         records.append(x)
-        per_receiver.append(form.receiver_energy(x))
         if k == iterations or rr == 0.0:
             break
         product = matrix(direction)
@@ -67,9 +66,9 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
         rr_next = residual @ residual
         direction = residual + (rr_next / rr) * direction
         rr = rr_next
-    per_receiver = np.array(per_receiver)
-    return Iterates(np.array(records), per_receiver.sum(axis=1), per_receiver, float("nan"),
-                    form.e0)
+    records = np.array(records)
+    per_receiver = form.receiver_energies(records)
+    return Iterates(records, per_receiver.sum(axis=1), per_receiver, float("nan"), form.e0)
 
 
 def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,

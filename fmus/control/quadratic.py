@@ -26,6 +26,7 @@ circulant.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -94,31 +95,7 @@ class QuadraticForm:
     def from_channels(cls, channels: Channels, length: int,
                       periodic: bool = False) -> QuadraticForm:
         """The form of a record of ``length`` samples (N) on ``channels``."""
-        if length < 1:
-            raise ValueError(f"record length must be >= 1 sample, got {length}")
-        d, h = channels.primary, channels.path
-        if periodic:
-            d, h = fold(d, length), fold(h, length)
-            size = length
-        else:
-            size = _fft_size(max(d.shape[1], h.shape[1] + length - 1))
-        count = channels.receivers
-        r = np.zeros((count, length))
-        b = np.zeros((count, length))
-        order = np.argsort(channels.receiver, kind="stable")  # each receiver's channels
-        for start in range(0, d.shape[0], _CHUNK):  # together: their weighted spectra are
-            rows = order[start:start + _CHUNK]  # summed, then transformed back once
-            w = channels.weights[rows, None]
-            hf = scipy.fft.rfft(h[rows], size)
-            df = scipy.fft.rfft(d[rows], size)
-            group = channels.receiver[rows]
-            first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-            for out, spectrum in ((r, w * (hf * hf.conj()).real), (b, w * df * hf.conj())):
-                summed = np.add.reduceat(spectrum, first, axis=0)
-                out[group[first]] += scipy.fft.irfft(summed, size)[:, :length]
-        e0 = np.bincount(channels.receiver, channels.weights * np.sum(d * d, axis=1),
-                         minlength=count)
-        return cls(r, b, e0, periodic)
+        return PathSpectra(channels, length, periodic).form(channels.primary)
 
     @property
     def length(self) -> int:
@@ -150,17 +127,21 @@ class QuadraticForm:
 
     def receiver_energy(self, x: np.ndarray) -> np.ndarray:
         """Energy per receiver (R,) in J: e0 + 2 b.x + x'Tx through x's autocorrelation."""
-        x = np.asarray(x, dtype=float)
+        return self.receiver_energies(np.asarray(x, dtype=float)[None, :])[0]
+
+    def receiver_energies(self, records: np.ndarray) -> np.ndarray:
+        """Energy per receiver (K, R) in J of K records (K, N) at once."""
+        x = np.asarray(records, dtype=float)
         n = self.length
         if self.periodic:
-            xf = np.fft.rfft(x)
-            lag_weight = np.fft.irfft(xf * xf.conj(), n)  # circular sum_j x_j x_(j+tau)
+            xf = np.fft.rfft(x, axis=1)
+            lag_weight = np.fft.irfft(xf * xf.conj(), n, axis=1)  # circular sum_j x_j x_(j+tau)
         else:
             size = _fft_size(2 * n)
-            xf = np.fft.rfft(x, size)
-            lag_weight = np.fft.irfft(xf * xf.conj(), size)[:n]
-            lag_weight[1:] *= 2.0
-        return self.e0 + 2.0 * (self.b @ x) + self.r @ lag_weight
+            xf = np.fft.rfft(x, size, axis=1)
+            lag_weight = np.fft.irfft(xf * xf.conj(), size, axis=1)[:, :n]
+            lag_weight[:, 1:] *= 2.0
+        return self.e0 + 2.0 * (x @ self.b.T) + lag_weight @ self.r.T
 
     def energy(self, x: np.ndarray) -> float:
         """Radiated energy E(x) in J."""
@@ -188,6 +169,76 @@ class QuadraticForm:
         """The thesis's eq. 2.46 in this form: 1 / trace(T) = 1 / (N sum_c w_c sum_i h_c(i)^2),
         N^2/J, a sufficient bound, smaller than ``step_bound`` by lambda_max / (2 trace)."""
         return 1.0 / (self.length * float(self.column[0]))
+
+
+class PathSpectra:
+    """The secondary paths of ``channels`` transformed once for records of ``length``
+    samples (N): the receivers' T and the form of any primary (C, M') on the same
+    channels with M' no longer than the channels' own M (``form``).
+
+    The spectra are of length S >= max(M, L + N - 1) (circular correlations at lags
+    0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N."""
+
+    def __init__(self, channels: Channels, length: int, periodic: bool = False) -> None:
+        if length < 1:
+            raise ValueError(f"record length must be >= 1 sample, got {length}")
+        self.length, self.periodic = int(length), periodic
+        h = fold(channels.path, length) if periodic else channels.path
+        self.horizon = channels.primary.shape[1]  # M, samples: the longest primary
+        self.size = length if periodic else _fft_size(max(self.horizon, h.shape[1] + length - 1))
+        self.receivers = channels.receivers
+        self._order = np.argsort(channels.receiver, kind="stable")  # each receiver's
+        self._receiver = channels.receiver  # channels together: their weighted spectra
+        self._weights = channels.weights  # are summed, then transformed back once
+        self._spectra = np.concatenate([scipy.fft.rfft(h[rows], self.size)
+                                        for rows in self._chunks()])  # (C, S/2+1), by order
+        self.r = self._correlate(lambda rows, w, hf: w * (hf * hf.conj()).real)
+
+    def _chunks(self) -> Iterator[np.ndarray]:
+        """The channel rows, in receiver order, ``_CHUNK`` at a time."""
+        return (self._order[start:start + _CHUNK]
+                for start in range(0, self._order.size, _CHUNK))
+
+    def _correlate(self, spectrum: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+                   ) -> np.ndarray:
+        """Per receiver (R, N): lags 0..N-1 of irfft(sum_c spectrum(rows, w_c, H_c))."""
+        out = np.zeros((self.receivers, self.length))
+        for start, rows in zip(range(0, self._order.size, _CHUNK), self._chunks(), strict=True):
+            group = self._receiver[rows]
+            first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+            summed = np.add.reduceat(spectrum(rows, self._weights[rows, None],
+                                              self._spectra[start:start + rows.size]),
+                                     first, axis=0)
+            out[group[first]] += scipy.fft.irfft(summed, self.size)[:, :self.length]
+        return out
+
+    def form(self, primary: np.ndarray, played: np.ndarray | None = None) -> QuadraticForm:
+        """The form on primary pressures (C, M') in Pa; with a record ``played`` (N,) in N,
+        on the primary less the paths' response h * x to it (its e0 by Parseval)."""
+        d = fold(primary, self.length) if self.periodic else np.asarray(primary)
+        if not self.periodic and d.shape[1] > self.horizon:
+            raise ValueError(f"primary of {d.shape[1]} samples is longer than the "
+                             f"{self.horizon} the path spectra were made for")
+        if played is None:
+            per_channel = np.sum(d * d, axis=1)
+        else:
+            xf = scipy.fft.rfft(np.asarray(played, dtype=float), self.size)
+            half = np.full(xf.size, 2.0)  # each rfft bin's share of the full spectrum
+            half[0] = 1.0
+            if self.size % 2 == 0:
+                half[-1] = 1.0
+            per_channel = np.zeros(d.shape[0])
+
+        def cross(rows: np.ndarray, w: np.ndarray, hf: np.ndarray) -> np.ndarray:
+            df = scipy.fft.rfft(d[rows], self.size)
+            if played is not None:
+                df -= hf * xf
+                per_channel[rows] = (np.abs(df) ** 2 @ half) / self.size
+            return w * df * hf.conj()
+
+        b = self._correlate(cross)
+        e0 = np.bincount(self._receiver, self._weights * per_channel, minlength=self.receivers)
+        return QuadraticForm(self.r, b, e0, self.periodic)
 
 
 class Toeplitz:

@@ -292,11 +292,17 @@ def channels(primary: Pressures, secondary: Pressures, origin: int = 0) -> Chann
 
     Channel c = (receiver r, node g): primary d_c(n) = p(t_(origin+n) + u_g), path
     h_c(m) = the secondary pressure m intervals after its hat's centre (t_1)."""
-    count, intervals, nodes = primary.nodes.shape
-    d = primary.nodes[:, origin:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
-    h = secondary.nodes[:, 1:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
+    count, _, nodes = primary.nodes.shape
     weights = np.outer(primary.areas, primary.node_weights).ravel() / primary.impedance
-    return Channels(d, h, weights, np.repeat(np.arange(count), nodes))
+    return Channels(node_records(primary, origin), node_records(secondary, 1), weights,
+                    np.repeat(np.arange(count), nodes))
+
+
+def node_records(pressures: Pressures, start: int) -> np.ndarray:
+    """The channels' records (R G, n - start) in Pa from interval ``start``: channel
+    r G + g is receiver r at node g."""
+    count, _, nodes = pressures.nodes.shape
+    return pressures.nodes[:, start:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
 
 
 def path_model(scenario: Scenario, secondary: Pressures,

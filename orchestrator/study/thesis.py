@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.control.quadratic import QuadraticForm
+from fmus.control.quadratic import PathSpectra
 from fmus.physics.materials import GRAVITY
 
 from ..errors import StudyError
@@ -213,8 +213,10 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
     folder_case = folder / study.physics / f"impact-{impact}-control-{control}"
     with study.stage("identification (linear model)"):
         length = round(size.record / T)
-        form = QuadraticForm.from_channels(
-            paths.channels(primary, study.secondary[control], origin), length)
+        channels = paths.channels(primary, study.secondary[control], origin)
+        spectra = PathSpectra(channels, length)
+        form = spectra.form(channels.primary)
+        del channels  # its copies of the records (memory)
         ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
                          size.options)
     uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
@@ -223,7 +225,7 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
     with study.stage("iterative learning"):
         learning = learn(scenario, study.secondary[control], ident.optimum, origin,
                          uncontrolled, folder_case, iterations=size.learning_iterations,
-                         first_run=first)
+                         first_run=first, spectra=spectra)
     return Case(impact, control, scenario, ident, learning)
 
 

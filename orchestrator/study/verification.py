@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from fmus.control.optimum import exact_optimum
-from fmus.control.quadratic import QuadraticForm, Toeplitz
+from fmus.control.quadratic import PathSpectra, QuadraticForm
 from fmus.lms_controller import PLAYBACK
 
 from ..scenario import Scenario, scenario_from_dict
@@ -83,27 +83,29 @@ def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float
 
 
 def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.ndarray,
-                 origin: int) -> QuadraticForm:
+                 origin: int, spectra: PathSpectra | None = None) -> QuadraticForm:
     """The linear model of the next record on the sound of the contact's part of a
     coupled run played with ``record`` from grid point ``origin``: the run's own channels
     (its pressures at the radiator's quadrature nodes) less the secondary paths'
-    response h * x. By linearity that shifts each receiver's b by -T_r x and e0 by
-    -2 b.x + x'T_r x; the form then gives the run's own energy for x itself."""
+    response h * x; the form then gives the run's own energy for x itself. ``spectra``:
+    the secondary paths' transforms for records of x's length, when made already."""
     x = np.asarray(record, dtype=float)
-    form = QuadraticForm.from_channels(paths.channels(run, secondary, origin), x.size)
-    tx = np.stack([Toeplitz(column)(x) for column in form.r])  # (R, N), J/N per receiver
-    return QuadraticForm(form.r, form.b - tx, form.e0 - 2.0 * form.b @ x + tx @ x)
+    if spectra is None:
+        spectra = PathSpectra(paths.channels(run, secondary, origin), x.size)
+    return spectra.form(paths.node_records(run, origin), played=x)
 
 
 def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
           uncontrolled: float, folder: Path, first: int = 0, tolerance: float = 0.1,
-          iterations: int = 6, first_run: Coupled | None = None) -> Learning:
-    """Iterative learning from ``first_record`` (its coupled run may be given)."""
+          iterations: int = 6, first_run: Coupled | None = None,
+          spectra: PathSpectra | None = None) -> Learning:
+    """Iterative learning from ``first_record`` (its coupled run, and the secondary paths'
+    transforms for its length, may be given)."""
     learning = Learning()
     current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
     learning.runs.append(current)
     for k in range(1, iterations + 1):
-        form = contact_form(current.run.pressures, secondary, current.record, origin)
+        form = contact_form(current.run.pressures, secondary, current.record, origin, spectra)
         record = exact_optimum(form, first)
         promised = reduction_db(form.energy(current.record), form.energy(record))
         if promised < tolerance:
