@@ -108,7 +108,7 @@ def identify(form: QuadraticForm, sample_period: float, sampled_weight: float,
     result.effort = {"weight_j_per_n2": weight, "reduction_db": result.reduction(penalised),
                      "rms_n": rms(penalised)}
     limit = options.peak * float(np.abs(optimum).max())
-    limited = peak_limited_optimum(form, limit, first)
+    limited = peak_limited_optimum(form, limit, first, start=optimum)
     result.peak = {"limit_n": limit, "reduction_db": result.reduction(limited),
                    "rms_n": rms(limited)}
     return result

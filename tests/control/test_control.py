@@ -133,3 +133,18 @@ def test_effort_penalty_and_peak_limit_cost_reduction():
     assert form.energy(free) < form.energy(limited) < form.energy(np.zeros(N))
     with pytest.raises(ValueError, match="peak force limit"):
         peak_limited_optimum(form, 0.0)
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.3, 0.7])
+def test_peak_limited_optimum_meets_the_conditions_of_optimality(fraction):
+    """Free samples: zero gradient; samples at the bound: the gradient pushes outwards
+    (the problem is convex, so that is its minimum)."""
+    form = QuadraticForm.from_channels(synthetic(), N)
+    peak = fraction * np.abs(exact_optimum(form, 1)).max()
+    x = peak_limited_optimum(form, peak, 1)
+    g = form.gradient(x)[1:]
+    held = np.abs(x[1:]) >= peak * (1 - 1e-12)
+    assert held.any() and not held.all()
+    scale = np.abs(form.gradient(np.zeros(N))).max()
+    assert np.abs(g[~held]).max() < 1e-14 * scale  # measured 2.2e-16
+    assert np.all(-g[held] * np.sign(x[1:][held]) > -1e-12 * scale)
