@@ -204,12 +204,18 @@ def band_energies(pressure: np.ndarray, dt: float, weights: np.ndarray | float,
     broadband energy to round-off.
     """
     p, _ = _records(pressure, dt, weights)
+    return spectrum_bands(*energy_spectrum(p, dt, weights, impedance, n_fft), dt, low, high)
+
+
+def spectrum_bands(frequency: np.ndarray, energy: np.ndarray, dt: float, low: float = 25.0,
+                   high: float | None = None) -> BandEnergies:
+    """``band_energies`` of an energy spectrum (``energy_spectrum``: frequencies in Hz,
+    energies in J) of records sampled every ``dt`` s."""
     if high is None:
         nyquist = 0.5 / dt
         high = REFERENCE_FREQUENCY * 10.0 ** (math.floor(
             10.0 * math.log10(nyquist / REFERENCE_FREQUENCY) - 0.5 + 1e-9) / 10.0)
     bands = third_octave_bands(low, high)
-    frequency, energy = energy_spectrum(p, dt, weights, impedance, n_fft)
     slot = np.searchsorted(bands.edges, frequency, side="right")  # 0: below, B + 1: above
     sums = np.bincount(slot, weights=energy, minlength=len(bands) + 2)
     return BandEnergies(bands, sums[1:-1], float(sums[0]), float(sums[-1]))
@@ -262,7 +268,11 @@ def a_weighted_energy(pressure: np.ndarray, dt: float, weights: np.ndarray | flo
                       impedance: float = IMPEDANCE, n_fft: int | None = None) -> float:
     """A-weighted broadband radiated energy in J: sum_k 10^(A(f_k)/10) e_k over the energy
     spectrum e_k of ``energy_spectrum`` (the weighting applied as a power factor)."""
-    frequency, energy = energy_spectrum(pressure, dt, weights, impedance, n_fft)
+    return spectrum_a_weighted(*energy_spectrum(pressure, dt, weights, impedance, n_fft))
+
+
+def spectrum_a_weighted(frequency: np.ndarray, energy: np.ndarray) -> float:
+    """``a_weighted_energy`` of an energy spectrum (frequencies in Hz, energies in J), J."""
     return float(a_weighting_power(frequency) @ energy)
 
 
@@ -335,10 +345,21 @@ _AZIMUTH_LABELS = (("0° (+x)", (1.04, 0.0), "left"), ("90° (+y)", (0.0, 1.07),
                    ("180°", (-1.04, 0.0), "right"), ("270°", (0.0, -1.07), "center"))
 
 
+FIGURE_DPI = 120
+
+
 def save_figure(figure: Figure, path: str | Path) -> Path:
+    """Write ``figure`` as a PNG at FIGURE_DPI. Its layout engine (constrained layout) is
+    run once at that resolution and then fixed, so that printing draws the figure once
+    (savefig would otherwise draw it twice: to lay it out, then to render it)."""
     path = Path(path)
     FigureCanvasAgg(figure)
-    figure.savefig(path, dpi=120)
+    engine = figure.get_layout_engine()
+    if engine is not None:
+        figure.set_dpi(FIGURE_DPI)
+        engine.execute(figure)
+        figure.set_layout_engine(None)
+    figure.savefig(path, dpi=FIGURE_DPI)
     return path
 
 

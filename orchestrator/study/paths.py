@@ -102,7 +102,7 @@ class Pressures:
                             terms / terms.sum(axis=1, keepdims=True))
         out = np.empty((count, intervals, k))
         out[:, :, 0] = self.grid[:, :intervals]
-        out[:, :, 1:] = (np.einsum("rng,jg->rnj", self.nodes, lagrange[:, :inner])
+        out[:, :, 1:] = (self.nodes @ lagrange[:, :inner].T
                          + self.grid[:, 1:, None] * lagrange[None, None, :, inner])
         return out.reshape(count, -1)
 

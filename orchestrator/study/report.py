@@ -272,9 +272,10 @@ def record_acoustics(pressure: np.ndarray, dt: float, areas: np.ndarray,
     """The numbers of pressure records (R, n) Pa at ``dt`` s through receiver ``areas``
     (R,) m^2: one-third-octave band energies (J) and levels (dB re 1 pJ) with the energy
     below and above the bands (J), broadband and A-weighted energies (J, dB re 1 pJ)."""
-    bands = acoustics.band_energies(pressure, dt, areas, impedance)
+    spectrum = acoustics.energy_spectrum(pressure, dt, areas, impedance)
+    bands = acoustics.spectrum_bands(*spectrum, dt)
     broadband = acoustics.broadband_energy(pressure, dt, areas, impedance)
-    weighted = acoustics.a_weighted_energy(pressure, dt, areas, impedance)
+    weighted = acoustics.spectrum_a_weighted(*spectrum)
     return {"bands_hz": bands.bands.nominal.tolist(), "band_energy_j": bands.energy.tolist(),
             "band_level_db": bands.levels().tolist(), "below_j": bands.below,
             "above_j": bands.above, "broadband_j": broadband,
@@ -287,11 +288,20 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
     ``folder``: band chart and table, directivity maps, WAV at receiver 1. Returns
     ``record_acoustics`` of each, the broadband and A-weighted reductions (dB re the
     uncontrolled), the radiator FMU's own energies (J, integrated in continuous time) and
-    their reduction (dB re the uncontrolled: the coupled run's), and the ``files``."""
+    their reduction (dB re the uncontrolled: the coupled run's), and the ``files``. The
+    uncontrolled record's numbers are made once per impact (``Study.once``)."""
     primary = study.primary[case.impact]
     records, T = study.listening_records(case)
-    numbers = {label: record_acoustics(p, T, primary.areas, primary.impedance)
-               for label, p in records.items()}
+
+    def measured(p: np.ndarray) -> tuple[dict, np.ndarray]:
+        return (record_acoustics(p, T, primary.areas, primary.impedance),
+                acoustics.receiver_energies(p, T, primary.areas, primary.impedance))
+
+    found = {"uncontrolled": study.once(("acoustics", case.impact),  # shared by the impact's
+                                        lambda: measured(records["uncontrolled"])),  # cases
+             "controlled": measured(records["controlled"])}
+    numbers = {label: values[0] for label, values in found.items()}
+    receiver = {label: values[1] for label, values in found.items()}
     stem, title = Path(folder) / case_stem(case), _title(case, study.physics)
     bands_hz = np.array(numbers["uncontrolled"]["bands_hz"])
     energies = {label: np.array(n["band_energy_j"]) for label, n in numbers.items()}
@@ -300,8 +310,6 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
                        f"from the pressure records sampled every {T:g} s."
                        f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
                                                                                 energies)))
-    receiver = {label: acoustics.receiver_energies(p, T, primary.areas, primary.impedance)
-                for label, p in records.items()}
     files = {
         "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title),
         "band_table": band_md,

@@ -22,11 +22,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Hashable, Iterator
 from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,15 +125,24 @@ class Study:
     origin: dict[int, int] = field(default_factory=dict)
     secondary: dict[int, paths.Pressures] = field(default_factory=dict)  # control point ->
     timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
+    reused: dict[Hashable, object] = field(default_factory=dict, repr=False, compare=False)
+
+    def once(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()`` made once per ``key`` (kept in ``reused``: shared by copies of this
+        study made with dataclasses.replace), e.g. what the cases of one impact share."""
+        if key not in self.reused:
+            self.reused[key] = compute()
+        return self.reused[key]
 
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
-        """The uncontrolled and the controlled (final learned run) pressures (R, n k) in Pa
-        every T / k (k = LISTENING, and the interval dt in s), resampled from the radiator
-        FMU's grid and quadrature-node pressures: fine enough to resolve the radiated band
-        (to 2.5 kHz), which 0.2 ms samples alias."""
-        runs = {"uncontrolled": self.uncontrolled[case.impact], "controlled":
-                case.learning.final.run}
-        return ({label: run.pressures.resampled(LISTENING) for label, run in runs.items()},
+        """The uncontrolled (made once per impact) and the controlled (final learned run)
+        pressures (R, n k) in Pa every T / k (k = LISTENING, and the interval dt in s),
+        resampled from the radiator FMU's grid and quadrature-node pressures: fine enough
+        to resolve the radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
+        uncontrolled = self.once(("listening", case.impact), lambda: self.uncontrolled[
+            case.impact].pressures.resampled(LISTENING))
+        return ({"uncontrolled": uncontrolled,
+                 "controlled": case.learning.final.run.pressures.resampled(LISTENING)},
                 self.sample_period / LISTENING)
 
     def add(self, timings: dict[str, float]) -> None:
