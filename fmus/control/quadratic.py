@@ -190,9 +190,9 @@ class PathSpectra:
         self._order = np.argsort(channels.receiver, kind="stable")  # each receiver's
         self._receiver = channels.receiver  # channels together: their weighted spectra
         self._weights = channels.weights  # are summed, then transformed back once
-        self._spectra = np.concatenate([scipy.fft.rfft(h[rows], self.size)
-                                        for rows in self._chunks()])  # (C, S/2+1), by order
-        self.r = self._correlate(lambda rows, w, hf: w * (hf * hf.conj()).real)
+        self._spectra = [scipy.fft.rfft(h[rows], self.size)  # (chunk, S/2+1) each
+                         for rows in self._chunks()]
+        self.r = self._correlate(lambda rows, w, hf: w * (hf.real**2 + hf.imag**2))
 
     def _chunks(self) -> Iterator[np.ndarray]:
         """The channel rows, in receiver order, ``_CHUNK`` at a time."""
@@ -203,12 +203,11 @@ class PathSpectra:
                    ) -> np.ndarray:
         """Per receiver (R, N): lags 0..N-1 of irfft(sum_c spectrum(rows, w_c, H_c))."""
         out = np.zeros((self.receivers, self.length))
-        for start, rows in zip(range(0, self._order.size, _CHUNK), self._chunks(), strict=True):
+        for rows, hf in zip(self._chunks(), self._spectra, strict=True):
             group = self._receiver[rows]
             first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-            summed = np.add.reduceat(spectrum(rows, self._weights[rows, None],
-                                              self._spectra[start:start + rows.size]),
-                                     first, axis=0)
+            summed = np.add.reduceat(spectrum(rows, self._weights[rows, None], hf), first,
+                                     axis=0)
             out[group[first]] += scipy.fft.irfft(summed, self.size)[:, :self.length]
         return out
 
@@ -220,7 +219,7 @@ class PathSpectra:
             raise ValueError(f"primary of {d.shape[1]} samples is longer than the "
                              f"{self.horizon} the path spectra were made for")
         if played is None:
-            per_channel = np.sum(d * d, axis=1)
+            per_channel = np.einsum("cm,cm->c", d, d)
         else:
             xf = scipy.fft.rfft(np.asarray(played, dtype=float), self.size)
             half = np.full(xf.size, 2.0)  # each rfft bin's share of the full spectrum

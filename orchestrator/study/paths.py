@@ -302,7 +302,9 @@ def node_records(pressures: Pressures, start: int) -> np.ndarray:
     """The channels' records (R G, n - start) in Pa from interval ``start``: channel
     r G + g is receiver r at node g."""
     count, _, nodes = pressures.nodes.shape
-    return pressures.nodes[:, start:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
+    records = np.empty((count, nodes, pressures.nodes.shape[1] - start))
+    records[...] = pressures.nodes[:, start:, :].transpose(0, 2, 1)  # a faster copy than
+    return records.reshape(count * nodes, -1)  # reshaping the strided view
 
 
 def path_model(scenario: Scenario, secondary: Pressures,
