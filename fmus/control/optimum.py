@@ -18,7 +18,7 @@ from scipy.linalg import solve_toeplitz
 from .lms import Iterates
 from .quadratic import QuadraticForm, Toeplitz
 
-_REFINEMENTS = 3
+_REFINEMENTS = 1  # more stagnate at the round-off floor (full size: 1e-10 of the record)
 _PASSES = 10000  # constraints taken in by the peak-limited active set, at most
 _SLACK = 1e-12  # relative to the peak: beyond the bound
 
