@@ -192,7 +192,7 @@ class PathSpectra:
         self._weights = channels.weights  # are summed, then transformed back once
         self._spectra = [scipy.fft.rfft(h[rows], self.size)  # (chunk, S/2+1) each
                          for rows in self._chunks()]
-        self.r = self._correlate(lambda rows, w, hf: w * (hf.real**2 + hf.imag**2))
+        self.r = self._correlate(lambda rows, w, hf: w * (hf * hf.conj()).real)
 
     def _chunks(self) -> Iterator[np.ndarray]:
         """The channel rows, in receiver order, ``_CHUNK`` at a time."""
