@@ -177,7 +177,8 @@ class PathSpectra:
     channels with M' no longer than the channels' own M (``form``).
 
     The spectra are of length S >= max(M, L + N - 1) (circular correlations at lags
-    0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N."""
+    0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N. They are
+    held: C (S/2 + 1) complex values (full size, 4617 channels: about 370 MB)."""
 
     def __init__(self, channels: Channels, length: int, periodic: bool = False) -> None:
         if length < 1:
