@@ -76,8 +76,8 @@ class AcousticRadiator(PhysicsSlave):
         self._pressure = np.zeros(RECEIVER_SLOTS)
         self._modes_f = np.zeros(n)
         self._positions = np.zeros((3, RECEIVER_SLOTS))
-        self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver",
-                          lambda: self._pressure)
+        self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver; "
+                          "computed when read", self._pressures)
         self._interval = np.zeros((QUADRATURE_SLOTS, RECEIVER_SLOTS))
         self._interval_of = -2  # the completed interval held in _interval
         self._rule = np.zeros((2, QUADRATURE_SLOTS))
@@ -147,6 +147,12 @@ class AcousticRadiator(PhysicsSlave):
         offsets, weights = self.radiator.quadrature_rule()
         self._rule[:, :offsets.size] = offsets, weights
 
+    def _pressures(self) -> np.ndarray:
+        """pressure, in the published slots (zeros in the unused ones)."""
+        if self.radiator is not None:
+            self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
+        return self._pressure
+
     def _interval_values(self) -> np.ndarray:
         """interval_pressure, node-major, evaluated once per completed interval."""
         radiator = self.radiator
@@ -159,12 +165,10 @@ class AcousticRadiator(PhysicsSlave):
     def advance(self, time: float, step: float) -> None:
         k = self.radiator.modes.count
         self.radiator.step(step, self._q[:k], self._v[:k])
-        self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
 
     def model_state(self) -> dict:
-        return {"radiator": self.radiator.get_state(), "pressure": self._pressure}
+        return {"radiator": self.radiator.get_state()}
 
     def restore_model_state(self, state: dict) -> None:
         self.radiator.set_state(state["radiator"])
-        self._pressure[:] = state["pressure"]
         self._interval_of = -2  # evaluated again from the restored state when read

@@ -39,13 +39,28 @@ the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
 
     P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j):
 
-a dense product only for the modes that were forced within the last J samples.
-Innovations below the round-off of the interval fit (1e3 eps / min(1, Theta T)^3 of
-the largest |A| of all modes, about 5e-11 for the lowest mode at T = 0.2 ms) are set
-to zero: a mode that is not excited (a nodal line through the impact point) only
-carries round-off and must not count as forced. Within a grid
-interval p_r is a sum of damped exponentials; its square is integrated by
-Gauss-Legendre with enough nodes for a relative error below 1e-12.
+one batched product over all modes for an interval N with an innovation within the
+last J samples (a forced interval); P is kept as a reference P(N_f) of the last forced
+interval N_f, so P(N) = P(N_f) exp(lambda_k T (N - N_f)) costs nothing to carry and
+is formed only where it is read. Innovations below the round-off of the interval fit
+(1e3 eps / min(1, Theta T)^3 of the largest |A| of all modes, about 5e-11 for the
+lowest mode at T = 0.2 ms) are set to zero: a mode that is not excited (a nodal line
+through the impact point) only carries round-off and must not count as forced.
+
+Energy. Within a grid interval p_r is a sum of damped exponentials; its square is
+integrated by Gauss-Legendre with enough nodes (u_g, w_g) for a relative error below
+1e-12. On the forced interval N_f itself the pressures at the nodes are summed. On a
+later interval, m = N - N_f samples on, the same Gauss sum is the modal quadratic form
+
+    sum_r dA_r sum_g w_g p_r(u_g)^2 = 1/2 Re sum_kl F_k (F_l S_kl Q_kl + conj(F_l) H_kl Q'_kl),
+
+S = sum_r dA_r P_r P_r^T and H = sum_r dA_r P_r P_r^H of the reference (K x K, once
+per reference), F_k = exp(lambda_k m T), Q_kl = sum_g w_g e_k e_l and Q'_kl =
+sum_g w_g e_k conj(e_l), e_k = exp(lambda_k u_g) (once per node rule): K^2 numbers a
+step instead of R pressures at every node. The same moments, summed over those
+intervals, give each receiver's exposure when it is read or the reference changes.
+Pressures, power and exposure are computed when read, from the state alone, so a
+read never changes a later value.
 
 Coupling (FMU semantics). ``step(h, q, v)`` is given the modal displacement q_k (m)
 and velocity q_k' (m/s) at the current time t (the start of the step, as in a
@@ -184,6 +199,7 @@ class Radiator(ReceiverSound):
         self.start_time = float(start_time)
         self.retarded_time = bool(retarded_time)
         self._lam = -modes.decay + 1j * modes.damped_omega
+        self._lam_key = self._lam.tobytes()
         self._impedance = air.density * air.sound_speed
         self._delay, self._kernel = self._kernel_of(float(element_size))
         self._bins = self._kernel.shape[2]
@@ -194,7 +210,6 @@ class Radiator(ReceiverSound):
         self._innovation_tolerance = 1e3 * np.finfo(float).eps / phase**3
         self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
         self._history_window = np.arange(self._bins)
-        self._product = np.empty(receivers.count, dtype=complex)
         self._reset()
 
     # ----------------------------------------------------------------- outputs
@@ -208,6 +223,29 @@ class Radiator(ReceiverSound):
         """Index n of the last grid interval [t_n, t_n+1] the outputs have passed (-1: none)."""
         return self._completed
 
+    @property
+    def pressure(self) -> np.ndarray:
+        """Pressures (R,) in Pa at ``time`` (read-only; computed once per step when read)."""
+        if self._pressure is None:
+            samples = self._coefficient_interval - self._reference_interval
+            factor = np.exp(self._lam * self._offset) * self._powers(samples)
+            self._pressure = (factor @ self._reference).real
+            self._pressure.setflags(write=False)
+        return self._pressure
+
+    @property
+    def exposure(self) -> np.ndarray:
+        """int_start^time p_r^2 dt (R,) in Pa^2 s (read-only; computed when read)."""
+        if self._exposure is None:
+            self._exposure = self._settled_exposure + self._pending_exposure()
+            self._exposure.setflags(write=False)
+        return self._exposure
+
+    @property
+    def energy(self) -> float:
+        """Radiated energy since start_time in J (the sum of receiver_energy to round-off)."""
+        return self._energy + self._pending_energy
+
     def quadrature_rule(self) -> tuple[np.ndarray, np.ndarray]:
         """Offsets u_g (G,) in s within a grid interval and weights w_g (G,) in s of the
         Gauss-Legendre rule the energy integral uses over one whole interval."""
@@ -215,12 +253,13 @@ class Radiator(ReceiverSound):
 
     def interval_pressure(self) -> np.ndarray:
         """Pressures (G, R) in Pa at t_n + u_g, the ``quadrature_rule`` nodes of the last
-        completed interval n (zeros before the first): the same values the energy
-        integral summed there when that interval was stepped whole."""
+        completed interval n (zeros before the first): their weighted sum of squares over
+        the receivers is the energy the interval added, to round-off."""
         if self._completed < 0:
             return np.zeros((self.quadrature_rule()[0].size, self.receivers.count))
-        nodes = self._quadrature(0.0, self.sample_period)[0][:, :-1]
-        return (nodes.T @ self._completed_coefficients).real
+        nodes = self._quadrature(0.0, self.sample_period)[0]
+        factor = self._powers(self._completed_samples)[:, None]
+        return ((nodes * factor).T @ self._completed_reference).real
 
     # --------------------------------------------------------------- stepping
     def step(self, h: float, q: np.ndarray, v: np.ndarray) -> None:
@@ -230,24 +269,26 @@ class Radiator(ReceiverSound):
             raise ValueError(f"step size h must be >= {_SNAP * self.sample_period:g} s, got {h!r}")
         q = self._modal_input("q", q)
         v = self._modal_input("v", v)
-        self._ingest(q, v)
         x0 = self._position(self.time)
         x1 = self._position(self.time + h)
         n = math.floor(x0)
         n_last = math.ceil(x1) - 1
-        if n_last - self._delay > self._grid_index - 1:
+        if n_last - self._delay > math.floor(x0) - 1:
             raise ValueError(f"step size h = {h!r} s needs inputs after the current time; "
                              f"it must be <= max_step = {self.max_step:g} s")
+        self._ingest(q, v)
         T = self.sample_period
+        self._pressure = self._exposure = None
         while True:
             u0, u1 = max(x0 - n, 0.0) * T, min(x1 - n, 1.0) * T
-            nodes, weights = self._quadrature(u0, u1)
-            p = (nodes.T @ self._coefficients(n)).real  # (G + 1, R): Gauss nodes, then u1
-            self.exposure = self.exposure + weights @ (p[:-1] * p[:-1])
+            self._advance_to(n)
+            self._integrate(n - self._reference_interval, u0, u1)
             if x1 - n >= 1.0:  # interval n is complete
-                self._completed, self._completed_coefficients = n, self._coefficients_now
+                self._completed = n
+                self._completed_reference = self._reference
+                self._completed_samples = n - self._reference_interval
             if n == n_last:
-                self.pressure = p[-1]
+                self._offset = u1
                 break
             n += 1
         self.time = self.time + h
@@ -265,12 +306,20 @@ class Radiator(ReceiverSound):
             "grid_v": self._grid_v.copy(),
             "amplitude": self._amplitude.copy(),
             "history": self._history.copy(),
+            "last_forced": self._last_forced,
             "coefficient_interval": self._coefficient_interval,
-            "coefficients": self._coefficients_now.copy(),
-            "exposure": self.exposure.copy(),
-            "pressure": self.pressure.copy(),
+            "offset": self._offset,
+            "reference_interval": self._reference_interval,
+            "reference": self._reference.copy(),
+            "has_gram": int(self._gram is not None),
+            "gram": np.zeros((0, 0), dtype=complex) if self._gram is None else self._gram.copy(),
+            "moments": self._moments.copy(),
+            "energy": self._energy,
+            "pending_energy": self._pending_energy,
+            "exposure": self._settled_exposure.copy(),
             "completed_interval": self._completed,
-            "completed_coefficients": self._completed_coefficients.copy(),
+            "completed_samples": self._completed_samples,
+            "completed_reference": self._completed_reference.copy(),
         }
 
     def set_state(self, state: dict) -> None:
@@ -278,8 +327,8 @@ class Radiator(ReceiverSound):
         k, r = self.modes.count, self.receivers.count
         shapes = {"input_q": (k,), "input_v": (k,), "grid_q": (k,), "grid_v": (k,),
                   "amplitude": (k,), "history": (self._history_length, k),
-                  "coefficients": (k, r), "exposure": (r,), "pressure": (r,),
-                  "completed_coefficients": (k, r)}
+                  "reference": (k, r), "gram": (k, 2 * k) if state["has_gram"] else (0, 0),
+                  "moments": (k, 2 * k), "exposure": (r,), "completed_reference": (k, r)}
         for name, shape in shapes.items():
             if np.shape(state[name]) != shape:
                 raise ValueError(f"state[{name!r}] must have shape {shape}, "
@@ -293,19 +342,25 @@ class Radiator(ReceiverSound):
         self._grid_v = np.array(state["grid_v"], dtype=float)
         self._amplitude = np.array(state["amplitude"], dtype=complex)
         self._history = np.array(state["history"], dtype=complex)
+        self._last_forced = int(state["last_forced"])
         self._coefficient_interval = int(state["coefficient_interval"])
-        self._coefficients_now = np.array(state["coefficients"], dtype=complex)
-        self.exposure = np.array(state["exposure"], dtype=float)
-        self.pressure = np.array(state["pressure"], dtype=float)
+        self._offset = float(state["offset"])
+        self._reference_interval = int(state["reference_interval"])
+        self._reference = np.array(state["reference"], dtype=complex)
+        self._gram = np.array(state["gram"], dtype=complex) if state["has_gram"] else None
+        self._moments = np.array(state["moments"], dtype=complex)
+        self._energy = float(state["energy"])
+        self._pending_energy = float(state["pending_energy"])
+        self._settled_exposure = np.array(state["exposure"], dtype=float)
         self._completed = int(state["completed_interval"])
-        self._completed_coefficients = np.array(state["completed_coefficients"], dtype=complex)
+        self._completed_samples = int(state["completed_samples"])
+        self._completed_reference = np.array(state["completed_reference"], dtype=complex)
+        self._pressure = self._exposure = None
 
     # ---------------------------------------------------------------- private
     def _reset(self) -> None:
         k, r = self.modes.count, self.receivers.count
         self.time = self.start_time
-        self.pressure = np.zeros(r)
-        self.exposure = np.zeros(r)
         self._input_time = self.start_time
         self._input_q = np.zeros(k)
         self._input_v = np.zeros(k)
@@ -313,11 +368,21 @@ class Radiator(ReceiverSound):
         self._grid_q = np.zeros(k)  # modal state at that grid point
         self._grid_v = np.zeros(k)
         self._amplitude = np.zeros(k, dtype=complex)  # A_k of the interval ending there
-        self._history = np.zeros((self._history_length, k), dtype=complex)  # I_k(n), ring
-        self._coefficient_interval = -1  # N of P(N); P is zero before the first sample
-        self._coefficients_now = np.zeros((k, r), dtype=complex)  # P(N) as (K, R)
-        self._completed = -1  # the last grid interval passed whole, and its P
-        self._completed_coefficients = self._coefficients_now
+        self._history = np.zeros((self._history_length, k), dtype=complex)  # I_k(n) at row n
+        self._last_forced = -self._history_length  # the last interval n with I(n) != 0
+        self._coefficient_interval = -1  # N of P(N): the interval of the present time
+        self._offset = 0.0  # s, the present time t_N + offset
+        self._reference_interval = -1  # N_f, and P(N_f) as (K, R); P is zero before
+        self._reference = np.zeros((k, r), dtype=complex)  # the first sample
+        self._gram = None  # [S | H] (K, 2K) of the reference, once a moment is taken
+        self._moments = np.zeros((k, 2 * k), dtype=complex)  # sum F (F, F*) [Q | Q']
+        self._energy = 0.0  # J, settled: up to the reference interval
+        self._pending_energy = 0.0  # J, from the moments
+        self._settled_exposure = np.zeros(r)  # Pa^2 s, up to the reference interval
+        self._completed = -1  # the last grid interval passed whole: P there is the
+        self._completed_samples = 0  # reference it had, carried this many samples
+        self._completed_reference = self._reference
+        self._pressure = self._exposure = None  # outputs, computed when read
 
     def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
         array = np.array(value, dtype=float)  # a copy: the caller may reuse its buffer
@@ -345,15 +410,20 @@ class Radiator(ReceiverSound):
                     qn, vn = q, v
                 else:
                     qn, vn = self._interpolate(h, (n - xa) * self.sample_period, q, v)
-                state = np.stack([self._grid_q, self._grid_v, qn, vn], axis=1)  # (K, 4)
-                amplitude = np.sum(self._amplitude_map * state, axis=1)
+                amplitude = self._amplitude_map @ np.concatenate([self._grid_q, self._grid_v,
+                                                                  qn, vn])
                 free = self._amplitude * self._free_step
                 innovation = amplitude - free
                 scale = np.max(np.abs(amplitude))  # the largest mode sets the pressure scale
                 negligible = np.abs(innovation) <= self._innovation_tolerance * scale
-                self._history[(n - 1) % self._history_length] = np.where(negligible, 0.0,
-                                                                         innovation)
-                self._amplitude = np.where(negligible, free, amplitude)
+                row = self._history[(n - 1) % self._history_length]
+                if negligible.all():
+                    row[:] = 0.0
+                    self._amplitude = free
+                else:
+                    row[:] = np.where(negligible, 0.0, innovation)
+                    self._amplitude = np.where(negligible, free, amplitude)
+                    self._last_forced = n - 1
                 self._grid_index, self._grid_q, self._grid_v = n, qn, vn
         self._input_time, self._input_q, self._input_v = self.time, q, v
 
@@ -368,7 +438,8 @@ class Radiator(ReceiverSound):
                 c.vq * qa + c.vv * va + c.v0 * f0 + c.v1 * fs)
 
     def _interval_amplitude_map(self) -> np.ndarray:
-        """(K, 4) complex map from (q, q') at t_n and t_n+1 to the interval's amplitude A_k(n).
+        """(K, 4K) complex map from (q, q') at t_n and t_n+1, stacked as (q_n, q'_n, q_n+1,
+        q'_n+1), to the interval's amplitudes A_k(n).
 
         With the equivalent linear force f(s) the acceleration is
         a = f/M - 2 delta q' - omega^2 q, and A = a(t_n) - i (a'(t_n) + delta a(t_n)) / Theta.
@@ -380,25 +451,70 @@ class Radiator(ReceiverSound):
             f0, f1 = _hold_forces(m, T, qa, va, qb, vb)
             a0 = f0 / m.modal_mass - 2.0 * m.decay * va - m.omega**2 * qa
             jerk = (f1 - f0) / (T * m.modal_mass) - 2.0 * m.decay * a0 - m.omega**2 * va
-            columns.append(a0 - 1j * (jerk + m.decay * a0) / m.damped_omega)
-        return np.stack(columns, axis=1)
+            columns.append(np.diag(a0 - 1j * (jerk + m.decay * a0) / m.damped_omega))
+        return np.concatenate(columns, axis=1)
 
-    def _coefficients(self, n: int) -> np.ndarray:
-        """P(n) as (K, R), advanced from P(n - 1) by the free step and the innovations."""
+    def _powers(self, samples: int) -> np.ndarray:
+        """exp(lambda_k T samples) (K,): the free evolution over whole sample periods."""
+        return np.exp(self._lam * (samples * self.sample_period))
+
+    def _advance_to(self, n: int) -> None:
+        """Carry P to interval n; a forced interval becomes the reference, the moments
+        taken against the previous one settled into energy and exposure first."""
         while self._coefficient_interval < n:
-            self._coefficient_interval += 1
-            rows = ((self._coefficient_interval - self._delay - self._history_window)
-                    % self._history_length)
-            window = np.ascontiguousarray(self._history[rows].T)  # (K, J)
-            coefficients = self._coefficients_now * self._free_step[:, None]
-            for k in np.flatnonzero(window.any(axis=1)):  # the modes forced lately
-                coefficients[k] += np.dot(self._kernel[k], window[k], out=self._product)
-            self._coefficients_now = coefficients
-        return self._coefficients_now
+            interval = self._coefficient_interval = self._coefficient_interval + 1
+            if interval - self._delay - self._bins + 1 > self._last_forced:
+                continue  # no innovation within the kernel's reach: free
+            rows = (interval - self._delay - self._history_window) % self._history_length
+            window = self._history[rows].T  # (K, J)
+            if not window.any():
+                continue
+            self._settle()
+            carried = self._powers(interval - self._reference_interval)[:, None]
+            forced = np.matmul(self._kernel, window[:, :, None])[:, :, 0]  # (K, R)
+            self._reference = self._reference * carried + forced
+            self._reference_interval = interval
 
-    def _quadrature(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:
-        """exp(lambda u) at Gauss nodes in [u0, u1] and at u1 (K, G + 1), and weights (G,)."""
-        return _exponentials(self._lam.tobytes(), self._quadrature_frequency, u0, u1)
+    def _settle(self) -> None:
+        """Add the moments' energy and exposure to the settled ones; clear the moments."""
+        if self._gram is None:
+            return
+        self._settled_exposure = self._settled_exposure + self._pending_exposure()
+        self._energy, self._pending_energy = self._energy + self._pending_energy, 0.0
+        self._gram = None
+        self._moments = np.zeros_like(self._moments)
+
+    def _pending_exposure(self) -> np.ndarray:
+        """int p_r^2 dt (R,) in Pa^2 s over the moments taken against the reference."""
+        if self._gram is None:
+            return np.zeros(self.receivers.count)
+        transposed = self._reference.T  # (R, K)
+        both = np.concatenate([transposed, transposed.conj()], axis=1)  # (R, 2K)
+        return 0.5 * np.einsum("rk,rk->r", transposed @ self._moments, both).real
+
+    def _integrate(self, samples: int, u0: float, u1: float) -> None:
+        """Add int_u0^u1 p^2 dt of the interval ``samples`` after the reference's."""
+        nodes, weights, moments = self._quadrature(u0, u1)
+        if samples == 0:  # the forced interval itself: its pressures at the nodes
+            p = (nodes.T @ self._reference).real  # (G, R)
+            exposure = weights @ (p * p)
+            self._settled_exposure = self._settled_exposure + exposure
+            self._energy += float(self.receivers.weights @ exposure) / self._impedance
+            return
+        if self._gram is None:
+            weighted = self._reference * self.receivers.weights
+            self._gram = weighted @ np.concatenate([self._reference.T,
+                                                    self._reference.T.conj()], axis=1)
+        carried = self._powers(samples)
+        taken = np.multiply.outer(carried, np.concatenate([carried, carried.conj()])) * moments
+        self._moments = self._moments + taken
+        gained = np.dot(self._gram.ravel(), taken.ravel()).real
+        self._pending_energy += 0.5 * gained / self._impedance
+
+    def _quadrature(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """exp(lambda u) at the Gauss nodes u in [u0, u1] (K, G), their weights (G,) and
+        the moments [Q | Q'] (K, 2K)."""
+        return _exponentials(self._lam_key, self._quadrature_frequency, u0, u1)
 
     def _kernel_of(self, element_size: float) -> tuple[int, np.ndarray]:
         """``_build_kernel``, from the on-disk cache when it holds the same inputs."""
@@ -478,12 +594,14 @@ def _hold_forces(modes: PlateModes, h: float, qa: np.ndarray, va: np.ndarray,
 
 @lru_cache(maxsize=64)
 def _exponentials(lam_bytes: bytes, frequency: float, u0: float,
-                  u1: float) -> tuple[np.ndarray, np.ndarray]:
+                  u1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     lam = np.frombuffer(lam_bytes, dtype=complex)
     offsets, weights = interval_rule(frequency, u0, u1)
-    nodes = np.exp(np.multiply.outer(lam, np.append(offsets, u1)))
-    nodes.setflags(write=False)
-    return nodes, weights
+    nodes = np.exp(np.multiply.outer(lam, offsets))
+    moments = (nodes * weights) @ np.concatenate([nodes.T, nodes.T.conj()], axis=1)
+    for array in (nodes, moments):
+        array.setflags(write=False)
+    return nodes, weights, moments
 
 
 def interval_rule(frequency: float, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:

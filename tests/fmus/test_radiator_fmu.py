@@ -11,7 +11,12 @@ from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateModes, plate_modes
 from orchestrator.errors import SimulationError
 from orchestrator.slave import Slave
-from tests.physics.test_radiation import MACRO, WALLACE_11, free_vibration_inputs
+from tests.physics.test_radiation import (
+    MACRO,
+    WALLACE_11,
+    free_vibration_inputs,
+    twice_kicked_inputs,
+)
 
 MODEL = "AcousticRadiator"
 SLOTS = 24  # modal inputs modal_displacement[1..24], modal_velocity[1..24]
@@ -237,3 +242,38 @@ def test_interval_pressures_are_right_whenever_read(shared, modes):
     # measured 1.8e-13: round-off of a difference of the cumulative energy (up to 6e-13
     # on the intervals before)
     assert area * weights @ np.sum(last**2, axis=1) / impedance == pytest.approx(added, rel=1e-12)
+
+
+def test_pressures_power_and_energy_are_right_whenever_read(shared, modes):
+    """All 513 pressures, power, energy and their levels (computed when read) read after
+    random steps of a plate hit twice, and at once after a restore, equal a run that
+    reads them after every step."""
+    slave, initial = shared
+    slave.set_state(initial)
+    names = [*receiver_names(slave, "pressure"), "power", "energy", "power_level",
+             "energy_level"]
+    inputs = twice_kicked_inputs(modes, 260)
+    every, _ = feed(slave, inputs, names)
+    assert np.all(every[-1] != 0.0)
+
+    slave.set_state(initial)
+    read_at = set(np.random.default_rng(4).choice(len(inputs), 40, replace=False).tolist())
+    q, v, out = slave.handle(Q), slave.handle(V), slave.handle(names)
+    t, i, saved = 0.0, 0, None
+    while i < len(inputs):
+        if i == 300 and saved is None:
+            saved = slave.get_state(), t
+        h, qk, vk = inputs[i]
+        q.set(qk)
+        v.set(vk)
+        slave.do_step(t, h)
+        t += h
+        if i in read_at or i == len(inputs) - 1:
+            assert np.array_equal(out.get(), every[i]), f"after step {i}"
+        i += 1
+        if i == 450 and saved:
+            state, t = saved
+            slave.set_state(state)  # back to step 300, read there at once
+            slave.free_state(state)
+            saved, i = False, 300
+            assert np.array_equal(out.get(), every[299])

@@ -243,6 +243,62 @@ def test_state_restores_bit_exactly(modes):
     assert all(isinstance(value, np.ndarray | float | int) for value in saved.values())
 
 
+def twice_kicked_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.ndarray, ...]]:
+    """(h, q, v) of a plate hit by 20 us pulses of 500 N at (0.3, 0.15) in steps 2 and 60,
+    fed at 0.2 ms, and at 1 us through steps 180 and 181: the second pulse is heard
+    (forced intervals) while the first one's sound rings (free intervals)."""
+    plate = PlateDynamics(modes, [(0.3, 0.15)])
+    inputs = []
+    for i in range(steps):
+        if i in (180, 181):
+            for _ in range(round(MACRO / SUB)):
+                inputs.append((SUB, plate.q.copy(), plate.v.copy()))
+                plate.step(SUB, [0.0])
+            continue
+        inputs.append((MACRO, plate.q.copy(), plate.v.copy()))
+        if i in (2, 60):
+            for force in [500.0] * 20 + [0.0] * 180:
+                plate.step(SUB, [force])
+        else:
+            plate.step(MACRO, [0.0])
+    return inputs
+
+
+def test_outputs_are_the_same_whenever_read(modes):
+    """Pressures, power, energy, exposure and receiver energies (computed when read) read
+    at random steps, and after a restore, equal those of a run that reads them all after
+    every step."""
+    receivers = hemisphere(48)
+    inputs = twice_kicked_inputs(modes, 260)
+
+    def outputs(radiator: Radiator) -> np.ndarray:
+        return np.concatenate([radiator.pressure, radiator.exposure, radiator.receiver_energy,
+                               [radiator.power, radiator.energy, radiator.time]])
+
+    every = Radiator(modes, receivers)
+    rows = []
+    for step in inputs:
+        every.step(*step)
+        rows.append(outputs(every))
+    assert np.abs(rows[-1]).min() > 0.0
+    read_at = set(np.random.default_rng(5).choice(len(inputs), 30, replace=False).tolist())
+    radiator = Radiator(modes, receivers)
+    for i, step in enumerate(inputs[:300]):
+        radiator.step(*step)
+        if i in read_at:
+            assert np.array_equal(outputs(radiator), rows[i]), f"after step {i}"
+    saved = radiator.get_state()
+    for step in inputs[300:450]:
+        radiator.step(*step)
+    radiator.set_state(saved)
+    assert np.array_equal(outputs(radiator), rows[299])
+    for i, step in enumerate(inputs[300:], start=300):
+        radiator.step(*step)
+        if i in read_at:
+            assert np.array_equal(outputs(radiator), rows[i]), f"after step {i}"
+    assert np.array_equal(outputs(radiator), rows[-1])
+
+
 # --------------------------------------------------------------------- validation
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"element_size": 0.0}, "element_size must be a finite number > 0 m"),
