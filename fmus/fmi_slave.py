@@ -128,7 +128,9 @@ class PhysicsSlave(Fmi2Slave):
         self._feedthrough: dict[str, tuple[str, ...]] = {}  # output -> inputs it reads
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self._fixed: set[int] = set()  # value references of fixed parameters
-        self._consecutive: list[int] = []  # the last consecutive run read by get_real
+        self._read_vrs: list[int] = []  # the last references get_real read, and its plan:
+        self._read_plan: list[tuple[Callable, int, int]] = []  # (values, start, stop) of an
+        # array output's slice, or (getter, -1, -1) of a single variable
         self._set_ranges: dict[int, tuple[str, Range, bool]] = {}  # checked when set: (what,
         # range, also before initialisation: a parameter's range is checked at its end)
         self._start_time = 0.0
@@ -357,29 +359,22 @@ class PhysicsSlave(Fmi2Slave):
         self.failed = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        """Values of ``vrs``; consecutive references into array outputs are slices of
-        their arrays (each evaluated once)."""
+        """Values of ``vrs``; runs of consecutive references into an array output are
+        slices of its array. The plan of a read is kept while the importer repeats it."""
         if len(vrs) == 1 and vrs[0] not in self._block_of:
             return [float(self.vars[vrs[0]].getter())]
-        first, last = vrs[0], vrs[-1]
-        if last - first == len(vrs) - 1 and (vrs == self._consecutive
-                                             or vrs == list(range(first, last + 1))):
-            self._consecutive = vrs  # an importer's bulk read repeats: compared, not rebuilt
-            parts, vr = [], first  # consecutive: slices of the blocks that hold them
-            while vr <= last and (block := self._block_of.get(vr)) is not None:
-                end = min(last + 1, block.first + block.size)
-                parts.append(block.values()[vr - block.first:end - block.first])
-                vr = end
-            if vr > last:
-                return (parts[0] if len(parts) == 1 else np.concatenate(parts)).tolist()
-        out: list[float] = []
-        for i, j, block in _runs(vrs, self._block_of):
-            if block is None:
-                out.append(float(self.vars[vrs[i]].getter()))
-            else:
-                offset = vrs[i] - block.first
-                out.extend(block.values()[offset:offset + j - i].tolist())
-        return out
+        if not vrs:
+            return []
+        if vrs != self._read_vrs:
+            self._read_plan = [(block.values, vrs[i] - block.first, vrs[i] - block.first + j - i)
+                               if block is not None else (self.vars[vrs[i]].getter, -1, -1)
+                               for i, j, block in _runs(vrs, self._block_of)]
+            self._read_vrs = list(vrs)
+        if len(self._read_plan) == 1:
+            values, start, stop = self._read_plan[0]
+            return values()[start:stop].tolist()
+        return np.concatenate([values()[start:stop] if start >= 0 else [values()]
+                               for values, start, stop in self._read_plan]).tolist()
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set ``vrs``; a run of consecutive references into one array input is one slice.
