@@ -4,6 +4,8 @@ Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.sl
 (fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms steps. The baseline,
 timed in the same run, is the cheapest call into a pythonfmu FMU: fmi2GetReal of one
 variable through a cached handle. Figures are medians of single calls, in microseconds.
+The radiator runs forced at every step (an active force) and ringing freely (an
+impact's tail), read at all 513 receivers or at 3, with its power and energy.
 """
 
 from __future__ import annotations
@@ -101,23 +103,34 @@ def sphere_cases(plate: Slave, h: float) -> list[Case]:
     ]
 
 
-def radiator_case(h: float) -> Case:
-    """513 receivers fed a plate (24 modes) under a random force at the impact point,
-    after 30 ms of warm-up so the sound has reached every receiver."""
+RECEIVERS = {"513 receivers": [f"pressure[{k}]" for k in range(1, 514)],
+             "3 receivers": ["pressure[1]", "pressure[257]", "pressure[513]"]}
+FREE_AFTER = 160  # 0.2 ms steps after the last force before the sound rings freely
+
+
+def radiator_case(h: float, forced: bool, read: str) -> Case:
+    """513 receivers fed a plate (24 modes) under a random force at the impact point for
+    30 ms of warm-up (the sound has reached every receiver), then still forced (an
+    active force: every sample interval forced) or ringing freely (the impact's tail,
+    160 steps on: no forced interval left); the power, energy and ``read`` pressures
+    read after every step."""
     modes = plate_modes(Plate(), 2.0 * math.pi * 2500.0)
     plate = PlateDynamics(modes, [(0.4, 0.35)])
-    force = np.random.default_rng(1).standard_normal(CALLS[h] + 150)
+    warm = 150 if forced else 150 + FREE_AFTER
+    rng = np.random.default_rng(1)
+    force = np.concatenate([rng.standard_normal(150), np.zeros(warm - 150),
+                            rng.standard_normal(CALLS[h]) * forced])
     rows = []
     for f in force:
         rows.append(np.concatenate([plate.q, plate.v]))
-        plate.step(h if len(rows) > 150 else 2e-4, [f])
-    radiator = open_slave("AcousticRadiator", f"radiator{h:g}")
+        plate.step(h if len(rows) > warm else 2e-4, [f])
+    radiator = open_slave("AcousticRadiator", f"radiator{h:g}{forced}{read}")
     inputs = radiator.handle(MODAL)
-    warm_up = Case("warm-up", radiator, inputs, np.array(rows[:150]), inputs)
-    warm_up.measure(2e-4, 150)
-    names = [f"pressure[{k}]" for k in range(1, 514)] + ["power", "energy"]
-    return Case("AcousticRadiator, 513 receivers", radiator, inputs, np.array(rows[150:]),
-                radiator.handle(names), time=warm_up.time)
+    warm_up = Case("warm-up", radiator, inputs, np.array(rows[:warm]), inputs)
+    warm_up.measure(2e-4, warm)
+    kind = "forced" if forced else "free"
+    return Case(f"AcousticRadiator, {kind}, {read}", radiator, inputs, np.array(rows[warm:]),
+                radiator.handle([*RECEIVERS[read], "power", "energy"]), time=warm_up.time)
 
 
 def main() -> None:
@@ -134,7 +147,9 @@ def main() -> None:
     rows = []
     for h in STEPS:
         plate.set("prediction_step", h)
-        for case in [*sphere_cases(plate, h), plate_case, radiator_case(h)]:
+        radiators = [radiator_case(h, forced, read) for forced in (True, False)
+                     for read in RECEIVERS]
+        for case in [*sphere_cases(plate, h), plate_case, *radiators]:
             step, trip = case.measure(h, CALLS[h])
             rows.append((case.label, h, step, trip, len(case.inputs), len(case.outputs)))
             if case.rollback is not None:
@@ -142,10 +157,10 @@ def main() -> None:
             if case is not plate_case:
                 case.slave.close()
     plate.close()
-    print(f"{'FMU':34s} {'step':>6} {'doStep us':>10} {'x base':>7} "
+    print(f"{'FMU':42s} {'step':>6} {'doStep us':>10} {'x base':>7} "
           f"{'set+step+get us':>16} {'x base':>7}  set/get")
     for label, h, step, trip, n_in, n_out in rows:
-        print(f"{label:34s} {format_step(h):>6} {step:10.1f} {step / baseline:7.1f} "
+        print(f"{label:42s} {format_step(h):>6} {step:10.1f} {step / baseline:7.1f} "
               f"{trip:16.1f} {trip / baseline:7.1f}  {n_in}/{n_out}")
 
 

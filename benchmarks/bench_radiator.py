@@ -2,7 +2,10 @@
 
 Run: python benchmarks/bench_radiator.py. Cases: a plate ringing freely (the
 impact record after the contact), a plate forced at every step (an active force,
-the worst case), and 1 us steps (through a contact).
+the worst case), and 1 us steps (through a contact). Each step is followed by a read
+of the power and energy, or of those and all 513 pressures (outputs are computed when
+read). BLAS runs on one thread, as in the FMUs. Wall and CPU time are medians of single
+steps.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -23,18 +27,21 @@ from fmus.physics.receivers import hemisphere  # noqa: E402
 
 
 def time_steps(radiator: Radiator, plate: PlateDynamics, h: float, steps: int,
-               force: np.ndarray) -> float:
-    """Median wall time (us) of radiator.step, the plate stepped in between."""
-    spent = np.empty(steps)
+               force: np.ndarray, pressures: bool) -> tuple[float, float]:
+    """Median wall and CPU time (us) of radiator.step and the read of its power and
+    energy (and pressures), the plate stepped in between."""
+    wall, cpu = np.empty(steps), np.empty(steps)
     for i in range(steps):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         radiator.step(h, plate.q, plate.v)
-        spent[i] = time.perf_counter() - start
+        _ = radiator.power, radiator.energy, radiator.pressure[0] if pressures else None
+        wall[i], cpu[i] = time.perf_counter() - start, time.process_time() - start_cpu
         plate.step(h, [force[i]])
-    return float(np.median(spent) * 1e6)
+    return float(np.median(wall) * 1e6), float(np.median(cpu) * 1e6)
 
 
 def main() -> None:
+    threadpool_limits(limits=1, user_api="blas")
     modes = plate_modes(Plate(), 2.0 * math.pi * 2500.0)
     start = time.perf_counter()
     radiator = Radiator(modes, hemisphere())
@@ -42,12 +49,19 @@ def main() -> None:
           f"{radiator.receivers.count} receivers, max_step {radiator.max_step * 1e3:.1f} ms")
     plate = PlateDynamics(modes, [(0.4, 0.35)])
     plate.step(1e-6, [1000.0])
+    for _ in range(200):  # past the forced intervals of the first push: free ringing
+        radiator.step(2e-4, plate.q, plate.v)
+        plate.step(2e-4, [0.0])
     rng = np.random.default_rng(1)
     cases = [("free, 0.2 ms steps", 2e-4, np.zeros(2000)),
              ("forced every step, 0.2 ms", 2e-4, rng.standard_normal(2000)),
              ("forced, 1 us steps", 1e-6, rng.standard_normal(2000))]
+    print(f"{'case':28s} {'read':>22s} {'wall us':>8s} {'cpu us':>8s}")
     for name, h, force in cases:
-        print(f"{name:28s} {time_steps(radiator, plate, h, force.size, force):7.1f} us/step")
+        for pressures in (False, True):
+            wall, cpu = time_steps(radiator, plate, h, force.size, force, pressures)
+            read = "power, energy" + (", 513 p" if pressures else "")
+            print(f"{name:28s} {read:>22s} {wall:8.1f} {cpu:8.1f}")
 
 
 if __name__ == "__main__":
