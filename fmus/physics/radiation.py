@@ -82,7 +82,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -608,11 +608,17 @@ def interval_rule(frequency: float, u0: float, u1: float) -> tuple[np.ndarray, n
     """Gauss-Legendre nodes (G,) and weights (G,) on [u0, u1] (s) that integrate
     exp(i ``frequency`` u) (rad/s) to _QUADRATURE_TOLERANCE."""
     length = u1 - u0
-    x, w = np.polynomial.legendre.leggauss(gauss_count(frequency * length))
+    x, w = _legendre(gauss_count(frequency * length))
     offsets, weights = u0 + 0.5 * length * (x + 1.0), 0.5 * length * w
     offsets.setflags(write=False)
     weights.setflags(write=False)
     return offsets, weights
+
+
+@cache
+def _legendre(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights (count,) on [-1, 1]."""
+    return np.polynomial.legendre.leggauss(count)
 
 
 def gauss_count(phase: float) -> int:
