@@ -39,8 +39,8 @@ the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
 
     P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j):
 
-one batched product over all modes for an interval N with an innovation within the
-last J samples (a forced interval); P is kept as a reference P(N_f) of the last forced
+a product only for the modes with an innovation within the last J samples (of a
+forced interval N; one batched product over all modes when most are forced). P is kept as a reference P(N_f) of the last forced
 interval N_f, so P(N) = P(N_f) exp(lambda_k T (N - N_f)) costs nothing to carry and
 is formed only where it is read. Innovations below the round-off of the interval fit
 (1e3 eps / min(1, Theta T)^3 of the largest |A| of all modes, about 5e-11 for the
@@ -49,8 +49,9 @@ through the impact point) only carries round-off and must not count as forced.
 
 Energy. Within a grid interval p_r is a sum of damped exponentials; its square is
 integrated by Gauss-Legendre with enough nodes (u_g, w_g) for a relative error below
-1e-12. On the forced interval N_f itself the pressures at the nodes are summed. On a
-later interval, m = N - N_f samples on, the same Gauss sum is the modal quadratic form
+1e-12. On the forced interval N_f and the few after it the pressures at the nodes are
+summed. On a later interval, m = N - N_f samples on, the same Gauss sum is the modal
+quadratic form
 
     sum_r dA_r sum_g w_g p_r(u_g)^2 = 1/2 Re sum_kl F_k (F_l S_kl Q_kl + conj(F_l) H_kl Q'_kl),
 
@@ -99,6 +100,8 @@ _SNAP = 1e-5  # times closer than this (in sample periods) to a grid point are o
 _FREE_PHASE = 1.5 * math.pi  # Theta h above which a step is propagated freely
 _QUADRATURE_TOLERANCE = 1e-12
 _RECEIVER_CHUNK = 32
+_MODAL_AFTER = 4  # intervals after a forced one from which the energy takes the modal form
+# (its Gram matrix and the exposure it settles cost about three node evaluations)
 _SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # the kernel's code, in
 # its cache key: a changed module never reads a kernel an older one built
 
@@ -470,10 +473,14 @@ class Radiator(ReceiverSound):
             if not window.any():
                 continue
             self._settle()
-            carried = self._powers(interval - self._reference_interval)[:, None]
-            forced = np.matmul(self._kernel, window[:, :, None])[:, :, 0]  # (K, R)
-            self._reference = self._reference * carried + forced
-            self._reference_interval = interval
+            reference = self._reference * self._powers(interval - self._reference_interval)[:, None]
+            forced = np.flatnonzero(window.any(axis=1))
+            if 2 * forced.size > self.modes.count:  # one product (zero where not forced)
+                reference += np.matmul(self._kernel, window[:, :, None])[:, :, 0]
+            else:
+                for k in forced:
+                    reference[k] += self._kernel[k] @ window[k]
+            self._reference, self._reference_interval = reference, interval
 
     def _settle(self) -> None:
         """Add the moments' energy and exposure to the settled ones; clear the moments."""
@@ -493,10 +500,12 @@ class Radiator(ReceiverSound):
         return 0.5 * np.einsum("rk,rk->r", transposed @ self._moments, both).real
 
     def _integrate(self, samples: int, u0: float, u1: float) -> None:
-        """Add int_u0^u1 p^2 dt of the interval ``samples`` after the reference's."""
+        """Add int_u0^u1 p^2 dt of the interval ``samples`` after the reference's: by the
+        pressures at the nodes up to _MODAL_AFTER intervals on, by the moments later."""
         nodes, weights, moments = self._quadrature(u0, u1)
-        if samples == 0:  # the forced interval itself: its pressures at the nodes
-            p = (nodes.T @ self._reference).real  # (G, R)
+        carried = self._powers(samples)
+        if samples < _MODAL_AFTER:
+            p = ((nodes * carried[:, None]).T @ self._reference).real  # (G, R)
             exposure = weights @ (p * p)
             self._settled_exposure = self._settled_exposure + exposure
             self._energy += float(self.receivers.weights @ exposure) / self._impedance
@@ -505,7 +514,6 @@ class Radiator(ReceiverSound):
             weighted = self._reference * self.receivers.weights
             self._gram = weighted @ np.concatenate([self._reference.T,
                                                     self._reference.T.conj()], axis=1)
-        carried = self._powers(samples)
         taken = np.multiply.outer(carried, np.concatenate([carried, carried.conj()])) * moments
         self._moments = self._moments + taken
         gained = np.dot(self._gram.ravel(), taken.ravel()).real
