@@ -77,7 +77,7 @@ class AcousticRadiator(PhysicsSlave):
         self._modes_f = np.zeros(n)
         self._positions = np.zeros((3, RECEIVER_SLOTS))
         self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver; "
-                          "computed when read", self._pressures)
+                          "computed when read", self.pressures)
         self._interval = np.zeros((QUADRATURE_SLOTS, RECEIVER_SLOTS))
         self._interval_of = -2  # the completed interval held in _interval
         self._rule = np.zeros((2, QUADRATURE_SLOTS))
@@ -147,8 +147,8 @@ class AcousticRadiator(PhysicsSlave):
         offsets, weights = self.radiator.quadrature_rule()
         self._rule[:, :offsets.size] = offsets, weights
 
-    def _pressures(self) -> np.ndarray:
-        """pressure, in the published slots (zeros in the unused ones)."""
+    def pressures(self) -> np.ndarray:
+        """The pressure outputs (RECEIVER_SLOTS,) in Pa, zeros in the unused slots."""
         if self.radiator is not None:
             self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
         return self._pressure

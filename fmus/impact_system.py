@@ -126,7 +126,7 @@ class ImpactSystem(PhysicsSlave):
     def _pressures(self) -> np.ndarray:
         if self._instance is not None:
             radiator = self._instance.slaves["radiator"].model
-            self._pressure[:] = radiator._pressure
+            self._pressure[:] = radiator.pressures()
         return self._pressure
 
     def model_state(self) -> dict:

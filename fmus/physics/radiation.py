@@ -40,12 +40,13 @@ the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
     P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j):
 
 a product only for the modes with an innovation within the last J samples (of a
-forced interval N; one batched product over all modes when most are forced). P is kept as a reference P(N_f) of the last forced
-interval N_f, so P(N) = P(N_f) exp(lambda_k T (N - N_f)) costs nothing to carry and
-is formed only where it is read. Innovations below the round-off of the interval fit
-(1e3 eps / min(1, Theta T)^3 of the largest |A| of all modes, about 5e-11 for the
-lowest mode at T = 0.2 ms) are set to zero: a mode that is not excited (a nodal line
-through the impact point) only carries round-off and must not count as forced.
+forced interval N; one batched product over all modes when most are forced). P is
+kept as a reference P(N_f) of the last forced interval N_f, so P(N) = P(N_f)
+exp(lambda_k T (N - N_f)) costs nothing to carry and is formed only where it is read.
+Innovations below the round-off of the interval fit (1e3 eps / min(1, Theta T)^3 of
+the largest |A| of all modes, about 5e-11 for the lowest mode at T = 0.2 ms) are set
+to zero: a mode that is not excited (a nodal line through the impact point) only
+carries round-off and must not count as forced.
 
 Energy. Within a grid interval p_r is a sum of damped exponentials; its square is
 integrated by Gauss-Legendre with enough nodes (u_g, w_g) for a relative error below
