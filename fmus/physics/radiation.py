@@ -470,7 +470,7 @@ class Radiator(ReceiverSound):
             if interval - self._delay - self._bins + 1 > self._last_forced:
                 continue  # no innovation within the kernel's reach: free
             rows = (interval - self._delay - self._history_window) % self._history_length
-            window = self._history[rows].T  # (K, J)
+            window = np.ascontiguousarray(self._history[rows].T)  # (K, J)
             if not window.any():
                 continue
             self._settle()
