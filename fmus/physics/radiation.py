@@ -460,6 +460,8 @@ class Radiator(ReceiverSound):
 
     def _powers(self, samples: int) -> np.ndarray:
         """exp(lambda_k T samples) (K,): the free evolution over whole sample periods."""
+        if samples == 1:
+            return self._free_step
         return np.exp(self._lam * (samples * self.sample_period))
 
     def _advance_to(self, n: int) -> None:
@@ -504,9 +506,9 @@ class Radiator(ReceiverSound):
         """Add int_u0^u1 p^2 dt of the interval ``samples`` after the reference's: by the
         pressures at the nodes up to _MODAL_AFTER intervals on, by the moments later."""
         nodes, weights, moments = self._quadrature(u0, u1)
-        carried = self._powers(samples)
         if samples < _MODAL_AFTER:
-            p = ((nodes * carried[:, None]).T @ self._reference).real  # (G, R)
+            at_nodes = nodes * self._powers(samples)[:, None] if samples else nodes
+            p = (at_nodes.T @ self._reference).real  # (G, R)
             exposure = weights @ (p * p)
             self._settled_exposure = self._settled_exposure + exposure
             self._energy += float(self.receivers.weights @ exposure) / self._impedance
@@ -515,6 +517,7 @@ class Radiator(ReceiverSound):
             weighted = self._reference * self.receivers.weights
             self._gram = weighted @ np.concatenate([self._reference.T,
                                                     self._reference.T.conj()], axis=1)
+        carried = self._powers(samples)
         taken = np.multiply.outer(carried, np.concatenate([carried, carried.conj()])) * moments
         self._moments = self._moments + taken
         gained = np.dot(self._gram.ravel(), taken.ravel()).real
