@@ -85,8 +85,8 @@ class AcousticRadiator(PhysicsSlave):
         self._pressure = np.zeros(RECEIVER_SLOTS)
         self._modes_f = np.zeros(n)
         self._positions = np.zeros((3, RECEIVER_SLOTS))
-        self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver",
-                          lambda: self._pressure)
+        self.output_block("pressure", RECEIVER_SLOTS, "Pa", "Sound pressure at receiver; "
+                          "computed when read", self.pressures)
         self._interval = np.zeros((QUADRATURE_SLOTS, RECEIVER_SLOTS))
         self._interval_of = -2  # the completed interval held in _interval
         self._rule = np.zeros((2, QUADRATURE_SLOTS))
@@ -158,6 +158,12 @@ class AcousticRadiator(PhysicsSlave):
         self.record = PressureRecord(self.radiator, self._stop_time) \
             if self.pressure_record_file else None
 
+    def pressures(self) -> np.ndarray:
+        """The pressure outputs (RECEIVER_SLOTS,) in Pa, zeros in the unused slots."""
+        if self.radiator is not None:
+            self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
+        return self._pressure
+
     def _interval_values(self) -> np.ndarray:
         """interval_pressure, node-major, evaluated once per completed interval."""
         radiator = self.radiator
@@ -170,17 +176,15 @@ class AcousticRadiator(PhysicsSlave):
     def advance(self, time: float, step: float) -> None:
         k = self.radiator.modes.count
         self.radiator.step(step, self._q[:k], self._v[:k])
-        self._pressure[:self.radiator.receivers.count] = self.radiator.pressure
         if self.record is not None:
             self.record.add()
 
     def model_state(self) -> dict:
-        return {"radiator": self.radiator.get_state(), "pressure": self._pressure,
+        return {"radiator": self.radiator.get_state(),
                 "recorded": None if self.record is None else self.record.intervals}
 
     def restore_model_state(self, state: dict) -> None:
         self.radiator.set_state(state["radiator"])
-        self._pressure[:] = state["pressure"]
         self._interval_of = -2  # evaluated again from the restored state when read
         if self.record is not None:
             self.record.truncate(state["recorded"])
