@@ -43,10 +43,12 @@ a product only for the modes with an innovation within the last J samples (of a
 forced interval N; one batched product over all modes when most are forced). P is
 kept as a reference P(N_f) of the last forced interval N_f, so P(N) = P(N_f)
 exp(lambda_k T (N - N_f)) costs nothing to carry and is formed only where it is read.
-Innovations below the round-off of the interval fit (1e3 eps / min(1, Theta T)^3 of
-the largest |A| of all modes, about 5e-11 for the lowest mode at T = 0.2 ms) are set
-to zero: a mode that is not excited (a nodal line through the impact point) only
-carries round-off and must not count as forced.
+Innovations below the round-off of the plate's step and the interval fit (1e4 eps /
+min(1, Theta T)^3 of the largest |A| of all modes, about 5e-10 for the lowest mode at
+T = 0.2 ms) are set to zero: a mode that is not excited (a nodal line through the
+impact point), or one ringing freely after the impact, only carries round-off (the
+ModalPlate's free modes depart from exact free decay by up to about 7e3 eps a step)
+and must not count as forced.
 
 Energy. Within a grid interval p_r is a sum of damped exponentials; its square is
 integrated by Gauss-Legendre with enough nodes (u_g, w_g) for a relative error below
@@ -211,7 +213,7 @@ class Radiator(ReceiverSound):
         self._amplitude_map = self._interval_amplitude_map()
         self._free_step = np.exp(self._lam * self.sample_period)
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
-        self._innovation_tolerance = 1e3 * np.finfo(float).eps / phase**3
+        self._innovation_tolerance = 1e4 * np.finfo(float).eps / phase**3
         self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
         self._history_window = np.arange(self._bins)
         self._reset()
