@@ -7,7 +7,10 @@ h_c = sum_k phi_k(c) g_k: g_k the pressures (at the radiator's Gauss nodes) of m
 response to a unit modal hat force. The modal responses come from one ModalPlate FMU
 run driven at a reference point, divided by phi_k there (the thesis's control position
 4, where |phi_k| >= 0.21 for every radiating mode); each g_k from one AcousticRadiator
-FMU run of that mode alone (``paths.secondary_history``, ``paths.radiate``). The
+FMU run of that mode alone (``paths.secondary_history``, ``paths.radiate``). A mode alone
+radiates one damped exponential per sample interval, so its pressures at the G nodes of an
+interval span two dimensions: the task that radiates it keeps them factored (``ModePath``,
+exact to round-off, checked), which is what the correlation tasks receive. The
 quadratic form of c (``fmus.control.quadratic``) is then
 
     T(tau) = sum_kl phi_k phi_l X_kl(tau),   b(j) = sum_k phi_k B_k(j),   e0 as it is,
@@ -46,7 +49,8 @@ from .config import Sweep, SweepError, check_keys
 from .engine import CaseResult, Plan, npy_bytes
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
-RECEIVER_CHUNK = 8  # receivers per correlation task (memory: 24 modes x 9 nodes x spectrum)
+CORRELATION_TASKS = 16  # receiver chunks, a task each (memory: receivers / 16 x 48 spectra)
+RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
 SIZES = {"full": thesis.FULL, "quick": thesis.QUICK}
 SETTINGS = {"physics": "correct", "size": "full", "grid": [20, 20], "impacts": [1, 2, 3],
             "controls": True, "points": []}
@@ -60,6 +64,41 @@ class Primary:
 
     pressures: paths.Pressures
     origin: int
+
+
+@dataclass(frozen=True)
+class ModePath:
+    """A mode's radiated pressures at the radiator's quadrature nodes, factored: receiver r,
+    node g, interval n is sum_a ``basis``[g, a] ``coefficients``[r, a, n] Pa (``basis``
+    (G, A) orthonormal columns, ``coefficients`` (R, A, n)); with the receivers' ``areas``
+    (R,) m^2, the ``node_weights`` (G,) s and the air's ``impedance`` Pa s/m."""
+
+    basis: np.ndarray
+    coefficients: np.ndarray
+    areas: np.ndarray
+    node_weights: np.ndarray
+    impedance: float
+
+    @classmethod
+    def of(cls, pressures: paths.Pressures) -> ModePath:
+        """The factors of ``pressures.nodes``: the principal node components whose 2-norm
+        over every receiver and interval exceeds RANK_TOLERANCE of the largest's (what is
+        dropped is measured, not estimated: the pressures are their components in an
+        orthonormal basis of the nodes)."""
+        count, intervals, nodes = pressures.nodes.shape
+        flat = pressures.nodes.reshape(-1, nodes)
+        basis = np.linalg.eigh(flat.T @ flat)[1][:, ::-1]  # (G, G), largest component first
+        components = flat @ basis
+        norms = np.linalg.norm(components, axis=0)
+        rank = max(1, int(np.count_nonzero(norms > RANK_TOLERANCE * norms.max())))
+        coefficients = components[:, :rank].reshape(count, intervals, rank).transpose(0, 2, 1)
+        return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients),
+                   pressures.areas, pressures.node_weights, pressures.impedance)
+
+    def receivers(self, rows: slice) -> ModePath:
+        """The path of the receivers ``rows`` alone."""
+        return dataclasses.replace(self, coefficients=self.coefficients[rows],
+                                   areas=self.areas[rows])
 
 
 @dataclass(frozen=True)
@@ -141,12 +180,12 @@ def modal_responses(reference: Scenario) -> paths.ModalHistory:
                               history.v[:, :count] / phi)
 
 
-def mode_pressures(reference: Scenario, responses: paths.ModalHistory, k: int) -> paths.Pressures:
-    """The radiated pressures of mode k's unit response alone (the radiator FMU)."""
+def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> ModePath:
+    """The radiated pressures of mode k's unit response alone (the radiator FMU), factored."""
     q = np.zeros((responses.q.shape[0], len(paths.MODAL_OUTPUTS) // 2))
     v = np.zeros_like(q)
     q[:, k], v[:, k] = responses.q[:, k], responses.v[:, k]
-    return paths.radiate(reference, paths.ModalHistory(responses.sample_period, q, v))
+    return ModePath.of(paths.radiate(reference, paths.ModalHistory(responses.sample_period, q, v)))
 
 
 def impact_primary(scenario: Scenario) -> Primary:
@@ -155,25 +194,43 @@ def impact_primary(scenario: Scenario) -> Primary:
     return Primary(run.pressures, thesis.onset_grid(run, scenario.run["macro_step"]))
 
 
-def correlations(modes: list[paths.Pressures], primaries: list[Primary],
-                 length: int) -> Correlations:
-    """The correlations of the channels of some receivers, for records of ``length``."""
-    first = primaries[0]
-    modal = [paths.channels(first.pressures, m, first.origin) for m in modes]
-    weights = modal[0].weights
-    h = np.stack([c.path for c in modal], axis=1)  # (C, K, L)
-    d = [paths.channels(p.pressures, modes[0], p.origin).primary for p in primaries]
-    size = scipy.fft.next_fast_len(max(max(x.shape[1] for x in d), h.shape[2] + length - 1),
+def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -> Correlations:
+    """The correlations of the channels (receiver r, node g) of some receivers, for records
+    of ``length``. Mode k's channel is sum_a V_ga z_ra(n) (its ``ModePath``), so with
+    w_r = area / impedance and w_g the node weights
+
+        X_kl(tau) = sum_r w_r sum_(a of k, b of l) M_ab sum_n z_ra(n) z_rb(n + tau),
+        M = V^T diag(w_g) V,
+
+    over the Q components a of every mode (spectra of Q series per receiver, not K G);
+    B_k the same with the primary's channels taken onto V diag(w_g)."""
+    first = modes[0]
+    receiver = first.areas / first.impedance  # (R,) m^2 / (Pa s/m)
+    basis = np.concatenate([m.basis for m in modes], axis=1)  # (G, Q)
+    owner = np.repeat(np.arange(len(modes)), [m.basis.shape[1] for m in modes])
+    blocks = (owner == np.arange(len(modes))[:, None]).astype(float)  # (K, Q) 1: a of k
+    onto = first.node_weights[:, None] * basis  # (G, Q) s
+    z = np.concatenate([m.coefficients[:, :, 1:] for m in modes], axis=1)  # (R, Q, L)
+    d = [np.ascontiguousarray(p.pressures.nodes[:, p.origin:, :].transpose(0, 2, 1))
+         for p in primaries]  # (R, G, n) each
+    size = scipy.fft.next_fast_len(max(max(x.shape[2] for x in d), z.shape[2] + length - 1),
                                    real=True)
-    g = scipy.fft.rfft(h, size, axis=2).transpose(2, 1, 0)  # (F, K, C)
-    weighted = np.ascontiguousarray(g * weights)
-    spectra = weighted @ np.ascontiguousarray(g.conj().transpose(0, 2, 1))  # (F, K, K)
-    cross = scipy.fft.irfft(spectra, size, axis=0)[:length]
-    linear = np.stack([scipy.fft.irfft(np.einsum("fkc,cf->fk", weighted.conj(),
-                                                 scipy.fft.rfft(x, size, axis=1)),
-                                       size, axis=0)[:length] for x in d])  # (I, N, K)
-    e0 = np.array([weights @ np.sum(x * x, axis=1) for x in d])
-    return Correlations(cross, linear, e0)
+    frequencies = size // 2 + 1
+    spectra = np.ascontiguousarray(scipy.fft.rfft(z, size, axis=2).transpose(2, 0, 1))  # F R Q
+    weighted = spectra.conj()
+    weighted *= receiver[:, None]
+    products = spectra.transpose(0, 2, 1) @ weighted  # (F, Q, Q)
+    products *= basis.T @ onto  # M
+    by_mode = (products.reshape(-1, owner.size) @ blocks.T).reshape(frequencies, owner.size, -1)
+    cross = scipy.fft.irfft(blocks @ by_mode, size, axis=0)[:length]  # (N, K, K)
+    primary = np.empty((frequencies, receiver.size, len(d), basis.shape[0]), dtype=complex)
+    for i, x in enumerate(d):
+        primary[:, :, i, :] = scipy.fft.rfft(x, size, axis=2).transpose(2, 0, 1)
+    by_node = weighted.transpose(0, 2, 1) @ primary.reshape(frequencies, receiver.size, -1)
+    linear = np.einsum("fqig,gq->ifq", by_node.reshape(frequencies, owner.size, len(d), -1),
+                       onto) @ blocks.T  # (I, F, K)
+    e0 = np.array([receiver @ (np.sum(x * x, axis=2) @ first.node_weights) for x in d])
+    return Correlations(cross, scipy.fft.irfft(linear, size, axis=1)[:, :length], e0)
 
 
 def basis(client: Client, size: thesis.Size, physics: str, impacts: list[int]) -> Future:
@@ -185,14 +242,14 @@ def basis(client: Client, size: thesis.Size, physics: str, impacts: list[int]) -
     primaries = [client.submit(impact_primary, thesis.case_scenario(size, physics, i, i),
                                priority=1) for i in impacts]
     responses = client.submit(modal_responses, reference, priority=1)
-    modes = [client.submit(mode_pressures, reference, responses, k)
+    modes = [client.submit(mode_path, reference, responses, k)
              for k in range(paths.acoustic_modes(reference).count)]
     origins = [client.submit(_origin, p) for p in primaries]
     receivers = int(reference.parameters["radiator"]["receiver_count"])
     length = round(size.record / reference.run["macro_step"])
     parts = []
-    for start in range(0, receivers, RECEIVER_CHUNK):
-        rows = slice(start, start + RECEIVER_CHUNK)
+    for chunk in np.array_split(np.arange(receivers), min(CORRELATION_TASKS, receivers)):
+        rows = slice(int(chunk[0]), int(chunk[-1]) + 1)
         parts.append(client.submit(
             correlations, [client.submit(_receivers, m, rows) for m in modes],
             [client.submit(_receivers, p, rows) for p in primaries], length))
@@ -342,7 +399,7 @@ def _origin(primary: Primary) -> int:
     return primary.origin
 
 
-def _receivers(value: paths.Pressures | Primary, rows: slice) -> paths.Pressures | Primary:
+def _receivers(value: ModePath | Primary, rows: slice) -> ModePath | Primary:
     """The part of ``value`` at the receivers ``rows``."""
     if isinstance(value, Primary):
         return Primary(value.pressures.receivers(rows), value.origin)
