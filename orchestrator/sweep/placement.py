@@ -49,7 +49,7 @@ from .config import Sweep, SweepError, check_keys
 from .engine import CaseResult, Plan, npy_bytes
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
-CORRELATION_TASKS = 16  # receiver chunks, a task each (memory: receivers / 16 x 48 spectra)
+RECEIVER_CHUNK = 33  # receivers per correlation task at most, in equal chunks (513: 16)
 RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
 SIZES = {"full": thesis.FULL, "quick": thesis.QUICK}
 SETTINGS = {"physics": "correct", "size": "full", "grid": [20, 20], "impacts": [1, 2, 3],
@@ -59,25 +59,36 @@ BASIS_FILE = "basis.npz"
 
 @dataclass(frozen=True)
 class Primary:
-    """An impact's uncontrolled co-simulation: its pressures and first grid point of the
-    record (``origin``)."""
+    """An impact's uncontrolled co-simulation as its record's channels: ``nodes`` (R, G, n)
+    Pa, receiver r's pressure at quadrature node g of the intervals from grid point
+    ``origin`` (the record's first) on; ``receiver_weights`` (R,) m^2 / (Pa s/m), area over
+    the air's impedance, and ``node_weights`` (G,) s, the channels' energy weights."""
 
-    pressures: paths.Pressures
+    nodes: np.ndarray
+    receiver_weights: np.ndarray
+    node_weights: np.ndarray
     origin: int
+
+    @classmethod
+    def of(cls, pressures: paths.Pressures, origin: int) -> Primary:
+        """The record of ``pressures`` from grid point ``origin`` on."""
+        return cls(np.ascontiguousarray(pressures.nodes[:, origin:, :].transpose(0, 2, 1)),
+                   pressures.areas / pressures.impedance, pressures.node_weights, origin)
+
+    def receivers(self, rows: slice) -> Primary:
+        """The record of the receivers ``rows`` alone."""
+        return dataclasses.replace(self, nodes=self.nodes[rows],
+                                   receiver_weights=self.receiver_weights[rows])
 
 
 @dataclass(frozen=True)
 class ModePath:
     """A mode's radiated pressures at the radiator's quadrature nodes, factored: receiver r,
     node g, interval n is sum_a ``basis``[g, a] ``coefficients``[r, a, n] Pa (``basis``
-    (G, A) orthonormal columns, ``coefficients`` (R, A, n)); with the receivers' ``areas``
-    (R,) m^2, the ``node_weights`` (G,) s and the air's ``impedance`` Pa s/m."""
+    (G, A) orthonormal columns, ``coefficients`` (R, A, n))."""
 
     basis: np.ndarray
     coefficients: np.ndarray
-    areas: np.ndarray
-    node_weights: np.ndarray
-    impedance: float
 
     @classmethod
     def of(cls, pressures: paths.Pressures) -> ModePath:
@@ -92,13 +103,11 @@ class ModePath:
         norms = np.linalg.norm(components, axis=0)
         rank = max(1, int(np.count_nonzero(norms > RANK_TOLERANCE * norms.max())))
         coefficients = components[:, :rank].reshape(count, intervals, rank).transpose(0, 2, 1)
-        return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients),
-                   pressures.areas, pressures.node_weights, pressures.impedance)
+        return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients))
 
     def receivers(self, rows: slice) -> ModePath:
         """The path of the receivers ``rows`` alone."""
-        return dataclasses.replace(self, coefficients=self.coefficients[rows],
-                                   areas=self.areas[rows])
+        return dataclasses.replace(self, coefficients=self.coefficients[rows])
 
 
 @dataclass(frozen=True)
@@ -191,7 +200,7 @@ def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> Mod
 def impact_primary(scenario: Scenario) -> Primary:
     """An impact co-simulated uncontrolled, as the thesis study does (its primary paths)."""
     run = paths.cosimulate(scenario, pressures=True)
-    return Primary(run.pressures, thesis.onset_grid(run, scenario.run["macro_step"]))
+    return Primary.of(run.pressures, thesis.onset_grid(run, scenario.run["macro_step"]))
 
 
 def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -> Correlations:
@@ -204,15 +213,14 @@ def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -
 
     over the Q components a of every mode (spectra of Q series per receiver, not K G);
     B_k the same with the primary's channels taken onto V diag(w_g)."""
-    first = modes[0]
-    receiver = first.areas / first.impedance  # (R,) m^2 / (Pa s/m)
+    first = primaries[0]
+    receiver = first.receiver_weights  # (R,) m^2 / (Pa s/m)
     basis = np.concatenate([m.basis for m in modes], axis=1)  # (G, Q)
     owner = np.repeat(np.arange(len(modes)), [m.basis.shape[1] for m in modes])
     blocks = (owner == np.arange(len(modes))[:, None]).astype(float)  # (K, Q) 1: a of k
     onto = first.node_weights[:, None] * basis  # (G, Q) s
     z = np.concatenate([m.coefficients[:, :, 1:] for m in modes], axis=1)  # (R, Q, L)
-    d = [np.ascontiguousarray(p.pressures.nodes[:, p.origin:, :].transpose(0, 2, 1))
-         for p in primaries]  # (R, G, n) each
+    d = [p.nodes for p in primaries]  # (R, G, n) each
     size = scipy.fft.next_fast_len(max(max(x.shape[2] for x in d), z.shape[2] + length - 1),
                                    real=True)
     frequencies = size // 2 + 1
@@ -248,7 +256,7 @@ def basis(client: Client, size: thesis.Size, physics: str, impacts: list[int]) -
     receivers = int(reference.parameters["radiator"]["receiver_count"])
     length = round(size.record / reference.run["macro_step"])
     parts = []
-    for chunk in np.array_split(np.arange(receivers), min(CORRELATION_TASKS, receivers)):
+    for chunk in np.array_split(np.arange(receivers), math.ceil(receivers / RECEIVER_CHUNK)):
         rows = slice(int(chunk[0]), int(chunk[-1]) + 1)
         parts.append(client.submit(
             correlations, [client.submit(_receivers, m, rows) for m in modes],
@@ -401,8 +409,6 @@ def _origin(primary: Primary) -> int:
 
 def _receivers(value: ModePath | Primary, rows: slice) -> ModePath | Primary:
     """The part of ``value`` at the receivers ``rows``."""
-    if isinstance(value, Primary):
-        return Primary(value.pressures.receivers(rows), value.origin)
     return value.receivers(rows)
 
 
