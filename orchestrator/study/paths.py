@@ -73,11 +73,6 @@ class Pressures:
     impedance: float
     energy: float
 
-    def receivers(self, rows: slice) -> Pressures:
-        """The pressures of the receivers ``rows`` alone."""
-        return dataclasses.replace(self, nodes=self.nodes[rows], grid=self.grid[rows],
-                                   areas=self.areas[rows], positions=self.positions[rows])
-
     def quadrature_energy(self) -> float:
         """sum_r dA_r sum_n sum_g w_g p^2 / (rho0 c0), J: the radiated energy (Gauss nodes)."""
         per_node = np.einsum("rng,g->r", self.nodes**2, self.node_weights)
