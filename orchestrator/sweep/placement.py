@@ -7,11 +7,11 @@ h_c = sum_k phi_k(c) g_k: g_k the pressures (at the radiator's Gauss nodes) of m
 response to a unit modal hat force. The modal responses come from one ModalPlate FMU
 run driven at a reference point, divided by phi_k there (the thesis's control position
 4, where |phi_k| >= 0.21 for every radiating mode); each g_k from one AcousticRadiator
-FMU run of that mode alone (``paths.secondary_history``, ``paths.radiate``). A mode alone
-radiates one damped exponential per sample interval, so its pressures at the G nodes of an
-interval span two dimensions: the task that radiates it keeps them factored (``ModePath``,
-exact to round-off, checked), which is what the correlation tasks receive. The
-quadratic form of c (``fmus.control.quadratic``) is then
+FMU run of that mode alone (``paths.secondary_history``, ``paths.radiate``). Within a
+sample interval a mode alone radiates one damped exponential, Re(P exp(lambda u)), so its
+pressures at the G nodes span two dimensions: the task that radiates it keeps them factored
+(``ModePath``, what is dropped measured: round-off), and the correlation tasks receive those
+factors, not the G nodes. The quadratic form of c (``fmus.control.quadratic``) is then
 
     T(tau) = sum_kl phi_k phi_l X_kl(tau),   b(j) = sum_k phi_k B_k(j),   e0 as it is,
 
