@@ -15,7 +15,7 @@ from fmus.control.quadratic import QuadraticForm
 from orchestrator.scenario import scenario_from_dict
 from orchestrator.study import paths, thesis, verification
 from orchestrator.study.identification import reduction_db
-from orchestrator.sweep.placement import BASIS_FILE, Basis
+from orchestrator.sweep.placement import BASIS_FILE, REFERENCE, Basis, ModePath, modal_responses
 
 CASES = [(1, 4), (2, 1), (3, 2), (3, 3)]  # every impact and control position at least once
 
@@ -95,6 +95,28 @@ def test_modal_sum_is_the_fmu_identified_path_at_a_grid_point(placement_sweep, s
     optimum = exact_optimum(direct, 0)
     assert abs(reduction_db(direct.energy(optimum), float(direct.e0.sum()))
                - row["reduction_db"]) < 1e-6
+
+
+def test_a_mode_alone_is_two_node_components_of_the_radiator_pressures():
+    """A mode's radiated pressures at the G quadrature nodes: two components rebuild them
+    to round-off; the pressures of every mode at once need more, and keep them."""
+    reference = thesis.case_scenario(thesis.QUICK, "correct", 1, REFERENCE)
+    responses = modal_responses(reference)
+    count = responses.q.shape[1]
+
+    def factored(modes: slice) -> ModePath:
+        q = np.zeros((responses.q.shape[0], len(paths.MODAL_OUTPUTS) // 2))
+        v = np.zeros_like(q)
+        q[:, modes], v[:, modes] = responses.q[:, modes], responses.v[:, modes]
+        pressures = paths.radiate(reference, paths.ModalHistory(responses.sample_period, q, v))
+        path = ModePath.of(pressures)
+        rebuilt = np.einsum("ga,ran->rng", path.basis, path.coefficients)
+        np.testing.assert_allclose(rebuilt, pressures.nodes, rtol=0,
+                                   atol=1e-13 * np.abs(pressures.nodes).max())
+        return path
+
+    assert factored(slice(3, 4)).basis.shape[1] == 2
+    assert factored(slice(0, count)).basis.shape[1] > 2
 
 
 def test_grid_points_hold_in_the_full_cosimulation(placement_sweep, study, tmp_path):
