@@ -100,7 +100,7 @@ class ModePath:
         flat = pressures.nodes.reshape(-1, nodes)
         basis = np.linalg.eigh(flat.T @ flat)[1][:, ::-1]  # (G, G), largest component first
         components = flat @ basis
-        norms = np.linalg.norm(components, axis=0)
+        norms = np.sqrt(np.einsum("ij,ij->j", components, components))
         rank = max(1, int(np.count_nonzero(norms > RANK_TOLERANCE * norms.max())))
         coefficients = components[:, :rank].reshape(count, intervals, rank).transpose(0, 2, 1)
         return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients))
