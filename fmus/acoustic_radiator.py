@@ -196,12 +196,13 @@ class AcousticRadiator(PhysicsSlave):
 
 
 class PressureRecord:
-    """The radiator's pressures kept for one file at the end of a run: ``grid`` (n+1, R)
-    Pa at the sample points t_0 .. t_n and ``nodes`` (n, G, R) Pa at the quadrature nodes
-    of intervals 0 .. n-1, the values the outputs pressure and interval_pressure take
-    there. FMI 2 moves one scalar a value reference, so an importer that needs all of
-    them every interval (a controller's identification, say) gets them here at a small
-    fraction of the cost of reading them."""
+    """The radiator's pressures kept for one file at the end of a run: ``grid`` (R, n+1)
+    Pa at the sample points t_0 .. t_n and ``nodes`` (R, n, G) Pa at the quadrature nodes
+    of intervals 0 .. n-1 (receiver-major: each receiver's record is contiguous), the
+    values the outputs pressure and interval_pressure take there. FMI 2 moves one scalar
+    a value reference, so an importer that needs all of them every interval (a
+    controller's identification, say) gets them here at a small fraction of the cost of
+    reading them."""
 
     def __init__(self, radiator: Radiator, stop_time: float | None) -> None:
         self.radiator = radiator
@@ -210,8 +211,8 @@ class PressureRecord:
         span = None if stop_time is None else stop_time - radiator.start_time
         capacity = 1024 if span is None else max(1, math.ceil(span / radiator.sample_period
                                                              - 1e-6))
-        self.grid = np.zeros((capacity + 1, count))  # t_0: the plate at rest, no sound
-        self.nodes = np.zeros((capacity, nodes, count))
+        self.grid = np.zeros((count, capacity + 1))  # t_0: the plate at rest, no sound
+        self.nodes = np.zeros((count, capacity, nodes))
         self.intervals = 0
 
     def add(self) -> None:
@@ -227,11 +228,11 @@ class PressureRecord:
                 f"the sample point it completes or passes more than one; record with "
                 f"communication points on every sample point t_n = n sample_period and "
                 f"steps of at most sample_period")
-        if done > self.nodes.shape[0]:
-            self.grid = np.concatenate([self.grid, np.zeros_like(self.grid[1:])])
-            self.nodes = np.concatenate([self.nodes, np.zeros_like(self.nodes)])
-        self.nodes[done - 1] = radiator.interval_pressure()
-        self.grid[done] = radiator.pressure
+        if done > self.nodes.shape[1]:
+            self.grid = np.concatenate([self.grid, np.zeros_like(self.grid[:, 1:])], axis=1)
+            self.nodes = np.concatenate([self.nodes, np.zeros_like(self.nodes)], axis=1)
+        self.nodes[:, done - 1] = radiator.interval_pressure().T
+        self.grid[:, done] = radiator.pressure
         self.intervals = done
 
     def truncate(self, intervals: int) -> None:
@@ -248,7 +249,8 @@ class PressureRecord:
         temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             with open(temporary, "wb") as file:
-                np.savez(file, grid=self.grid[:n + 1], nodes=self.nodes[:n], offsets=offsets,
+                np.savez(file, grid=self.grid[:, :n + 1], nodes=self.nodes[:, :n],
+                         offsets=offsets,
                          weights=weights, sample_period=self.radiator.sample_period,
                          start_time=self.radiator.start_time)
             os.replace(temporary, path)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -155,7 +157,7 @@ def cosimulate(scenario: Scenario, pressures: bool = False,
     if not pressures:
         result = run_scenario(scenario, observers=[modal], algorithm=algorithm)
         return CoSimulation(result, modal_history(scenario, modal.time, modal.values))
-    with tempfile.TemporaryDirectory(prefix="impactnoise-pressures-") as folder:
+    with _record_folder() as folder:
         record = Path(folder) / "pressures.npz"
         given = {table: dict(values) for table, values in scenario.given.items()}
         given.setdefault("radiator", {})["pressure_record_file"] = str(record)
@@ -165,6 +167,17 @@ def cosimulate(scenario: Scenario, pressures: bool = False,
                                       float(result.summary["radiated_energy_j"]))
     return CoSimulation(dataclasses.replace(result, scenario=scenario),
                         modal_history(scenario, modal.time, modal.values), radiated)
+
+
+def _record_folder() -> tempfile.TemporaryDirectory:
+    """A temporary folder for a run's pressure record (0.2 GB at full size, written and
+    read back at once): in shared memory when it has room for several, else in the
+    default temporary folder."""
+    memory = Path("/dev/shm")
+    fast = memory.is_dir() and os.access(memory, os.W_OK) \
+        and shutil.disk_usage(memory).free > 4 * 1024**3
+    return tempfile.TemporaryDirectory(prefix="impactnoise-pressures-",
+                                       dir=str(memory) if fast else None)
 
 
 def recorded_pressures(scenario: Scenario, file: Path, energy: float) -> Pressures:
@@ -177,11 +190,10 @@ def recorded_pressures(scenario: Scenario, file: Path, energy: float) -> Pressur
         raise ValueError(f"radiator: {offsets.size} quadrature nodes, "
                          f"{quadrature_nodes(scenario)} expected")
     parameters = scenario.parameters["radiator"]
-    count = grid.shape[1]
+    count = grid.shape[0]
     receivers = hemisphere(count, float(parameters["receiver_radius"]),
                            (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
-    return Pressures(np.ascontiguousarray(nodes.transpose(2, 0, 1)), offsets, weights,
-                     np.ascontiguousarray(grid.T), np.array(receivers.weights),
+    return Pressures(nodes, offsets, weights, grid, np.array(receivers.weights),
                      np.array(receivers.positions),
                      float(parameters["air_density"] * parameters["sound_speed"]), energy)
 
@@ -243,7 +255,7 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None)
     T = history.sample_period
     offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
     uniform = np.empty((count, history.intervals, offsets.size))
-    with tempfile.TemporaryDirectory(prefix="impactnoise-pressures-") as folder:
+    with _record_folder() as folder:
         parameters["pressure_record_file"] = str(Path(folder) / "pressures.npz")
         with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
             radiator.set_values(parameters)

@@ -317,9 +317,9 @@ def test_pressure_record_holds_the_outputs_of_every_sample_point(open_slave, mod
             saved, i = False, 200
     slave.terminate()
     with np.load(file) as record:
-        assert record["grid"].shape == (241, len(receivers))
-        assert np.array_equal(record["grid"], np.array(grid))
-        assert np.array_equal(record["nodes"], np.array(at_nodes))
+        assert record["grid"].shape == (len(receivers), 241)
+        assert np.array_equal(record["grid"], np.array(grid).T)
+        assert np.array_equal(record["nodes"], np.array(at_nodes).transpose(2, 0, 1))
         assert np.abs(record["nodes"]).max() > 0
         weights = slave.handle([f"quadrature_weight[{g}]" for g in range(1, count + 1)]).get()
         assert np.array_equal(record["weights"], weights)
