@@ -263,6 +263,8 @@ class Radiator(ReceiverSound):
         the receivers is the energy the interval added, to round-off."""
         if self._completed < 0:
             return np.zeros((self.quadrature_rule()[0].size, self.receivers.count))
+        if self._completed_nodes is not None:  # summed by the energy rule when stepped whole
+            return self._completed_nodes
         nodes = self._quadrature(0.0, self.sample_period)[0]
         factor = self._powers(self._completed_samples)[:, None]
         return ((nodes * factor).T @ self._completed_reference).real
@@ -288,11 +290,12 @@ class Radiator(ReceiverSound):
         while True:
             u0, u1 = max(x0 - n, 0.0) * T, min(x1 - n, 1.0) * T
             self._advance_to(n)
-            self._integrate(n - self._reference_interval, u0, u1)
+            at_nodes = self._integrate(n - self._reference_interval, u0, u1)
             if x1 - n >= 1.0:  # interval n is complete
                 self._completed = n
                 self._completed_reference = self._reference
                 self._completed_samples = n - self._reference_interval
+                self._completed_nodes = at_nodes if u0 == 0.0 else None
             if n == n_last:
                 self._offset = u1
                 break
@@ -361,6 +364,7 @@ class Radiator(ReceiverSound):
         self._completed = int(state["completed_interval"])
         self._completed_samples = int(state["completed_samples"])
         self._completed_reference = np.array(state["completed_reference"], dtype=complex)
+        self._completed_nodes = None  # evaluated from the restored state when read
         self._pressure = self._exposure = None
 
     # ---------------------------------------------------------------- private
@@ -388,6 +392,7 @@ class Radiator(ReceiverSound):
         self._completed = -1  # the last grid interval passed whole: P there is the
         self._completed_samples = 0  # reference it had, carried this many samples
         self._completed_reference = self._reference
+        self._completed_nodes: np.ndarray | None = None  # its node pressures, if summed
         self._pressure = self._exposure = None  # outputs, computed when read
 
     def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
@@ -504,9 +509,10 @@ class Radiator(ReceiverSound):
         both = np.concatenate([transposed, transposed.conj()], axis=1)  # (R, 2K)
         return 0.5 * np.einsum("rk,rk->r", transposed @ self._moments, both).real
 
-    def _integrate(self, samples: int, u0: float, u1: float) -> None:
+    def _integrate(self, samples: int, u0: float, u1: float) -> np.ndarray | None:
         """Add int_u0^u1 p^2 dt of the interval ``samples`` after the reference's: by the
-        pressures at the nodes up to _MODAL_AFTER intervals on, by the moments later."""
+        pressures at the nodes up to _MODAL_AFTER intervals on (returned, (G, R) Pa,
+        read-only), by the moments later (None)."""
         nodes, weights, moments = self._quadrature(u0, u1)
         if samples < _MODAL_AFTER:
             at_nodes = nodes * self._powers(samples)[:, None] if samples else nodes
@@ -514,7 +520,8 @@ class Radiator(ReceiverSound):
             exposure = weights @ (p * p)
             self._settled_exposure = self._settled_exposure + exposure
             self._energy += float(self.receivers.weights @ exposure) / self._impedance
-            return
+            p.setflags(write=False)
+            return p
         if self._gram is None:
             weighted = self._reference * self.receivers.weights
             self._gram = weighted @ np.concatenate([self._reference.T,
@@ -524,6 +531,7 @@ class Radiator(ReceiverSound):
         self._moments = self._moments + taken
         gained = np.dot(self._gram.ravel(), taken.ravel()).real
         self._pending_energy += 0.5 * gained / self._impedance
+        return None
 
     def _quadrature(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """exp(lambda u) at the Gauss nodes u in [u0, u1] (K, G), their weights (G,) and
