@@ -192,6 +192,21 @@ def test_bad_step_size_returns_fmi2error(open_slave, h):
 
 
 # ------------------------------------------------------------------ interval pressures
+def interval_reads(slave: Slave, modes: PlateModes, intervals: int
+                   ) -> tuple[int, list[str], list[str], list]:
+    """The quadrature node count, the pressure and interval_pressure names, and free
+    vibration inputs over ``intervals`` sample intervals, intervals 170 and 171 in 1 us
+    sub-steps (the sound arrives after about 150)."""
+    count = slave.get("quadrature_count")
+    receivers = receiver_names(slave, "pressure")
+    nodes = [f"interval_pressure[{g},{r}]" for g in range(1, count + 1)
+             for r in range(1, len(receivers) + 1)]
+    steps: list[float] = []
+    for n in range(intervals):
+        steps += [MACRO / 20] * 20 if n in (170, 171) else [MACRO]
+    return count, receivers, nodes, list(free_vibration_inputs(modes, steps))
+
+
 def test_interval_pressures_are_right_whenever_read(shared, modes):
     """interval_pressure (computed when read) after random steps, two intervals split
     into 1 us sub-steps and a stretch rolled back through a saved state, equals a run that
@@ -199,17 +214,10 @@ def test_interval_pressures_are_right_whenever_read(shared, modes):
     interval added (the nodes' agreement with the physics: tests/study/test_paths.py)."""
     slave, initial = shared
     slave.set_state(initial)
-    count = slave.get("quadrature_count")
+    count, receivers, nodes, inputs = interval_reads(slave, modes, 260)
     assert count == 9
     weights = slave.handle([f"quadrature_weight[{g}]" for g in range(1, count + 1)]).get()
     assert weights.sum() == pytest.approx(MACRO, rel=1e-14)
-    receivers = receiver_names(slave, "pressure")
-    nodes = [f"interval_pressure[{g},{r}]" for g in range(1, count + 1)
-             for r in range(1, len(receivers) + 1)]
-    steps: list[float] = []
-    for n in range(260):  # the sound arrives after about 150 intervals
-        steps += [MACRO / 20] * 20 if n in (170, 171) else [MACRO]
-    inputs = list(free_vibration_inputs(modes, steps))
     every, _ = feed(slave, inputs, nodes + ["energy"])
 
     slave.set_state(initial)
@@ -286,14 +294,7 @@ def test_pressure_record_holds_the_outputs_of_every_sample_point(open_slave, mod
     sub-steps and a stretch rolled back through a saved state."""
     file = tmp_path / "pressures.npz"
     slave = open_slave(MODEL, pressure_record_file=str(file))
-    count = slave.get("quadrature_count")
-    receivers = receiver_names(slave, "pressure")
-    nodes = [f"interval_pressure[{g},{r}]" for g in range(1, count + 1)
-             for r in range(1, len(receivers) + 1)]
-    steps: list[float] = []
-    for n in range(240):  # the sound arrives after about 150 intervals
-        steps += [MACRO / 20] * 20 if n in (170, 171) else [MACRO]
-    inputs = list(free_vibration_inputs(modes, steps))
+    count, receivers, nodes, inputs = interval_reads(slave, modes, 240)
     q, v, out = slave.handle(Q), slave.handle(V), slave.handle(receivers + nodes)
     grid, at_nodes, saved = [out.get()[:len(receivers)].copy()], [], None
     t, i, elapsed = 0.0, 0, 0
