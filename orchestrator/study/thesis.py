@@ -51,13 +51,23 @@ PHYSICS = {"correct": False, "thesis-literal": True}  # name -> [plate] thesis_l
 DROP_HEIGHT = 0.05  # m, the thesis's
 
 
+def drop_state_height(lead: float, macro_step: float = 2e-4) -> float:
+    """The height (m) of the sphere dropped from rest at DROP_HEIGHT at the last macro
+    grid point k ``macro_step`` at least ``lead`` s before it touches the plate. Started
+    there at that speed, a run is the drop's shifted by exactly k macro steps: the touch
+    falls at the same place in the 0.2 ms and 1 us grids, which the collocated cases'
+    reductions depend on (by 2 dB for the exact optimum and 6 dB after learning)."""
+    touch = math.sqrt(2.0 * DROP_HEIGHT / GRAVITY)
+    start = math.floor((touch - lead) / macro_step) * macro_step
+    return DROP_HEIGHT - 0.5 * GRAVITY * start**2
+
+
 @dataclass(frozen=True)
 class Size:
     """How big a study is: record length (s) after the impact, receivers, the sphere's
     height above the plate at t = 0 (m; it moves at the thesis's impact speed, so the
-    ballistic free fall from the drop height is not stepped through: 1 mm is 1 ms of it,
-    5 cm would be 0.1 s of silence in every run), the plate's loss factor (None: the
-    thesis's 0.02) and the iteration counts.
+    ballistic free fall from the drop height is not stepped through), the plate's loss
+    factor (None: the thesis's 0.02) and the iteration counts.
 
     The cost is the energy of the whole event, so the sound must die away within the
     record: it does in the thesis's 1 s (the uncontrolled level falls by about 74 dB);
@@ -65,14 +75,16 @@ class Size:
 
     record: float = 1.0
     receivers: int = 513
-    start_height: float = 1e-3
+    start_height: float = DROP_HEIGHT
     loss_factor: float | None = None
     options: Options = Options()
     learning_iterations: int = 5
 
 
-FULL = Size()
-QUICK = Size(record=0.05, receivers=16, loss_factor=0.5, learning_iterations=3)
+FULL = Size(start_height=drop_state_height(1e-3))  # the 5 cm drop from 1 ms before the
+# touch: 0.1 s less to step through in every run, the same impact to round-off
+QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
+             learning_iterations=3)
 
 
 LISTENING = 4  # samples per macro step of the records the acoustics are taken from
