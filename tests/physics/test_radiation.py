@@ -50,13 +50,20 @@ def test_plate_at_rest_radiates_exactly_zero(modes):
     assert radiator.power_level == LEVEL_FLOOR and radiator.energy_level == LEVEL_FLOOR
 
 
-def kicked_plate_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.ndarray, ...]]:
-    """(h, q, v) inputs of a plate hit by a 20 us pulse at (0.3, 0.15), fed at 0.2 ms."""
+def kicked_plate_inputs(modes: PlateModes, steps: int, kicks: tuple[int, ...] = (2,),
+                        fine: tuple[int, ...] = ()) -> list[tuple[float, np.ndarray, ...]]:
+    """(h, q, v) inputs of a plate hit by 20 us pulses of 500 N at (0.3, 0.15) in the
+    steps ``kicks``, fed at 0.2 ms, and at 1 us through the steps ``fine``."""
     plate = PlateDynamics(modes, [(0.3, 0.15)])
     inputs = []
     for i in range(steps):
+        if i in fine:
+            for _ in range(round(MACRO / SUB)):
+                inputs.append((SUB, plate.q.copy(), plate.v.copy()))
+                plate.step(SUB, [0.0])
+            continue
         inputs.append((MACRO, plate.q.copy(), plate.v.copy()))
-        if i == 2:
+        if i in kicks:
             for force in [500.0] * 20 + [0.0] * 180:
                 plate.step(SUB, [force])
         else:
@@ -244,24 +251,9 @@ def test_state_restores_bit_exactly(modes):
 
 
 def twice_kicked_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.ndarray, ...]]:
-    """(h, q, v) of a plate hit by 20 us pulses of 500 N at (0.3, 0.15) in steps 2 and 60,
-    fed at 0.2 ms, and at 1 us through steps 180 and 181: the second pulse is heard
-    (forced intervals) while the first one's sound rings (free intervals)."""
-    plate = PlateDynamics(modes, [(0.3, 0.15)])
-    inputs = []
-    for i in range(steps):
-        if i in (180, 181):
-            for _ in range(round(MACRO / SUB)):
-                inputs.append((SUB, plate.q.copy(), plate.v.copy()))
-                plate.step(SUB, [0.0])
-            continue
-        inputs.append((MACRO, plate.q.copy(), plate.v.copy()))
-        if i in (2, 60):
-            for force in [500.0] * 20 + [0.0] * 180:
-                plate.step(SUB, [force])
-        else:
-            plate.step(MACRO, [0.0])
-    return inputs
+    """Pulses in steps 2 and 60 and 1 us steps through steps 180 and 181: the second
+    pulse is heard (forced intervals) while the first one's sound rings (free intervals)."""
+    return kicked_plate_inputs(modes, steps, kicks=(2, 60), fine=(180, 181))
 
 
 def test_outputs_are_the_same_whenever_read(modes):
