@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, PhysicsSlave
+from fmus.fmi_slave import POSITIVE, PhysicsSlave, file_parameter
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, declare_plate, declared_plate
 from fmus.physics.materials import Air
 from fmus.physics.plate import plate_modes
@@ -191,8 +191,8 @@ class AcousticRadiator(PhysicsSlave):
 
     def finish(self) -> None:
         if self.record is not None:
-            path = Path(self.pressure_record_file).expanduser()
-            self.record.write(path if path.is_absolute() else Path.cwd() / path)
+            self.record.write(*file_parameter("pressure_record_file",
+                                              self.pressure_record_file))
 
 
 class PressureRecord:
@@ -242,19 +242,19 @@ class PressureRecord:
                              f"restored after the record went back to {self.intervals}")
         self.intervals = intervals
 
-    def write(self, path: Path) -> None:
-        """Write the .npz (through a temporary file: a reader never sees half of it)."""
+    def write(self, path: Path, where: str) -> None:
+        """Write the .npz to ``path`` (named ``where`` in a message) through a temporary
+        file: a reader never sees half of it."""
         offsets, weights = self.radiator.quadrature_rule()
         n = self.intervals
         temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             with open(temporary, "wb") as file:
                 np.savez(file, grid=self.grid[:, :n + 1], nodes=self.nodes[:, :n],
-                         offsets=offsets,
-                         weights=weights, sample_period=self.radiator.sample_period,
+                         offsets=offsets, weights=weights,
+                         sample_period=self.radiator.sample_period,
                          start_time=self.radiator.start_time)
             os.replace(temporary, path)
         except OSError as error:
             temporary.unlink(missing_ok=True)
-            raise ValueError(f"pressure_record_file {str(path)!r}: cannot write it "
-                             f"({error.strerror})") from None
+            raise ValueError(f"{where}: cannot write it ({error.strerror})") from None

@@ -18,6 +18,7 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -115,6 +116,14 @@ def _runs(vrs: list[int], blocks: dict[int, _Block]):
                 j += 1
         yield i, j, block
         i = j
+
+
+def file_parameter(parameter: str, name: str) -> tuple[Path, str]:
+    """The file a file-name parameter names (relative: against the working directory) and
+    how to name it in a message."""
+    path = Path(name).expanduser()
+    file = path if path.is_absolute() else Path.cwd() / path
+    return file, f"{parameter} {name!r}" + ("" if str(file) == name else f" ({file})")
 
 
 class PhysicsSlave(Fmi2Slave):

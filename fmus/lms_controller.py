@@ -57,8 +57,6 @@ current communication point, the period start, the counts and the last impact co
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
@@ -66,7 +64,7 @@ from pythonfmu.enums import Fmi2Status
 from fmus.acoustic_radiator import RECEIVER_SLOTS
 from fmus.control.lms import PeriodicLms, check_fraction
 from fmus.control.pathfile import PLATE_KEYS, PathModel
-from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range
+from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range, file_parameter
 from fmus.modal_plate import declare_plate
 
 PLAYBACK, ADAPT = 0, 1
@@ -193,18 +191,10 @@ class LmsController(PhysicsSlave):
                             "secondary paths")
         return problems
 
-    @staticmethod
-    def _resolve(parameter: str, name: str) -> tuple[Path, str]:
-        """The file of a file-name parameter (relative: against the working directory) and
-        how to name it in a message."""
-        path = Path(name).expanduser()
-        file = path if path.is_absolute() else Path.cwd() / path
-        return file, f"{parameter} {name!r}" + ("" if str(file) == name else f" ({file})")
-
     def _load_record(self, length: int) -> np.ndarray:
         if not self.record_file:
             return np.zeros(length)
-        file, where = self._resolve("record_file", self.record_file)
+        file, where = file_parameter("record_file", self.record_file)
         if not file.is_file():
             raise FmuError(f"{where}: no such file")
         try:
@@ -230,7 +220,7 @@ class LmsController(PhysicsSlave):
     def _load_paths(self) -> PathModel | None:
         if not self.path_file:
             return None
-        file, where = self._resolve("path_file", self.path_file)
+        file, where = file_parameter("path_file", self.path_file)
         if not file.is_file():
             raise FmuError(f"{where}: no such file")
         try:
