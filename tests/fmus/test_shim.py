@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import gc
 import shutil
+import subprocess
+import sys
+import textwrap
 import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -12,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi1 import FMICallException, calloc, free, printLogMessage
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -83,14 +86,33 @@ class Session:
         return self.slave.getReal([Y])[0]
 
 
+# FMPy's logger proxy (fmpy.logging.addLoggerProxy) formats messages printf-style, as C
+# importers do, but keeps one target for the whole process: every proxied logger, FMPy's
+# default one included, forwards to the Python logger it was given last. That logger is
+# therefore this one, alive as long as the process; a session points it at its own record
+# and, when it ends, back at FMPy's printLogMessage.
+_log_target = [printLogMessage]
+
+
+def _forward(env: c_void_p, name: bytes, status: int, category: bytes, message: bytes) -> None:
+    _log_target[0](env, name, status, category, message)
+
+
+_PROXIED_LOGGER = fmi2CallbackLoggerTYPE(_forward)
+
+
 @contextmanager
 def session(
     fmu: Path,
     logging_on: bool = False,
     messages: list[tuple[int, str, str]] | None = None,
     free_at_end: bool = True,
+    default_callbacks: bool = False,
 ) -> Iterator[Session]:
     """Instantiate ``fmu`` (extracted to a temporary directory); free it afterwards.
+
+    With ``default_callbacks`` the instance gets FMPy's (which print each message) and
+    ``messages`` stays empty.
 
     A garbage collection after fmi2FreeInstance surfaces Python reference-count damage
     (pythonfmu's double release after an exception) inside the test that caused it.
@@ -103,7 +125,7 @@ def session(
         messages.append((status, (category or b"").decode(), message.decode()))
 
     callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(log)
+    callbacks.logger = _PROXIED_LOGGER
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(byref(callbacks))  # printf-style formatting, as C importers do
@@ -113,13 +135,17 @@ def session(
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="shim_test",
     )
+    if not default_callbacks:
+        _log_target[0] = log
     try:
-        slave.instantiate(callbacks=callbacks, loggingOn=logging_on)
+        slave.instantiate(callbacks=None if default_callbacks else callbacks,
+                          loggingOn=logging_on)
         yield Session(slave, messages)
         if free_at_end:
             slave.freeInstance()  # also after errors: must not crash
             gc.collect()
     finally:
+        _log_target[0] = printLogMessage
         shutil.rmtree(unzipped, ignore_errors=True)
 
 
@@ -173,6 +199,30 @@ def test_normal_run_and_fmu_state(shimmed_fmu: Path) -> None:
         s.slave.freeFMUstate(state)
         s.slave.terminate()
     assert [m for m in s.messages if m[0] >= ERROR] == []
+
+
+def test_default_logger_outlives_a_session(shimmed_fmu: Path) -> None:
+    """After a session with its own logger has ended, an instance on FMPy's default
+    callbacks logs its error to stdout, in the same process, and the process exits 0."""
+    script = textwrap.dedent(f"""
+        import gc, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from fmpy.fmi1 import FMICallException
+        from test_shim import session
+        with session({str(shimmed_fmu)!r}) as s:
+            s.init(gain=2.0)
+            s.run(0.0, 0.3)
+        gc.collect()
+        with session({str(shimmed_fmu)!r}, logging_on=True, default_callbacks=True) as s:
+            try:
+                s.init(gain=-1.0)
+            except FMICallException as failure:
+                print("status", failure.status)
+    """)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         cwd=Path(__file__).parents[2], timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "'gain'" in run.stdout and f"status {ERROR}" in run.stdout
 
 
 def test_bad_parameter_is_error_and_logged(shimmed_fmu: Path) -> None:
