@@ -121,7 +121,7 @@ class CoSimulation:
     the radiated ``pressures`` at every macro grid point and quadrature node."""
 
     result: RunResult
-    history: ModalHistory
+    history: ModalHistory | None
     pressures: Pressures | None = None
 
     @property
@@ -148,25 +148,29 @@ def quadrature_nodes(scenario: Scenario) -> int:
 
 
 def cosimulate(scenario: Scenario, pressures: bool = False,
-               algorithm: ImpactAlgorithm | None = None) -> CoSimulation:
+               algorithm: ImpactAlgorithm | None = None, modal: bool = True) -> CoSimulation:
     """Run the scenario's impact system (with ``algorithm``, the scenario's by default),
-    recording the acoustic modal states (and, with ``pressures``, the radiator FMU's
-    pressures: its ``pressure_record_file``) at every macro grid point."""
+    recording the acoustic modal states at every macro grid point (unless ``modal`` is
+    False: ``history`` is then None) and, with ``pressures``, the radiator FMU's
+    pressures (its ``pressure_record_file``)."""
     T = scenario.run["macro_step"]
-    modal = MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)
+    observers = [MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)] if modal else []
+
+    def history() -> ModalHistory | None:
+        return modal_history(scenario, observers[0].time, observers[0].values) if modal else None
+
     if not pressures:
-        result = run_scenario(scenario, observers=[modal], algorithm=algorithm)
-        return CoSimulation(result, modal_history(scenario, modal.time, modal.values))
+        result = run_scenario(scenario, observers=observers, algorithm=algorithm)
+        return CoSimulation(result, history())
     with _record_folder() as folder:
         record = Path(folder) / "pressures.npz"
         given = {table: dict(values) for table, values in scenario.given.items()}
         given.setdefault("radiator", {})["pressure_record_file"] = str(record)
-        result = run_scenario(scenario_from_dict(given, scenario.source), observers=[modal],
+        result = run_scenario(scenario_from_dict(given, scenario.source), observers=observers,
                               algorithm=algorithm)
         radiated = recorded_pressures(scenario, record,
                                       float(result.summary["radiated_energy_j"]))
-    return CoSimulation(dataclasses.replace(result, scenario=scenario),
-                        modal_history(scenario, modal.time, modal.values), radiated)
+    return CoSimulation(dataclasses.replace(result, scenario=scenario), history(), radiated)
 
 
 def _record_folder() -> tempfile.TemporaryDirectory:

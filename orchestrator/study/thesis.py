@@ -276,7 +276,7 @@ def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, dict]:
     """An impact's uncontrolled co-simulation with its pressures, and the stage timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("uncontrolled co-simulation (primary paths)"):
-        run = paths.cosimulate(scenario, pressures=True)
+        run = paths.cosimulate(scenario, pressures=True, modal=False)
     return run, timer.timings
 
 

@@ -199,7 +199,7 @@ def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> Mod
 
 def impact_primary(scenario: Scenario) -> Primary:
     """An impact co-simulated uncontrolled, as the thesis study does (its primary paths)."""
-    run = paths.cosimulate(scenario, pressures=True)
+    run = paths.cosimulate(scenario, pressures=True, modal=False)
     return Primary.of(run.pressures, thesis.onset_grid(run, scenario.run["macro_step"]))
 
 
