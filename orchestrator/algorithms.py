@@ -27,7 +27,7 @@ from .errors import SystemStructureError, Terminated
 from .manipulators import Manipulator
 from .observers import Observer
 from .slave import Handle, Slave
-from .ssp import Component, Connection, System
+from .ssp import Component, Connection, System, split_name
 
 
 @dataclass
@@ -54,6 +54,7 @@ class SystemInstance:
                 slave = make_slave(comp) if make_slave else Slave(comp.source, comp.name)
                 self.slaves[comp.name] = slave
                 slave.set_values(comp.parameters)
+            self._read_also: dict[tuple[str, str], list[str]] = {}
             self._outputs, self._inputs = self._link()
         except BaseException:
             self.close()
@@ -67,8 +68,27 @@ class SystemInstance:
         instance = cls.__new__(cls)
         instance.system = System(name, [], list(connections))
         instance.slaves = dict(slaves)
+        instance._read_also = {}
         instance._outputs, instance._inputs = instance._link()
         return instance
+
+    def read_also(self, names: Iterable[str]) -> None:
+        """Add the variables ``names`` ("component.variable", e.g. an observer's) to the
+        system's handle of each component's outputs of their type, so one call a step
+        reads what the exchange and they need (before any handle is shared: call it
+        before the algorithm's setup)."""
+        for qualified in names:
+            component, variable = split_name(qualified)
+            slave = self.slaves.get(component)
+            if slave is None or variable not in slave.variables:
+                continue  # the observer names it when it starts
+            var_type = slave.variable(variable).type
+            if var_type == "String":
+                continue
+            extra = self._read_also.setdefault((component, var_type), [])
+            if variable not in extra:
+                extra.append(variable)
+        self._outputs, self._inputs = self._link()
 
     def _link(self) -> tuple[dict[str, list[Handle]], dict[str, list[tuple[Handle, list[_Feed]]]]]:
         """Output handles per source slave; input handles with their feeds per target."""
@@ -78,6 +98,9 @@ class SystemInstance:
             names = out_names.setdefault((c.start_component, var_type), [])
             if c.start_variable not in names:
                 names.append(c.start_variable)
+        for key, extra in self._read_also.items():  # after the connected ones: the feeds'
+            names = out_names.setdefault(key, [])  # positions stay
+            names += [name for name in extra if name not in names]
         out_handles = {key: self.slaves[key[0]].handle(names) for key, names in out_names.items()}
         self._handles = {(key[0], handle.names): handle for key, handle in out_handles.items()}
         in_conns: dict[tuple[str, str], list] = {}
@@ -206,11 +229,12 @@ class Algorithm(ABC):
             self._manipulators = manipulators
             for manipulator in manipulators:
                 manipulator.start(instance, t)
+            instance.read_also(name for observer in observers for name in observer.names)
             instance.initialize(t, stop_time)
             self._observers = observers
             self.setup(instance, t, stop_time)
             for observer in observers:
-                observer.start(instance.slaves, t)
+                observer.start(instance.slaves, t, instance.handle)
             self.terminated: Terminated | None = None
             self.stopped = None
             try:

@@ -46,11 +46,7 @@ class LocalHandle(CachedHandle):
     """A fixed list of variables of one type, read and written as one call."""
 
     def __init__(self, slave: LocalSlave, names: Sequence[str]) -> None:
-        super().__init__()
-        if not names:
-            raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
-        self.slave = slave
-        self.names = tuple(names)
+        super().__init__(slave, names)
         self.type = slave.variable(self.names[0]).type
         if self.type not in _DTYPE:
             raise ModelError(f"{slave.instance_name}.{self.names[0]}: type {self.type} not "
@@ -86,6 +82,9 @@ class LocalSlave(VariableLookup, ChangeCount):
                              v.variability.name if v.variability else "continuous",
                              v.description or "")
             for v in self.model.vars.values()}
+        self.input_free = frozenset(  # as the FMU's model structure declares them
+            name for name, v in self.variables.items()
+            if v.causality == "output" and not self.model._feedthrough.get(name))
 
     def handle(self, names: Sequence[str]) -> LocalHandle:
         return LocalHandle(self, names)

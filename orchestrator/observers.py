@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModelError
-from .slave import Slave
+from .slave import CachedHandle, Slave
 from .ssp import split_name
 
 _TIME_TOL = 1e-9  # relative to the interval: a sample counts as due this much early
@@ -43,8 +43,11 @@ class Observer(ABC):
         self._last: float | None = None
         self._slaves: Mapping[str, Slave] = {}
 
-    def start(self, slaves: Mapping[str, Slave], time: float) -> None:
-        """Resolve the variables to cached handles, open the sink, sample time [s]."""
+    def start(self, slaves: Mapping[str, Slave], time: float,
+              handle: Callable[[str, Sequence[str]], CachedHandle] | None = None) -> None:
+        """Resolve the variables to cached handles (``handle(component, names)``, the
+        running system's, shares its reads; a new handle of each slave by default), open
+        the sink, sample time [s]."""
         self._slaves = slaves
         groups: dict[tuple[str, str], list[int]] = {}
         for column, qualified in enumerate(self.names):
@@ -60,7 +63,7 @@ class Observer(ABC):
                 self._row = self._row.astype(object)
                 read = partial(_text, slaves[comp], names)
             else:
-                read = slaves[comp].handle(names).get
+                read = (handle(comp, names) if handle else slaves[comp].handle(names)).get
             self._reads.append((read, np.array(columns, dtype=np.intp)))
         self._start = time
         self._next = -math.inf

@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path, PurePosixPath
 from types import TracebackType
+from xml.etree import ElementTree
 
 import numpy as np
 from fmpy import calloc, free, read_model_description
@@ -107,18 +108,29 @@ class ChangeCount:
 
     ``changes`` counts the calls that may change an output (a step, a set, a state
     restored, initialisation), ``input_changes`` those that may change an input (a set,
-    a state restored): FMI 2.0 keeps every input until it is set again, and an output
-    changes only when the slave steps or an input or its state is set.
+    a state restored) and ``steps`` those that may change an output whatever its inputs
+    (all but the set of inputs): FMI 2.0 keeps every input until it is set again, an
+    output changes only when the slave steps or an input or its state is set, and an
+    output whose model structure lists no dependencies does not change when an input is
+    set. ``input_free`` names those outputs.
     """
 
     changes = 0
     input_changes = 0
+    steps = 0
+    input_free: frozenset[str] = frozenset()
 
-    def changed(self, inputs: bool = True) -> None:
-        """Count a call that may change the outputs (and the inputs, with ``inputs``)."""
+    def changed(self, inputs: bool = True, state: bool = True) -> None:
+        """Count a call that may change the outputs (and the inputs, with ``inputs``; the
+        outputs that depend on no input too, with ``state``)."""
         self.changes += 1
         if inputs:
             self.input_changes += 1
+        if state:
+            self.steps += 1
+
+
+_FEW = 16  # values a read may fetch beyond those asked for: fewer than a call costs
 
 
 class CachedHandle(ABC):
@@ -132,17 +144,31 @@ class CachedHandle(ABC):
 
     names: tuple[str, ...]
     values: np.ndarray
-    slave: ChangeCount
+    slave: ChangeCount | VariableLookup
 
-    def __init__(self) -> None:
-        self._read_at = -1  # slave.changes when values last matched the slave
+    def __init__(self, slave: ChangeCount, names: Sequence[str]) -> None:
+        if not names:
+            raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
+        self.slave = slave
+        self.names = tuple(names)
+        self._input_free = slave.input_free.issuperset(self.names)  # unchanged by a set
+        self._inputs_only = all(slave.variable(n).causality == "input" for n in self.names)
+        self._read_at = (-1, -1)  # slave.changes and slave.steps when values last matched
         self._sent_at = -1  # slave.input_changes after this handle's last write
         self._sent = b""  # the values of that write
         self._within: tuple[CachedHandle, np.ndarray] | None = None
 
+    def _current(self, state_only: bool) -> bool:
+        """Whether ``values`` still match the slave (for input-free variables only, with
+        ``state_only``)."""
+        changes, steps = self._read_at
+        slave = self.slave
+        return changes == slave.changes or (state_only and steps == slave.steps)
+
     def within(self, other: CachedHandle) -> None:
         """Take the values from ``other`` (a handle of the same slave holding all of this
-        one's variables) when it holds them up to date, instead of reading."""
+        one's variables) when it holds them up to date, instead of reading; when it holds
+        at most _FEW more, read them all through it (one call serves both)."""
         self._within = (other, np.array([other.names.index(n) for n in self.names], np.intp))
 
     @abstractmethod
@@ -155,14 +181,14 @@ class CachedHandle(ABC):
 
     def get(self) -> np.ndarray:
         """The variables' values (``values``, not copied), read if they may have changed."""
-        changes = self.slave.changes
-        if self._read_at != changes:
+        if not self._current(self._input_free):
             within = self._within
-            if within is not None and within[0]._read_at == changes:
-                self.values[:] = within[0].values[within[1]]
+            if within is not None and (within[0]._current(self._input_free)
+                                       or len(within[0].names) - len(self.names) <= _FEW):
+                self.values[:] = within[0].get()[within[1]]
             else:
                 self.read()
-            self._read_at = changes
+            self._read_at = (self.slave.changes, self.slave.steps)
         return self.values
 
     def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
@@ -174,7 +200,7 @@ class CachedHandle(ABC):
         if self._sent_at == slave.input_changes and sent == self._sent:
             return
         self._sent_at = -1
-        slave.changed()
+        slave.changed(state=not self._inputs_only)
         self.write()
         self._sent, self._sent_at = sent, slave.input_changes
 
@@ -187,11 +213,7 @@ class Handle(CachedHandle):
     """
 
     def __init__(self, slave: Slave, names: Sequence[str]) -> None:
-        super().__init__()
-        if not names:
-            raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
-        self.slave = slave
-        self.names = tuple(names)
+        super().__init__(slave, names)
         self.type = slave.variable(self.names[0]).type
         if self.type not in _CTYPE:
             raise ModelError(
@@ -236,7 +258,26 @@ def described(source: str | Path, text: bytes, validate: bool = True
     if key not in _DESCRIPTIONS:
         md = read_model_description(str(source), validate=validate)
         _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
+        _INPUT_FREE[key] = input_free_outputs(md, text)
     return _DESCRIPTIONS[key]
+
+
+_INPUT_FREE: dict[tuple[bytes, bool], frozenset[str]] = {}
+
+
+def input_free_outputs(md: ModelDescription, text: bytes) -> frozenset[str]:
+    """The outputs of ``md`` (its modelDescription.xml ``text``) whose model structure
+    gives an empty ``dependencies``: they depend on no input directly, so setting an
+    input leaves them as they are. An output without the attribute depends on every
+    input (FMI 2.0, 2.2.8); fmpy reads both as an empty list, hence this reader."""
+    start, end = text.find(b"<ModelStructure"), text.find(b"</ModelStructure>")
+    if start < 0 or end < 0:
+        return frozenset()
+    structure = ElementTree.fromstring(text[start:end + len(b"</ModelStructure>")])
+    return frozenset(md.modelVariables[int(unknown.get("index")) - 1].name
+                     for unknown in structure.iterfind("Outputs/Unknown")
+                     if unknown.get("dependencies") is not None
+                     and not unknown.get("dependencies").strip())
 
 
 class VariableLookup:
@@ -294,8 +335,9 @@ class Slave(VariableLookup, ChangeCount):
 
     def _open(self, logging_on: bool, validate: bool) -> None:
         try:
-            md, self.variables = described(
-                self._tmpdir, (self._tmpdir / "modelDescription.xml").read_bytes(), validate)
+            text = (self._tmpdir / "modelDescription.xml").read_bytes()
+            md, self.variables = described(self._tmpdir, text, validate)
+            self.input_free = _INPUT_FREE[(hashlib.sha256(text).digest(), validate)]
         except Exception as exc:
             raise FmuFileError(f"{self.fmu_path}: invalid modelDescription.xml: {exc}") from exc
         if md.coSimulation is None:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import stat
 import zipfile
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from fmus.build import ensure_fmu
 from orchestrator.errors import FmuFileError, ModelError, SimulationError
-from orchestrator.slave import Slave
+from orchestrator.slave import Slave, input_free_outputs
 
 
 def test_typed_get_set_and_handles(fmus):
@@ -150,3 +152,54 @@ def test_symlink_entry_refused(fmus, tmp_path):
     with pytest.raises(FmuFileError, match="unsafe archive entry 'resources/link' refused"):
         Slave(path, "x")
 
+
+
+def test_model_structure_dependencies_absent_empty_and_listed():
+    variables = SimpleNamespace(modelVariables=[SimpleNamespace(name=n) for n in "uxyz"])
+    text = b"""<fmiModelDescription><ModelStructure><Outputs>
+        <Unknown index="2" dependencies=""/><Unknown index="3" dependencies="1"/>
+        <Unknown index="4"/></Outputs></ModelStructure></fmiModelDescription>"""
+    # empty: depends on no input; listed: on those; absent: on every input (FMI 2.0)
+    assert input_free_outputs(variables, text) == {"x"}
+
+
+class _CountingLibrary:
+    """The FMU binary of a slave, counting the fmi2Get*/fmi2Set* calls made through it."""
+
+    def __init__(self, library) -> None:
+        self._library = library
+        self.calls: list[str] = []
+
+    def __getattr__(self, name):
+        function = getattr(self._library, name)
+        if not name.startswith(("fmi2Get", "fmi2Set")):
+            return function
+
+        def counted(*args):
+            self.calls.append(name)
+            return function(*args)
+        return counted
+
+
+def test_handles_read_only_what_a_step_or_a_set_may_have_changed():
+    with Slave(ensure_fmu("SphereContact"), "contact") as s:
+        s.initialize(0.0)
+        library = s._dll = _CountingLibrary(s._dll)
+        state = s.handle(["contact_force", "sphere_position"])  # depend on no input
+        ahead = s.handle(["time_to_contact"])  # depends on plate_free_displacement
+        plate = s.handle(["plate_free_displacement"])
+        wide = s.handle(["contact_force", "sphere_position", "sphere_velocity"])
+        force = s.handle(["contact_force"])
+        force.within(wide)
+        first = (state.get().copy(), ahead.get().copy())
+        assert len(library.calls) == 2
+        state.get(), ahead.get()  # nothing changed: no call
+        assert len(library.calls) == 2
+        plate.set([0.002])  # the plate 2 mm lower (down is positive): reached later
+        assert library.calls[-1] == "fmi2SetReal" and len(library.calls) == 3
+        assert state.get().tolist() == first[0].tolist() and len(library.calls) == 3
+        assert ahead.get()[0] > first[1][0] and len(library.calls) == 4
+        s.do_step(0.0, 1e-4)
+        assert force.get()[0] == wide.values[0] and len(library.calls) == 5  # one read, both
+        assert wide.get() is wide.values and len(library.calls) == 5
+        assert state.get().tolist() == [s.get("contact_force"), s.get("sphere_position")]
