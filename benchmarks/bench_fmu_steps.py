@@ -5,9 +5,11 @@ Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.sl
 timed in the same run, is the cheapest call into a pythonfmu FMU: fmi2GetReal of one
 variable through a cached handle (its ``read``: the call itself, whatever the handle's
 cache would skip; the sets and gets below are timed so too). Figures are medians of
-single calls, in microseconds. The radiator runs forced at every step (an active force)
-and ringing freely (an impact's tail), read at all 513 receivers or at 3, with its power
-and energy.
+single calls, in microseconds, and the mean of set + doStep + get: the radiator
+evaluates forced intervals in blocks, one step in a block's length carrying the
+block's cost, which only the mean shows. The radiator runs forced at every step (an
+active force) and ringing freely (an impact's tail), read at all 513 receivers or at
+3, with its power and energy.
 """
 
 from __future__ import annotations
@@ -53,8 +55,8 @@ class Case:
     span: int = 0
     time: float = 0.0
 
-    def measure(self, h: float, calls: int) -> tuple[float, float]:
-        """Median us of do_step alone and of set + do_step + get."""
+    def measure(self, h: float, calls: int) -> tuple[float, float, float]:
+        """Median us of do_step alone and of set + do_step + get, and the latter's mean."""
         step, trip = np.empty(calls), np.empty(calls)
         start_time = self.time
         for i in range(calls):
@@ -71,7 +73,8 @@ class Case:
             t3 = time.perf_counter()
             self.time += h
             step[i], trip[i] = t2 - t1, t3 - t0
-        return float(np.median(step) * 1e6), float(np.median(trip) * 1e6)
+        return (float(np.median(step) * 1e6), float(np.median(trip) * 1e6),
+                float(np.mean(trip) * 1e6))
 
 
 def median_us(call, calls: int = 5000) -> float:
@@ -153,18 +156,19 @@ def main() -> None:
         radiators = [radiator_case(h, forced, read) for forced in (True, False)
                      for read in RECEIVERS]
         for case in [*sphere_cases(plate, h), plate_case, *radiators]:
-            step, trip = case.measure(h, CALLS[h])
-            rows.append((case.label, h, step, trip, len(case.inputs), len(case.outputs)))
+            step, trip, mean = case.measure(h, CALLS[h])
+            rows.append((case.label, h, step, trip, mean, len(case.inputs),
+                         len(case.outputs)))
             if case.rollback is not None:
                 case.slave.free_state(case.rollback)
             if case is not plate_case:
                 case.slave.close()
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'doStep us':>10} {'x base':>7} "
-          f"{'set+step+get us':>16} {'x base':>7}  set/get")
-    for label, h, step, trip, n_in, n_out in rows:
+          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8}  set/get")
+    for label, h, step, trip, mean, n_in, n_out in rows:
         print(f"{label:42s} {format_step(h):>6} {step:10.1f} {step / baseline:7.1f} "
-              f"{trip:16.1f} {trip / baseline:7.1f}  {n_in}/{n_out}")
+              f"{trip:16.1f} {trip / baseline:7.1f} {mean:8.1f}  {n_in}/{n_out}")
 
 
 def format_step(h: float) -> str:

@@ -5,7 +5,8 @@ impact record after the contact), a plate forced at every step (an active force,
 the worst case), and 1 us steps (through a contact). Each step is followed by a read
 of the power and energy, or of those and all 513 pressures (outputs are computed when
 read). BLAS runs on one thread, as in the FMUs. Wall and CPU time are medians of single
-steps.
+steps, and CPU time also their mean: forced intervals are evaluated in blocks, so one
+step in a block's length carries the block's cost, which only the mean shows.
 """
 
 from __future__ import annotations
@@ -27,9 +28,9 @@ from fmus.physics.receivers import hemisphere  # noqa: E402
 
 
 def time_steps(radiator: Radiator, plate: PlateDynamics, h: float, steps: int,
-               force: np.ndarray, pressures: bool) -> tuple[float, float]:
-    """Median wall and CPU time (us) of radiator.step and the read of its power and
-    energy (and pressures), the plate stepped in between."""
+               force: np.ndarray, pressures: bool) -> tuple[float, float, float]:
+    """Median wall and CPU time and mean CPU time (us) of radiator.step and the read of
+    its power and energy (and pressures), the plate stepped in between."""
     wall, cpu = np.empty(steps), np.empty(steps)
     for i in range(steps):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -37,7 +38,7 @@ def time_steps(radiator: Radiator, plate: PlateDynamics, h: float, steps: int,
         _ = radiator.power, radiator.energy, radiator.pressure[0] if pressures else None
         wall[i], cpu[i] = time.perf_counter() - start, time.process_time() - start_cpu
         plate.step(h, [force[i]])
-    return float(np.median(wall) * 1e6), float(np.median(cpu) * 1e6)
+    return float(np.median(wall) * 1e6), float(np.median(cpu) * 1e6), float(np.mean(cpu) * 1e6)
 
 
 def main() -> None:
@@ -56,12 +57,12 @@ def main() -> None:
     cases = [("free, 0.2 ms steps", 2e-4, np.zeros(2000)),
              ("forced every step, 0.2 ms", 2e-4, rng.standard_normal(2000)),
              ("forced, 1 us steps", 1e-6, rng.standard_normal(2000))]
-    print(f"{'case':28s} {'read':>22s} {'wall us':>8s} {'cpu us':>8s}")
+    print(f"{'case':28s} {'read':>22s} {'wall us':>8s} {'cpu us':>8s} {'mean cpu':>8s}")
     for name, h, force in cases:
         for pressures in (False, True):
-            wall, cpu = time_steps(radiator, plate, h, force.size, force, pressures)
+            wall, cpu, mean = time_steps(radiator, plate, h, force.size, force, pressures)
             read = "power, energy" + (", 513 p" if pressures else "")
-            print(f"{name:28s} {read:>22s} {wall:8.1f} {cpu:8.1f}")
+            print(f"{name:28s} {read:>22s} {wall:8.1f} {cpu:8.1f} {mean:8.1f}")
 
 
 if __name__ == "__main__":
