@@ -37,12 +37,24 @@ a delay line of modal amplitudes (K complex numbers per sample, not R pressures)
 Where the modes vibrate freely A_k(n) = A_k(n-1) exp(lambda_k T), so the line holds
 the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
 
-    P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j):
+    P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j),
 
-a product only for the modes with an innovation within the last J samples (of a
-forced interval N; one batched product over all modes when most are forced). P is
-kept as a reference P(N_f) of the last forced interval N_f, so P(N) = P(N_f)
-exp(lambda_k T (N - N_f)) costs nothing to carry and is formed only where it is read.
+a product only on a forced interval N (one with an innovation within the last J
+samples). P is kept as a reference P(N_f) of the last forced interval N_f, so P(N) =
+P(N_f) exp(lambda_k T (N - N_f)) costs nothing to carry and is formed only where it
+is read. The innovations interval N needs are known D - 1 intervals ahead, so forced
+intervals are evaluated in blocks: a forced interval N_0 past the last block starts
+one of up to ``_BLOCK`` intervals (as far as the ingested innovations reach), whose
+forced intervals N all get, from the reference P(N_b) at its start,
+
+    P_k(N) = exp(lambda_k T (N - N_b)) P_k(N_b) + sum_j C_kj Y_kj(N),
+    Y_kj(N) = sum_(N_0 <= N' <= N) exp(lambda_k T (N - N')) I_k(N' - D - j),
+
+one matrix product per mode (over the J + 1 columns of [C_k | P_k(N_b)]), and their
+pressures at the Gauss nodes below and at the interval's end by one more (about a
+third less work than a product per interval). A block is derived data: recomputed
+after a restore from its start, end and base reference (part of the state), it
+repeats the same bits.
 Innovations below the round-off of the plate's step and the interval fit (1e4 eps /
 min(1, Theta T)^3 of the largest |A| of all modes, about 5e-10 for the lowest mode at
 T = 0.2 ms) are set to zero: a mode that is not excited (a nodal line through the
@@ -105,6 +117,7 @@ _QUADRATURE_TOLERANCE = 1e-12
 _RECEIVER_CHUNK = 32
 _MODAL_AFTER = 4  # intervals after a forced one from which the energy takes the modal form
 # (its Gram matrix and the exposure it settles cost about three node evaluations)
+_BLOCK = 16  # intervals evaluated together (16 to 32 cost the same; 16 holds less memory)
 _SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # the kernel's code, in
 # its cache key: a changed module never reads a kernel an older one built
 
@@ -207,15 +220,23 @@ class Radiator(ReceiverSound):
         self._lam = -modes.decay + 1j * modes.damped_omega
         self._lam_key = self._lam.tobytes()
         self._impedance = air.density * air.sound_speed
-        self._delay, self._kernel = self._kernel_of(float(element_size))
-        self._bins = self._kernel.shape[2]
-        self._history_length = self._delay + self._bins + 1
+        self._delay, kernel = self._kernel_of(float(element_size))
+        self._bins = kernel.shape[2]
+        # [C^T; P(N_b)^T] (K, J + 1, R): row J holds a block's base reference
+        self._block_kernel = np.zeros((modes.count, self._bins + 1, receivers.count),
+                                      dtype=complex)
+        self._block_kernel[:, :self._bins] = kernel.transpose(0, 2, 1)
+        self._kernel = self._block_kernel[:, :self._bins].transpose(0, 2, 1)  # C (K, R, J)
+        self._history_length = self._delay + self._bins + _BLOCK
         self._amplitude_map = self._interval_amplitude_map()
         self._free_step = np.exp(self._lam * self.sample_period)
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
         self._innovation_tolerance = 1e4 * np.finfo(float).eps / phase**3
         self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
         self._history_window = np.arange(self._bins)
+        lag = np.subtract.outer(np.arange(_BLOCK), np.arange(_BLOCK))  # b - b'
+        self._block_carry = np.where(lag >= 0, np.exp(np.multiply.outer(
+            self._lam, np.maximum(lag, 0) * self.sample_period)), 0.0)  # (K, B, B)
         self._reset()
 
     # ----------------------------------------------------------------- outputs
@@ -234,9 +255,12 @@ class Radiator(ReceiverSound):
         """Pressures (R,) in Pa at ``time`` (read-only; computed once per step when read)."""
         if self._pressure is None:
             samples = self._coefficient_interval - self._reference_interval
-            factor = np.exp(self._lam * self._offset) * self._powers(samples)
-            self._pressure = (factor @ self._reference).real
-            self._pressure.setflags(write=False)
+            if samples == 0 and self._offset == self.sample_period:  # a forced interval's end
+                self._pressure = self._block_ends[self._block_columns[self._reference_interval]]
+            else:
+                factor = np.exp(self._lam * self._offset) * self._powers(samples)
+                self._pressure = (factor @ self._reference).real
+                self._pressure.setflags(write=False)
         return self._pressure
 
     @property
@@ -329,6 +353,13 @@ class Radiator(ReceiverSound):
             "completed_interval": self._completed,
             "completed_samples": self._completed_samples,
             "completed_reference": self._completed_reference.copy(),
+            "has_completed_nodes": int(self._completed_nodes is not None),
+            "completed_nodes": (np.zeros((0, 0)) if self._completed_nodes is None
+                                else self._completed_nodes.copy()),
+            "block_start": self._block_start,
+            "block_end": self._block_end,
+            "block_base_interval": self._block_base_interval,
+            "block_base": self._block_base.copy(),
         }
 
     def set_state(self, state: dict) -> None:
@@ -337,7 +368,10 @@ class Radiator(ReceiverSound):
         shapes = {"input_q": (k,), "input_v": (k,), "grid_q": (k,), "grid_v": (k,),
                   "amplitude": (k,), "history": (self._history_length, k),
                   "reference": (k, r), "gram": (k, 2 * k) if state["has_gram"] else (0, 0),
-                  "moments": (k, 2 * k), "exposure": (r,), "completed_reference": (k, r)}
+                  "moments": (k, 2 * k), "exposure": (r,), "completed_reference": (k, r),
+                  "completed_nodes": ((self.quadrature_rule()[0].size, r)
+                                      if state["has_completed_nodes"] else (0, 0)),
+                  "block_base": (k, r)}
         for name, shape in shapes.items():
             if np.shape(state[name]) != shape:
                 raise ValueError(f"state[{name!r}] must have shape {shape}, "
@@ -364,7 +398,18 @@ class Radiator(ReceiverSound):
         self._completed = int(state["completed_interval"])
         self._completed_samples = int(state["completed_samples"])
         self._completed_reference = np.array(state["completed_reference"], dtype=complex)
-        self._completed_nodes = None  # evaluated from the restored state when read
+        self._completed_nodes = None
+        if state["has_completed_nodes"]:
+            self._completed_nodes = np.array(state["completed_nodes"], dtype=float)
+            self._completed_nodes.setflags(write=False)
+        self._block_start = int(state["block_start"])
+        self._block_end = int(state["block_end"])
+        self._block_base_interval = int(state["block_base_interval"])
+        self._block_base = np.array(state["block_base"], dtype=complex)
+        self._clear_block()
+        if self._block_start <= self._coefficient_interval <= self._block_end:
+            # a block still in use: the same rows and base give the same bits
+            self._evaluate_block()
         self._pressure = self._exposure = None
 
     # ---------------------------------------------------------------- private
@@ -393,7 +438,18 @@ class Radiator(ReceiverSound):
         self._completed_samples = 0  # reference it had, carried this many samples
         self._completed_reference = self._reference
         self._completed_nodes: np.ndarray | None = None  # its node pressures, if summed
+        self._block_start, self._block_end = 0, -1  # the block of intervals evaluated
+        self._block_base_interval = self._reference_interval  # together, from this
+        self._block_base = self._reference  # reference; the rest derives from them
+        self._clear_block()
         self._pressure = self._exposure = None  # outputs, computed when read
+
+    def _clear_block(self) -> None:
+        """Drop the block's derived arrays (its start, end and base are kept)."""
+        self._block_columns: dict[int, int] = {}  # its forced intervals N: column, and their
+        self._block_p = self._block_nodes = None  # P (K, s, R), node pressures (G, s, R),
+        self._block_ends = None  # pressures at the intervals' ends (s, R),
+        self._block_exposure = self._block_energy = None  # exposures (s, R), energies (s,)
 
     def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
         array = np.array(value, dtype=float)  # a copy: the caller may reuse its buffer
@@ -473,24 +529,60 @@ class Radiator(ReceiverSound):
 
     def _advance_to(self, n: int) -> None:
         """Carry P to interval n; a forced interval becomes the reference, the moments
-        taken against the previous one settled into energy and exposure first."""
+        taken against the previous one settled into energy and exposure first. The
+        first forced interval past the block starts the next block."""
         while self._coefficient_interval < n:
             interval = self._coefficient_interval = self._coefficient_interval + 1
-            if interval - self._delay - self._bins + 1 > self._last_forced:
-                continue  # no innovation within the kernel's reach: free
-            rows = (interval - self._delay - self._history_window) % self._history_length
-            window = np.ascontiguousarray(self._history[rows].T)  # (K, J)
-            if not window.any():
+            if interval > self._block_end:
+                if interval - self._delay - self._bins + 1 > self._last_forced:
+                    continue  # no innovation within the kernel's reach: free
+                rows = (interval - self._delay - self._history_window) % self._history_length
+                if not self._history[rows].any():
+                    continue
+                self._block_start = interval  # as far as the ingested rows reach
+                self._block_end = min(interval + _BLOCK, self._grid_index + self._delay) - 1
+                self._block_base_interval = self._reference_interval
+                self._block_base = self._reference
+                self._evaluate_block()
+            column = self._block_columns.get(interval)
+            if column is None:
                 continue
             self._settle()
-            reference = self._reference * self._powers(interval - self._reference_interval)[:, None]
-            forced = np.flatnonzero(window.any(axis=1))
-            if 2 * forced.size > self.modes.count:  # one product (zero where not forced)
-                reference += np.matmul(self._kernel, window[:, :, None])[:, :, 0]
-            else:
-                for k in forced:
-                    reference[k] += self._kernel[k] @ window[k]
-            self._reference, self._reference_interval = reference, interval
+            self._reference, self._reference_interval = self._block_p[:, column], interval
+
+    def _evaluate_block(self) -> None:
+        """P (K, s, R) of the block's s forced intervals (module docstring: Y by one small
+        product per mode, then P by one with [C^T; P(N_b)^T]), their pressures at the
+        nodes (G, s, R) and ends (s, R) in Pa, and the whole intervals' exposures (s, R)
+        Pa^2 s and energies (s,) J."""
+        start, count = self._block_start, self._block_end - self._block_start + 1
+        lags = start - self._delay - self._history_window  # (J,)
+        rows = np.add.outer(np.arange(count), lags) % self._history_length
+        innovations = self._history[rows].transpose(2, 0, 1)  # (K, n, J): I(start + b - D - j)
+        forced = np.flatnonzero(innovations.any(axis=(0, 2)))
+        carried = np.matmul(self._block_carry[:, :count, :count], innovations)
+        left = np.empty((self.modes.count, forced.size, self._bins + 1), dtype=complex)
+        left[:, :, :self._bins] = carried[:, forced]
+        left[:, :, self._bins] = np.exp(np.multiply.outer(
+            self._lam, (start + forced - self._block_base_interval) * self.sample_period))
+        self._block_kernel[:, self._bins] = self._block_base
+        active = np.flatnonzero(innovations.any(axis=(1, 2)))  # the modes forced here
+        if 2 * active.size > self.modes.count:  # one product (Y zero where not forced)
+            self._block_p = np.matmul(left, self._block_kernel)  # (K, s, R)
+        else:  # the others carried freely
+            self._block_p = left[:, :, self._bins, None] * self._block_base[:, None, :]
+            for k in active:
+                self._block_p[k] = left[k] @ self._block_kernel[k]
+        nodes, weights, _ = self._quadrature(0.0, self.sample_period)
+        ends = np.concatenate([nodes, self._free_step[:, None]], axis=1)  # u_g and T
+        pressure = (ends.T @ self._block_p.reshape(self.modes.count, -1)).real
+        pressure = pressure.reshape(weights.size + 1, forced.size, self.receivers.count)
+        pressure.setflags(write=False)
+        self._block_nodes, self._block_ends = pressure[:-1], pressure[-1]
+        exposure = np.tensordot(weights, self._block_nodes * self._block_nodes, 1)  # (s, R)
+        self._block_columns = {start + int(b): column for column, b in enumerate(forced)}
+        self._block_exposure = exposure
+        self._block_energy = exposure @ self.receivers.weights / self._impedance
 
     def _settle(self) -> None:
         """Add the moments' energy and exposure to the settled ones; clear the moments."""
@@ -515,12 +607,18 @@ class Radiator(ReceiverSound):
         read-only), by the moments later (None)."""
         nodes, weights, moments = self._quadrature(u0, u1)
         if samples < _MODAL_AFTER:
-            at_nodes = nodes * self._powers(samples)[:, None] if samples else nodes
-            p = (at_nodes.T @ self._reference).real  # (G, R)
-            exposure = weights @ (p * p)
+            if samples == 0 and u0 == 0.0 and u1 == self.sample_period:  # whole and forced
+                column = self._block_columns[self._reference_interval]  # evaluated with its block
+                p, exposure = self._block_nodes[:, column], self._block_exposure[column]
+                energy = float(self._block_energy[column])
+            else:
+                at_nodes = nodes * self._powers(samples)[:, None] if samples else nodes
+                p = (at_nodes.T @ self._reference).real  # (G, R)
+                exposure = weights @ (p * p)
+                energy = float(self.receivers.weights @ exposure) / self._impedance
+                p.setflags(write=False)
             self._settled_exposure = self._settled_exposure + exposure
-            self._energy += float(self.receivers.weights @ exposure) / self._impedance
-            p.setflags(write=False)
+            self._energy += energy
             return p
         if self._gram is None:
             weighted = self._reference * self.receivers.weights
