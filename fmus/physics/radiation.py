@@ -539,7 +539,7 @@ class Radiator(ReceiverSound):
                 rows = (interval - self._delay - self._history_window) % self._history_length
                 if not self._history[rows].any():
                     continue
-                self._block_start = interval  # as far as the ingested rows reach
+                self._block_start = interval  # to _BLOCK on, as far as the ingested rows reach
                 self._block_end = min(interval + _BLOCK, self._grid_index + self._delay) - 1
                 self._block_base_interval = self._reference_interval
                 self._block_base = self._reference
