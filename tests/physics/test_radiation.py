@@ -250,6 +250,48 @@ def test_state_restores_bit_exactly(modes):
     assert all(isinstance(value, np.ndarray | float | int) for value in saved.values())
 
 
+@pytest.mark.parametrize("saved_after", [3, 9, 16])
+def test_state_restores_bit_exactly_inside_a_forced_stretch(modes, saved_after):
+    """A plate forced at every step (an active force, as in a coupled run: the radiator
+    evaluates such intervals in blocks) saved at steps that fall inside a block, with
+    1 us and off-grid steps among them: the run repeats bit for bit after a restore,
+    into the same radiator and into a fresh one."""
+    receivers = hemisphere(32)
+    plate = PlateDynamics(modes, [(0.3, 0.15)])
+    forces = np.random.default_rng(7).normal(0.0, 50.0, 230)
+    heard = 150  # 0.2 ms steps past the bulk delay (139 samples): the forcing is heard
+    pattern = [MACRO, MACRO, SUB, MACRO - SUB, 37e-6, MACRO - 37e-6]
+    inputs = []
+    for i, force in enumerate(forces):
+        h = MACRO if i < heard else pattern[i % len(pattern)]
+        inputs.append((h, plate.q.copy(), plate.v.copy()))
+        plate.step(h, [force])
+    radiator = Radiator(modes, receivers)
+    for step in inputs[:heard + saved_after]:
+        radiator.step(*step)
+    saved = radiator.get_state()
+    assert saved["block_start"] < saved["coefficient_interval"] <= saved["block_end"]
+
+    def run(target: Radiator) -> list[np.ndarray]:
+        out = []
+        for step in inputs[heard + saved_after:]:
+            target.step(*step)
+            out.append(np.concatenate([target.pressure, target.exposure,
+                                       target.interval_pressure().ravel(),
+                                       [target.energy, target.power, target.time]]))
+        return out
+
+    first = run(radiator)
+    radiator.set_state(saved)
+    again = run(radiator)
+    fresh = Radiator(modes, receivers)
+    fresh.set_state(saved)
+    third = run(fresh)
+    assert np.abs(first[-1]).max() > 0.0
+    assert all(np.array_equal(a, b) and np.array_equal(a, c)
+               for a, b, c in zip(first, again, third, strict=True))
+
+
 def twice_kicked_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.ndarray, ...]]:
     """Pulses in steps 2 and 60 and 1 us steps through steps 180 and 181: the second
     pulse is heard (forced intervals) while the first one's sound rings (free intervals)."""
