@@ -174,18 +174,20 @@ class QuadraticForm:
 class PathSpectra:
     """The secondary paths of ``channels`` transformed once for records of ``length``
     samples (N): the receivers' T and the form of any primary (C, M') on the same
-    channels with M' no longer than the channels' own M (``form``).
+    channels with M' no longer than ``horizon`` (M, samples; the channels' own primary
+    length by default) (``form``).
 
     The spectra are of length S >= max(M, L + N - 1) (circular correlations at lags
     0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N. They are
     held: C (S/2 + 1) complex values (full size, 4617 channels: about 370 MB)."""
 
-    def __init__(self, channels: Channels, length: int, periodic: bool = False) -> None:
+    def __init__(self, channels: Channels, length: int, periodic: bool = False,
+                 horizon: int | None = None) -> None:
         if length < 1:
             raise ValueError(f"record length must be >= 1 sample, got {length}")
         self.length, self.periodic = int(length), periodic
         h = fold(channels.path, length) if periodic else channels.path
-        self.horizon = channels.primary.shape[1]  # M, samples: the longest primary
+        self.horizon = channels.primary.shape[1] if horizon is None else int(horizon)  # M
         self.size = length if periodic else _fft_size(max(self.horizon, h.shape[1] + length - 1))
         self.receivers = channels.receivers
         self._order = np.argsort(channels.receiver, kind="stable")  # each receiver's

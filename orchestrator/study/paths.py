@@ -284,14 +284,16 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None)
                                node_weights=np.full(offsets.size, T / nodes))
 
 
-def channels(primary: Pressures, secondary: Pressures, origin: int = 0) -> Channels:
+def channels(primary: Pressures | None, secondary: Pressures, origin: int = 0) -> Channels:
     """The Gauss-node channels of a record whose sample 0 is grid point ``origin``.
 
     Channel c = (receiver r, node g): primary d_c(n) = p(t_(origin+n) + u_g), path
-    h_c(m) = the secondary pressure m intervals after its hat's centre (t_1)."""
-    count, _, nodes = primary.nodes.shape
-    weights = np.outer(primary.areas, primary.node_weights).ravel() / primary.impedance
-    return Channels(node_records(primary, origin), node_records(secondary, 1), weights,
+    h_c(m) = the secondary pressure m intervals after its hat's centre (t_1). Without
+    a ``primary``, the paths alone (primary records of 0 samples)."""
+    count, _, nodes = secondary.nodes.shape
+    weights = np.outer(secondary.areas, secondary.node_weights).ravel() / secondary.impedance
+    records = np.zeros((count * nodes, 0)) if primary is None else node_records(primary, origin)
+    return Channels(records, node_records(secondary, 1), weights,
                     np.repeat(np.arange(count), nodes))
 
 

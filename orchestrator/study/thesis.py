@@ -87,6 +87,7 @@ QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
              learning_iterations=3)
 
 
+IDENTIFICATION_STAGE = "identification (linear model)"
 LISTENING = 4  # samples per macro step of the records the acoustics are taken from
 
 
@@ -147,6 +148,20 @@ class Study:
             self.reused[key] = compute()
         return self.reused[key]
 
+    def primary_records(self, impact: int) -> np.ndarray:
+        """The impact's primary channel records (C, M) in Pa from its origin
+        (``paths.node_records``), made once."""
+        return self.once(("primary records", impact), lambda: paths.node_records(
+            self.primary[impact], self.origin[impact]))
+
+    def path_spectra(self, control: int) -> PathSpectra:
+        """The control point's secondary paths transformed once for the record's length,
+        for primaries as long as the run (every impact's, from its origin >= 0)."""
+        secondary = self.secondary[control]
+        return self.once(("path spectra", control), lambda: PathSpectra(
+            paths.channels(None, secondary), round(self.size.record / self.sample_period),
+            horizon=secondary.nodes.shape[1]))
+
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
         """The uncontrolled (made once per impact) and the controlled (final learned run)
         pressures (R, n k) in Pa every T / k (k = LISTENING, and the interval dt in s),
@@ -204,8 +219,9 @@ def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
 def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
             say: Callable[[str], None] = print, pool: Executor | None = None) -> Study:
     """What the cases of one physics share: each impact co-simulated uncontrolled (its
-    primary paths) and each control point's secondary path; the runs go to ``pool``
-    when given."""
+    primary paths and their channel records) and each control point's secondary path
+    (and its spectra); the runs go to ``pool`` when given, the linear model's shares are
+    made here as the runs come in (forked case workers inherit them)."""
     if physics not in PHYSICS:
         raise ValueError(f"physics {physics!r} is not one of {sorted(PHYSICS)}")
     T = case_scenario(size, physics, 1, 1).run["macro_step"]
@@ -221,10 +237,14 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
         study.uncontrolled[impact], study.primary[impact] = run, run.pressures
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
+        with study.stage(IDENTIFICATION_STAGE):
+            study.primary_records(impact)
     for control, future in controls.items():
         study.secondary[control], timings = future.result()
         say(f"{physics}: control {control}, secondary path")
         study.add(timings)
+        with study.stage(IDENTIFICATION_STAGE):
+            study.path_spectra(control)
     return study
 
 
@@ -234,12 +254,9 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
     scenario = case_scenario(size, study.physics, impact, control)
     origin, primary = study.origin[impact], study.primary[impact]
     folder_case = folder / study.physics / f"impact-{impact}-control-{control}"
-    with study.stage("identification (linear model)"):
-        length = round(size.record / T)
-        channels = paths.channels(primary, study.secondary[control], origin)
-        spectra = PathSpectra(channels, length)
-        form = spectra.form(channels.primary)
-        del channels  # its copies of the records (memory)
+    with study.stage(IDENTIFICATION_STAGE):
+        spectra = study.path_spectra(control)
+        form = spectra.form(study.primary_records(impact))
         ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
                          size.options)
     uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
