@@ -349,9 +349,9 @@ FIGURE_DPI = 120
 
 
 def save_figure(figure: Figure, path: str | Path) -> Path:
-    """Write ``figure`` as a PNG at FIGURE_DPI. Its layout engine (constrained layout) is
-    run once at that resolution and then fixed, so that printing draws the figure once
-    (savefig would otherwise draw it twice: to lay it out, then to render it)."""
+    """Write ``figure`` as a PNG at FIGURE_DPI. Its layout engine (if any: constrained
+    layout) is run once at that resolution and then fixed, so that printing draws the
+    figure once (savefig would otherwise draw it twice: to lay it out, then to render it)."""
     path = Path(path)
     FigureCanvasAgg(figure)
     engine = figure.get_layout_engine()
@@ -361,6 +361,21 @@ def save_figure(figure: Figure, path: str | Path) -> Path:
         figure.set_layout_engine(None)
     figure.savefig(path, dpi=FIGURE_DPI)
     return path
+
+
+def fixed_layout(figure: Figure, left: float, bottom: float, right: float, top: float,
+                 gap: float = 0.0) -> None:
+    """Place the figure's grid of subplots with fixed margins: ``left``, ``bottom``,
+    ``right`` and ``top`` in inches from the figure's edges and ``gap`` inches between
+    neighbouring axes (for a figure of known content, in place of constrained layout,
+    which costs about as much as drawing it)."""
+    width, height = figure.get_size_inches()
+    rows, columns = figure.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    axes_width = (width - left - right - gap * (columns - 1)) / columns
+    axes_height = (height - bottom - top - gap * (rows - 1)) / rows
+    figure.subplots_adjust(left=left / width, bottom=bottom / height, right=1.0 - right / width,
+                           top=1.0 - top / height, wspace=gap / axes_width,
+                           hspace=gap / axes_height)
 
 
 def hemisphere_centre(positions: np.ndarray) -> np.ndarray:
@@ -414,8 +429,11 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
     top = max(float(level.max()) for level in levels.values())
     vmax = 5.0 * math.ceil(top / 5.0)
     vmin = vmax - span
-    figure = Figure(figsize=(4.2 * len(levels) + 1.2, 4.6), layout="constrained")
+    figure = Figure(figsize=(4.2 * len(levels) + 1.2, 4.6))
     axes = figure.subplots(1, len(levels), squeeze=False)[0]
+    fixed_layout(figure, left=0.04, bottom=0.31, right=1.17, top=0.62, gap=0.1)
+    width, height = figure.get_size_inches()
+    scale = figure.add_axes((1.0 - 0.75 / width, 0.24 / height, 0.21 / width, 4.01 / height))
     triangulation = Triangulation(x, y) if len(x) >= 3 else None
     ring = np.linspace(0.0, 2.0 * math.pi, 361)
     image = None
@@ -441,8 +459,7 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
         ax.set_xlim(-1.3, 1.3)
         ax.set_ylim(-1.15, 1.15)
         ax.set_axis_off()
-    figure.colorbar(image, ax=list(axes), label="energy per area (dB re 1 pJ/m²)",
-                    extend="min")
+    figure.colorbar(image, cax=scale, label="energy per area (dB re 1 pJ/m²)", extend="min")
     if title:
         figure.suptitle(title)
     return save_figure(figure, path)
@@ -501,8 +518,10 @@ def band_plot(centres: np.ndarray, energies_by_label: Mapping[str, np.ndarray],
     top = 10.0 * math.ceil(shown.max() / 10.0) if shown.size else 0.0
     floor = 10.0 * math.floor(shown.min() / 10.0) - 10.0 if shown.size else -10.0
     floor = max(floor, top - 100.0)
-    figure = Figure(figsize=(max(6.0, 0.45 * len(rows) + 2.0), 4.0), layout="constrained")
+    figure = Figure(figsize=(max(6.0, 0.45 * len(rows) + 2.0), 4.0))
     ax = figure.subplots()
+    fixed_layout(figure, left=0.62, bottom=0.71 if len(rows) > 12 else 0.48, right=0.05,
+                 top=0.26)
     place = np.arange(len(rows))
     width = 0.8 / len(labels)
     for j, label in enumerate(labels):

@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 from fmus.physics.materials import Plate
 
 from . import acoustics
-from .acoustics import save_figure
+from .acoustics import fixed_layout, save_figure
 from .identification import reduction_db
 from .thesis import FULL, TABLE_5_1, Case, Size, Study
 
@@ -199,8 +199,9 @@ def force_figure(case: Case, sample_period: float, path: str | Path, physics: st
          final.record, {"linewidth": 1.0, "linestyle": "--"}))
     duration = ident.optimum.size * sample_period
     zoom = ZOOM if duration > ZOOM else 0.1 * duration
-    figure = Figure(figsize=(9.0, 6.5), layout="constrained")
+    figure = Figure(figsize=(9.0, 6.5))
     axes = figure.subplots(2, 1)
+    fixed_layout(figure, left=0.8, bottom=0.48, right=0.05, top=0.62, gap=0.73)
     for ax, span in zip(axes, (math.inf, zoom), strict=True):
         for label, record, style in records:
             t = np.arange(record.size) * sample_period
@@ -223,8 +224,9 @@ def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
     lms = case.identification.lms
     iterations = np.arange(lms.energy.size)
     receivers = lms.relative_error.shape[1]
-    figure = Figure(figsize=(7.0, 4.5), layout="constrained")
+    figure = Figure(figsize=(7.0, 4.5))
     ax = figure.subplots()
+    fixed_layout(figure, left=0.75, bottom=0.48, right=0.18, top=0.26)
     levels = acoustics.level_db(lms.relative_error, reference=1.0)  # (iterations, R)
     ax.add_collection(LineCollection(  # one artist for all receivers: drawn in one pass
         np.stack([np.broadcast_to(iterations[:, None], levels.shape), levels], axis=-1)
