@@ -346,6 +346,8 @@ _AZIMUTH_LABELS = (("0° (+x)", (1.04, 0.0), "left"), ("90° (+y)", (0.0, 1.07),
 
 
 FIGURE_DPI = 120
+PNG_COMPRESSION = 1  # zlib level of the PNG files: a third of the default's (6) encoding
+# time, for files about a fifth larger
 
 
 def save_figure(figure: Figure, path: str | Path) -> Path:
@@ -359,7 +361,7 @@ def save_figure(figure: Figure, path: str | Path) -> Path:
         figure.set_dpi(FIGURE_DPI)
         engine.execute(figure)
         figure.set_layout_engine(None)
-    figure.savefig(path, dpi=FIGURE_DPI)
+    figure.savefig(path, dpi=FIGURE_DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     return path
 
 
