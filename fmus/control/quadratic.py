@@ -195,35 +195,57 @@ class PathSpectra:
         self._weights = channels.weights  # are summed, then transformed back once
         self._spectra = [scipy.fft.rfft(h[rows], self.size)  # (chunk, S/2+1) each
                          for rows in self._chunks()]
-        self.r = self._correlate(lambda rows, w, hf: w * (hf * hf.conj()).real)
+        self.r = self._correlate(lambda k, rows, w, hf: w * (hf * hf.conj()).real)
 
     def _chunks(self) -> Iterator[np.ndarray]:
         """The channel rows, in receiver order, ``_CHUNK`` at a time."""
         return (self._order[start:start + _CHUNK]
                 for start in range(0, self._order.size, _CHUNK))
 
-    def _correlate(self, spectrum: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-                   ) -> np.ndarray:
-        """Per receiver (R, N): lags 0..N-1 of irfft(sum_c spectrum(rows, w_c, H_c))."""
+    def _correlate(self, spectrum: Callable[[int, np.ndarray, np.ndarray, np.ndarray],
+                                            np.ndarray]) -> np.ndarray:
+        """Per receiver (R, N): lags 0..N-1 of irfft(sum_c spectrum(k, rows, w_c, H_c)) over
+        the chunks k of channel rows."""
         out = np.zeros((self.receivers, self.length))
-        for rows, hf in zip(self._chunks(), self._spectra, strict=True):
+        for k, (rows, hf) in enumerate(zip(self._chunks(), self._spectra, strict=True)):
             group = self._receiver[rows]
             first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-            summed = np.add.reduceat(spectrum(rows, self._weights[rows, None], hf), first,
+            summed = np.add.reduceat(spectrum(k, rows, self._weights[rows, None], hf), first,
                                      axis=0)
             out[group[first]] += scipy.fft.irfft(summed, self.size)[:, :self.length]
         return out
 
-    def form(self, primary: np.ndarray, played: np.ndarray | None = None) -> QuadraticForm:
-        """The form on primary pressures (C, M') in Pa; with a record ``played`` (N,) in N,
-        on the primary less the paths' response h * x to it (its e0 by Parseval)."""
+    def _records(self, primary: np.ndarray) -> np.ndarray:
+        """Primary pressures (C, M') checked against the horizon (folded if ``periodic``)."""
         d = fold(primary, self.length) if self.periodic else np.asarray(primary)
         if not self.periodic and d.shape[1] > self.horizon:
             raise ValueError(f"primary of {d.shape[1]} samples is longer than the "
                              f"{self.horizon} the path spectra were made for")
+        return d
+
+    def transform(self, primary: np.ndarray) -> PrimarySpectra:
+        """Primary pressures (C, M') in Pa transformed for ``form``: held (about 370 MB at
+        full size), so that one primary's form on several control points' paths (any
+        PathSpectra of the same channels, length, horizon and size) transforms it once."""
+        d = self._records(primary)
+        return PrimarySpectra(self.size, [scipy.fft.rfft(d[rows], self.size)
+                                          for rows in self._chunks()],
+                              np.einsum("cm,cm->c", d, d))
+
+    def form(self, primary: np.ndarray | PrimarySpectra,
+             played: np.ndarray | None = None) -> QuadraticForm:
+        """The form on primary pressures (C, M') in Pa, or on their ``transform``; with a
+        record ``played`` (N,) in N, on the primary (records) less the paths' response
+        h * x to it (its e0 by Parseval)."""
         if played is None:
-            per_channel = np.einsum("cm,cm->c", d, d)
+            transformed = primary if isinstance(primary, PrimarySpectra) \
+                else self.transform(primary)
+            if transformed.size != self.size or len(transformed.chunks) != len(self._spectra):
+                raise ValueError("primary spectra of another size or channels than the paths'")
+            per_channel = transformed.energy
+            b = self._correlate(lambda k, rows, w, hf: w * transformed.chunks[k] * hf.conj())
         else:
+            d = self._records(primary)
             xf = scipy.fft.rfft(np.asarray(played, dtype=float), self.size)
             half = np.full(xf.size, 2.0)  # each rfft bin's share of the full spectrum
             half[0] = 1.0
@@ -231,16 +253,25 @@ class PathSpectra:
                 half[-1] = 1.0
             per_channel = np.zeros(d.shape[0])
 
-        def cross(rows: np.ndarray, w: np.ndarray, hf: np.ndarray) -> np.ndarray:
-            df = scipy.fft.rfft(d[rows], self.size)
-            if played is not None:
-                df -= hf * xf
+            def cross(k: int, rows: np.ndarray, w: np.ndarray, hf: np.ndarray) -> np.ndarray:
+                df = scipy.fft.rfft(d[rows], self.size) - hf * xf
                 per_channel[rows] = (np.abs(df) ** 2 @ half) / self.size
-            return w * df * hf.conj()
+                return w * df * hf.conj()
 
-        b = self._correlate(cross)
+            b = self._correlate(cross)
         e0 = np.bincount(self._receiver, self._weights * per_channel, minlength=self.receivers)
         return QuadraticForm(self.r, b, e0, self.periodic)
+
+
+@dataclass(frozen=True)
+class PrimarySpectra:
+    """Primary pressures as ``PathSpectra.transform`` makes them: ``chunks`` the rfft of
+    length ``size`` (S) of the channels in receiver order, a chunk of them at a time
+    (Pa), and ``energy`` sum_n d_c(n)^2 per channel (C,) in Pa^2."""
+
+    size: int
+    chunks: list[np.ndarray]
+    energy: np.ndarray
 
 
 class Toeplitz:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from fmus.control.quadratic import PathSpectra
+from fmus.control.quadratic import PathSpectra, PrimarySpectra
 from fmus.physics.materials import GRAVITY
 
 from ..errors import StudyError
@@ -148,12 +148,6 @@ class Study:
             self.reused[key] = compute()
         return self.reused[key]
 
-    def primary_records(self, impact: int) -> np.ndarray:
-        """The impact's primary channel records (C, M) in Pa from its origin
-        (``paths.node_records``), made once."""
-        return self.once(("primary records", impact), lambda: paths.node_records(
-            self.primary[impact], self.origin[impact]))
-
     def path_spectra(self, control: int) -> PathSpectra:
         """The control point's secondary paths transformed once for the record's length,
         for primaries as long as the run (every impact's, from its origin >= 0)."""
@@ -161,6 +155,14 @@ class Study:
         return self.once(("path spectra", control), lambda: PathSpectra(
             paths.channels(None, secondary), round(self.size.record / self.sample_period),
             horizon=secondary.nodes.shape[1]))
+
+    def primary_spectra(self, impact: int) -> PrimarySpectra:
+        """The impact's primary channel records from its origin (``paths.node_records``)
+        transformed once for every control point's path spectra (they share channels,
+        length, horizon and size: the first control point's makes it)."""
+        return self.once(("primary spectra", impact), lambda: self.path_spectra(
+            min(self.secondary)).transform(paths.node_records(self.primary[impact],
+                                                              self.origin[impact])))
 
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
         """The uncontrolled (made once per impact) and the controlled (final learned run)
@@ -219,9 +221,9 @@ def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
 def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
             say: Callable[[str], None] = print, pool: Executor | None = None) -> Study:
     """What the cases of one physics share: each impact co-simulated uncontrolled (its
-    primary paths and their channel records) and each control point's secondary path
-    (and its spectra); the runs go to ``pool`` when given, the linear model's shares are
-    made here as the runs come in (forked case workers inherit them)."""
+    primary paths) and each control point's secondary path; the runs go to ``pool`` when
+    given. The linear model's shares (``path_spectra``, ``primary_spectra``) are made
+    here as the runs come in: forked case workers inherit them."""
     if physics not in PHYSICS:
         raise ValueError(f"physics {physics!r} is not one of {sorted(PHYSICS)}")
     T = case_scenario(size, physics, 1, 1).run["macro_step"]
@@ -231,6 +233,12 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
                for i in sorted({i for i, _ in chosen})}
     controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
                 for c in sorted({c for _, c in chosen})}
+    for control, future in controls.items():
+        study.secondary[control], timings = future.result()
+        say(f"{physics}: control {control}, secondary path")
+        study.add(timings)
+        with study.stage(IDENTIFICATION_STAGE):
+            study.path_spectra(control)
     for impact, future in impacts.items():
         run, timings = future.result()
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
@@ -238,13 +246,7 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
         with study.stage(IDENTIFICATION_STAGE):
-            study.primary_records(impact)
-    for control, future in controls.items():
-        study.secondary[control], timings = future.result()
-        say(f"{physics}: control {control}, secondary path")
-        study.add(timings)
-        with study.stage(IDENTIFICATION_STAGE):
-            study.path_spectra(control)
+            study.primary_spectra(impact)
     return study
 
 
@@ -256,7 +258,7 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
     folder_case = folder / study.physics / f"impact-{impact}-control-{control}"
     with study.stage(IDENTIFICATION_STAGE):
         spectra = study.path_spectra(control)
-        form = spectra.form(study.primary_records(impact))
+        form = spectra.form(study.primary_spectra(impact))
         ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
                          size.options)
     uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
