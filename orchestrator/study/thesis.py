@@ -233,19 +233,20 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
                for i in sorted({i for i, _ in chosen})}
     controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
                 for c in sorted({c for _, c in chosen})}
-    for control, future in controls.items():
-        study.secondary[control], timings = future.result()
-        say(f"{physics}: control {control}, secondary path")
-        study.add(timings)
-        with study.stage(IDENTIFICATION_STAGE):
-            study.path_spectra(control)
     for impact, future in impacts.items():
         run, timings = future.result()
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
         study.uncontrolled[impact], study.primary[impact] = run, run.pressures
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
+    for control, future in controls.items():
+        study.secondary[control], timings = future.result()
+        say(f"{physics}: control {control}, secondary path")
+        study.add(timings)
         with study.stage(IDENTIFICATION_STAGE):
+            study.path_spectra(control)
+    with study.stage(IDENTIFICATION_STAGE):
+        for impact in impacts:
             study.primary_spectra(impact)
     return study
 
