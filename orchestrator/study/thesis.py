@@ -88,6 +88,8 @@ QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
 
 
 IDENTIFICATION_STAGE = "identification (linear model)"
+OUTPUT_INTERVAL = 0.01  # s, of a case run's acoustics series: the study reads only the
+# energy at the end (a radiator read every step costs it the 513 pressures every step)
 LISTENING = 4  # samples per macro step of the records the acoustics are taken from
 
 
@@ -205,7 +207,7 @@ def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenar
         plate["loss_factor"] = size.loss_factor
     return scenario_from_dict({
         "run": {"name": f"impact-{impact}-control-{control}", "stop_time": stop,
-                "figures": False},
+                "figures": False, "output_interval": OUTPUT_INTERVAL},
         "contact": {"drop_height": size.start_height,
                     "initial_velocity": math.sqrt(speed_squared)},
         "plate": plate, "radiator": {"receiver_count": size.receivers}})
