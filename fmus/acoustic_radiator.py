@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -258,3 +260,31 @@ class PressureRecord:
         except OSError as error:
             temporary.unlink(missing_ok=True)
             raise ValueError(f"{where}: cannot write it ({error.strerror})") from None
+
+
+def read_pressure_record(path: str | Path, mapped: bool = False) -> dict[str, np.ndarray]:
+    """The arrays of a ``pressure_record_file`` (any .npz), as ``np.load`` gives them;
+    with ``mapped``, those stored uncompressed (as np.savez writes them) are read-only
+    memory maps of their place in the file instead of copies: nothing is read until
+    used, and a map outlives the file's removal (POSIX)."""
+    arrays: dict[str, np.ndarray] = {}
+    with np.load(path) as packed, zipfile.ZipFile(path) as archive, open(path, "rb") as raw:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if not mapped or info.compress_type != zipfile.ZIP_STORED:
+                arrays[name] = packed[name]
+                continue
+            raw.seek(info.header_offset)
+            local = raw.read(30)  # the member's local header; its name and extra field follow
+            name_length, extra_length = struct.unpack("<HH", local[26:30])
+            raw.seek(info.header_offset + 30 + name_length + extra_length)
+            version = np.lib.format.read_magic(raw)
+            header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                      else np.lib.format.read_array_header_2_0)
+            shape, fortran, dtype = header(raw)
+            if dtype.hasobject or 0 in shape or not shape:
+                arrays[name] = packed[name]
+                continue
+            arrays[name] = np.memmap(raw, dtype=dtype, mode="r", offset=raw.tell(),
+                                     shape=shape, order="F" if fortran else "C")
+    return arrays

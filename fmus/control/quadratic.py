@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 import scipy.fft
@@ -215,28 +216,34 @@ class PathSpectra:
             out[group[first]] += scipy.fft.irfft(summed, self.size)[:, :self.length]
         return out
 
-    def _records(self, primary: np.ndarray) -> np.ndarray:
+    def _records(self, primary: np.ndarray | ChannelRecords) -> np.ndarray | ChannelRecords:
         """Primary pressures (C, M') checked against the horizon (folded if ``periodic``)."""
-        d = fold(primary, self.length) if self.periodic else np.asarray(primary)
-        if not self.periodic and d.shape[1] > self.horizon:
-            raise ValueError(f"primary of {d.shape[1]} samples is longer than the "
+        if isinstance(primary, np.ndarray) or not hasattr(primary, "rows"):
+            primary = fold(primary, self.length) if self.periodic else np.asarray(primary)
+        elif self.periodic:
+            raise ValueError("a periodic form needs the primary records whole (to fold them)")
+        if not self.periodic and primary.shape[1] > self.horizon:
+            raise ValueError(f"primary of {primary.shape[1]} samples is longer than the "
                              f"{self.horizon} the path spectra were made for")
-        return d
+        return primary
 
-    def transform(self, primary: np.ndarray) -> PrimarySpectra:
+    def transform(self, primary: np.ndarray | ChannelRecords) -> PrimarySpectra:
         """Primary pressures (C, M') in Pa transformed for ``form``: held (about 370 MB at
         full size), so that one primary's form on several control points' paths (any
         PathSpectra of the same channels, length, horizon and size) transforms it once."""
         d = self._records(primary)
-        return PrimarySpectra(self.size, [scipy.fft.rfft(d[rows], self.size)
-                                          for rows in self._chunks()],
-                              np.einsum("cm,cm->c", d, d))
+        chunks, energy = [], np.zeros(d.shape[0])
+        for rows in self._chunks():
+            records = _rows(d, rows)
+            chunks.append(scipy.fft.rfft(records, self.size))
+            energy[rows] = np.einsum("cm,cm->c", records, records)
+        return PrimarySpectra(self.size, chunks, energy)
 
-    def form(self, primary: np.ndarray | PrimarySpectra,
+    def form(self, primary: np.ndarray | ChannelRecords | PrimarySpectra,
              played: np.ndarray | None = None) -> QuadraticForm:
-        """The form on primary pressures (C, M') in Pa, or on their ``transform``; with a
-        record ``played`` (N,) in N, on the primary (records) less the paths' response
-        h * x to it (its e0 by Parseval)."""
+        """The form on primary pressures (C, M') in Pa (whole, or a chunk at a time), or on
+        their ``transform``; with a record ``played`` (N,) in N, on the primary (records)
+        less the paths' response h * x to it (its e0 by Parseval)."""
         if played is None:
             transformed = primary if isinstance(primary, PrimarySpectra) \
                 else self.transform(primary)
@@ -254,7 +261,7 @@ class PathSpectra:
             per_channel = np.zeros(d.shape[0])
 
             def cross(k: int, rows: np.ndarray, w: np.ndarray, hf: np.ndarray) -> np.ndarray:
-                df = scipy.fft.rfft(d[rows], self.size) - hf * xf
+                df = scipy.fft.rfft(_rows(d, rows), self.size) - hf * xf
                 per_channel[rows] = (np.abs(df) ** 2 @ half) / self.size
                 return w * df * hf.conj()
 
@@ -294,6 +301,20 @@ class Toeplitz:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         product = np.fft.irfft(self._spectrum * np.fft.rfft(x, self._length), self._length)
         return product[:self.size]
+
+
+class ChannelRecords(Protocol):
+    """Channel records (C, M') in Pa given a chunk of channels at a time: a primary that
+    need not be held whole (``PathSpectra.transform`` and ``form`` take one)."""
+
+    shape: tuple[int, int]
+
+    def rows(self, channels: np.ndarray) -> np.ndarray:
+        """The records (len(channels), M') of the given channels."""
+
+
+def _rows(records: np.ndarray | ChannelRecords, channels: np.ndarray) -> np.ndarray:
+    return records[channels] if isinstance(records, np.ndarray) else records.rows(channels)
 
 
 def fold(records: np.ndarray, period: int) -> np.ndarray:

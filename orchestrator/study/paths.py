@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmus.acoustic_radiator import read_pressure_record
 from fmus.build import ensure_fmu
 from fmus.control.pathfile import PLATE_KEYS, PathModel
 from fmus.control.quadratic import Channels
@@ -186,10 +187,10 @@ def _record_folder() -> tempfile.TemporaryDirectory:
 
 def recorded_pressures(scenario: Scenario, file: Path, energy: float) -> Pressures:
     """The Pressures of a radiator FMU's ``pressure_record_file`` (``energy`` J, its
-    energy output at the end)."""
-    with np.load(file) as record:
-        grid, nodes = record["grid"], record["nodes"]
-        offsets, weights = record["offsets"], record["weights"]
+    energy output at the end); on POSIX its grid and nodes are read-only maps of the
+    file (which may then be removed), read as they are used."""
+    record = read_pressure_record(file, mapped=os.name == "posix")  # maps outlive the file
+    grid, nodes, offsets, weights = (record[k] for k in ("grid", "nodes", "offsets", "weights"))
     if offsets.size != quadrature_nodes(scenario):
         raise ValueError(f"radiator: {offsets.size} quadrature nodes, "
                          f"{quadrature_nodes(scenario)} expected")
@@ -304,6 +305,24 @@ def node_records(pressures: Pressures, start: int) -> np.ndarray:
     records = np.empty((count, nodes, pressures.nodes.shape[1] - start))
     records[...] = pressures.nodes[:, start:, :].transpose(0, 2, 1)  # a faster copy than
     return records.reshape(count * nodes, -1)  # reshaping the strided view
+
+
+class NodeRecords:
+    """``node_records(pressures, start)`` a chunk of channels at a time (``rows``), not
+    held whole: the records of a run whose form is made once (0.2 GB at full size)."""
+
+    def __init__(self, pressures: Pressures, start: int) -> None:
+        self.nodes, self.start = pressures.nodes, start
+        count, intervals, per = self.nodes.shape
+        self.shape = (count * per, intervals - start)
+
+    def rows(self, channels: np.ndarray) -> np.ndarray:
+        """The records (len(channels), n - start) in Pa of channels r G + g."""
+        per = self.nodes.shape[2]
+        first, last = int(channels.min()) // per, int(channels.max()) // per + 1
+        block = np.empty((last - first, per, self.shape[1]))
+        block[...] = self.nodes[first:last, self.start:, :].transpose(0, 2, 1)
+        return block.reshape(-1, self.shape[1])[channels - first * per]
 
 
 def path_model(scenario: Scenario, secondary: Pressures,

@@ -159,12 +159,12 @@ class Study:
             horizon=secondary.nodes.shape[1]))
 
     def primary_spectra(self, impact: int) -> PrimarySpectra:
-        """The impact's primary channel records from its origin (``paths.node_records``)
+        """The impact's primary channel records from its origin (``paths.NodeRecords``)
         transformed once for every control point's path spectra (they share channels,
         length, horizon and size: the first control point's makes it)."""
         return self.once(("primary spectra", impact), lambda: self.path_spectra(
-            min(self.secondary)).transform(paths.node_records(self.primary[impact],
-                                                              self.origin[impact])))
+            min(self.secondary)).transform(paths.NodeRecords(self.primary[impact],
+                                                             self.origin[impact])))
 
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
         """The uncontrolled (made once per impact) and the controlled (final learned run)

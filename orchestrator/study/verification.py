@@ -92,7 +92,7 @@ def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.nd
     x = np.asarray(record, dtype=float)
     if spectra is None:
         spectra = PathSpectra(paths.channels(run, secondary, origin), x.size)
-    return spectra.form(paths.node_records(run, origin), played=x)
+    return spectra.form(paths.NodeRecords(run, origin), played=x)
 
 
 def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,

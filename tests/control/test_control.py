@@ -5,7 +5,7 @@ import pytest
 
 from fmus.control.lms import PeriodicLms, periodic_lms, steepest_descent
 from fmus.control.optimum import conjugate_gradient, exact_optimum, peak_limited_optimum
-from fmus.control.quadratic import Channels, QuadraticForm, fold
+from fmus.control.quadratic import Channels, PathSpectra, QuadraticForm, fold
 
 N = 40  # record length, samples
 
@@ -148,3 +148,29 @@ def test_peak_limited_optimum_meets_the_conditions_of_optimality(fraction):
     scale = np.abs(form.gradient(np.zeros(N))).max()
     assert np.abs(g[~held]).max() < 1e-14 * scale  # measured 2.2e-16
     assert np.all(-g[held] * np.sign(x[1:][held]) > -1e-12 * scale)
+
+
+class _ChunkedRecords:
+    """The primary of ``channels`` handed out a chunk of channels at a time, each chunk
+    checked to be one of the forms' own (consecutive, at most 128)."""
+
+    def __init__(self, primary: np.ndarray) -> None:
+        self._primary, self.shape, self.asked = primary, primary.shape, 0
+
+    def rows(self, channels: np.ndarray) -> np.ndarray:
+        assert channels.size <= 128 and np.all(np.diff(channels) == 1)
+        self.asked += channels.size
+        return self._primary[channels]
+
+
+def test_forms_of_records_given_a_chunk_at_a_time_equal_those_of_whole_records():
+    channels = synthetic(count=300)  # three chunks, receivers across their bounds
+    spectra = PathSpectra(channels, N)
+    source = _ChunkedRecords(channels.primary)
+    x = np.random.default_rng(3).normal(size=N)
+    for played in (None, x):
+        whole, chunked = spectra.form(channels.primary, played), spectra.form(source, played)
+        assert np.array_equal(whole.b, chunked.b) and np.array_equal(whole.e0, chunked.e0)
+    assert source.asked == 2 * 300
+    with pytest.raises(ValueError, match="longer than"):
+        PathSpectra(channels, N, horizon=100).form(source)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fmus.acoustic_radiator import read_pressure_record
 from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateModes, plate_modes
 from orchestrator.errors import SimulationError
@@ -325,6 +326,11 @@ def test_pressure_record_holds_the_outputs_of_every_sample_point(open_slave, mod
         weights = slave.handle([f"quadrature_weight[{g}]" for g in range(1, count + 1)]).get()
         assert np.array_equal(record["weights"], weights)
         assert float(record["sample_period"]) == MACRO
+        loaded = {name: record[name] for name in record.files}
+    mapped = read_pressure_record(file, mapped=True)  # the study's reader: maps, not copies
+    assert sorted(mapped) == sorted(loaded)
+    assert isinstance(mapped["nodes"], np.memmap) and not mapped["nodes"].flags.writeable
+    assert all(np.array_equal(mapped[name], loaded[name]) for name in loaded)
 
 
 def test_pressure_record_refuses_a_step_that_skips_a_sample_point(open_slave, tmp_path):

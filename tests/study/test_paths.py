@@ -176,3 +176,15 @@ def test_played_record_sounds_as_its_secondary_path_response(tmp_path, always_fi
     assert energy > 0
     assert form.energy(record) == pytest.approx(energy, rel=1e-15)  # measured 2.2e-16
     assert abs(form.energy(np.zeros(record.size))) < 4e-14 * energy  # measured 1.1e-14
+
+
+def test_node_records_a_chunk_at_a_time_equal_the_whole_records():
+    rng = np.random.default_rng(4)
+    count, intervals, nodes = 30, 50, 9
+    pressures = paths.Pressures(rng.normal(size=(count, intervals, nodes)), np.arange(nodes) * 1.0,
+                                np.ones(nodes), rng.normal(size=(count, intervals + 1)),
+                                np.ones(count), np.zeros((count, 3)), 413.0, 1.0)
+    whole, chunked = paths.node_records(pressures, 3), paths.NodeRecords(pressures, 3)
+    assert chunked.shape == whole.shape == (count * nodes, intervals - 3)
+    for channels in (np.arange(0, 128), np.arange(128, 256), np.arange(256, 270), np.array([7])):
+        assert np.array_equal(chunked.rows(channels), whole[channels])
