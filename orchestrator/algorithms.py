@@ -229,7 +229,8 @@ class Algorithm(ABC):
             self._manipulators = manipulators
             for manipulator in manipulators:
                 manipulator.start(instance, t)
-            instance.read_also(name for observer in observers for name in observer.names)
+            instance.read_also(name for observer in observers if observer.interval is None
+                               for name in observer.names)  # those read at every step
             instance.initialize(t, stop_time)
             self._observers = observers
             self.setup(instance, t, stop_time)
