@@ -598,6 +598,16 @@ def _collocated(rows: Mapping[str, Sequence[Row]]) -> str:
              "samples cannot represent the contact's microsecond pulse, and what it cannot "
              "represent radiates through the same paths: it is the limit of the linear model "
              "for the contact force of the uncontrolled impact.")
+    lags = [row["onset_lag_us"] for cases in same.values() for row in cases
+            if math.isfinite(row.get("onset_lag_us", math.nan))]
+    if lags:
+        span = number(min(lags)) + ("" if max(lags) == min(lags) else f" to {number(max(lags))}")
+        text += (f" That limit depends on where the pulse falls on the 0.2 ms grid: here the "
+                 f"record's first sample comes {span} us after the contact's onset, and a start "
+                 f"that moves the pulse on the grid changes the collocated reductions by "
+                 f"decibels, not by round-off (the full-size study starts the sphere where the "
+                 f"5 cm drop is at a grid point about 1 ms before the touch, so that its impact "
+                 f"falls on the grid as the drop's does).")
     if any(g["coupled_db"] > CLOSE for g in gap.values()):
         text += (" In the co-simulation the contact responds to the active force, which costs "
                  "the coupled verification reduction")

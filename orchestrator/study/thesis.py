@@ -102,6 +102,7 @@ class Case:
     scenario: Scenario
     identification: Identification
     learning: Learning
+    onset_lag: float = 0.0  # s, from the contact's onset to record sample 0 (< T)
 
     @property
     def collocated(self) -> bool:
@@ -125,6 +126,7 @@ class Case:
             "force_rms_n": rms(final.record), "force_peak_n": float(np.abs(final.record).max()),
             "eq246_lms_db": ident.eq246_db, "eq246_step_fraction": ident.eq246_fraction,
             "lms_alpha_n2_per_pa2": ident.thesis_alpha,
+            "onset_lag_us": 1e6 * self.onset_lag,
         }
 
 
@@ -213,11 +215,15 @@ def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenar
         "plate": plate, "radiator": {"receiver_count": size.receivers}})
 
 
+def onset(run: paths.CoSimulation) -> float:
+    """The time (s) of the first contact: the first sample with a contact force."""
+    contact = run.result.contact
+    return float(contact.time[np.argmax(contact["contact.contact_force"] > 0.0)])
+
+
 def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
     """The first macro grid point at or after the first contact."""
-    contact = run.result.contact
-    onset = contact.time[np.argmax(contact["contact.contact_force"] > 0.0)]
-    return math.ceil(onset / sample_period - 1e-9)
+    return math.ceil(onset(run) / sample_period - 1e-9)
 
 
 def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
@@ -271,7 +277,8 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
         learning = learn(scenario, study.secondary[control], ident.optimum, origin,
                          uncontrolled, folder_case, iterations=size.learning_iterations,
                          first_run=first, spectra=spectra)
-    return Case(impact, control, scenario, ident, learning)
+    return Case(impact, control, scenario, ident, learning,
+                origin * T - onset(study.uncontrolled[impact]))
 
 
 def run_study(folder: Path, physics: str = "correct", size: Size = FULL,

@@ -53,6 +53,8 @@ def test_learning_is_never_worse_than_the_first_coupled_verification(study):
     stops elsewhere."""
     for physics in ("correct", "thesis-literal"):
         for (impact, control), row in read_rows(study / physics / "table.csv").items():
+            assert 0.0 <= row["onset_lag_us"] < 200.0  # record sample 0: the grid point at
+            # or after the contact's onset
             if impact == control:
                 assert row["learning_db"] < row["coupled_db"] - 1.0
                 assert row["exact_optimum_db"] < -15.0
