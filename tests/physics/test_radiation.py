@@ -223,58 +223,19 @@ def test_free_vibration_is_independent_of_the_step_pattern(modes):
     assert mixed.energy == pytest.approx(regular.energy, rel=1e-14)  # measured 0
 
 
-def test_state_restores_bit_exactly(modes):
-    receivers = hemisphere(32)
+def restored_runs(modes: PlateModes, receivers: Receivers, before: list, after: list
+                  ) -> tuple[dict, list[list[np.ndarray]]]:
+    """Steps (h, q, v) ``before``, the state saved, steps ``after``; the same again after a
+    restore, and into a fresh radiator: the saved state and the outputs (pressure,
+    exposure, interval pressures, energy, power, time) after every step of the three."""
     radiator = Radiator(modes, receivers)
-    inputs = kicked_plate_inputs(modes, 60)
-    pattern = [MACRO, SUB, 37e-6, MACRO]
-    for i, (_, q, v) in enumerate(inputs[:40]):
-        radiator.step(pattern[i % 4], q, v)
-    saved = radiator.get_state()
-
-    def run(target: Radiator) -> list[np.ndarray]:
-        out = []
-        for i, (_, q, v) in enumerate(inputs[40:]):
-            target.step(pattern[i % 3], q, v)
-            out.append(np.append(target.pressure, [target.energy, target.time]))
-        return out
-
-    first = run(radiator)
-    radiator.set_state(saved)
-    again = run(radiator)
-    fresh = Radiator(modes, receivers)
-    fresh.set_state(saved)
-    third = run(fresh)
-    assert all(np.array_equal(a, b) and np.array_equal(a, c)
-               for a, b, c in zip(first, again, third, strict=True))
-    assert all(isinstance(value, np.ndarray | float | int) for value in saved.values())
-
-
-@pytest.mark.parametrize("saved_after", [3, 9, 16])
-def test_state_restores_bit_exactly_inside_a_forced_stretch(modes, saved_after):
-    """A plate forced at every step (an active force, as in a coupled run: the radiator
-    evaluates such intervals in blocks) saved at steps that fall inside a block, with
-    1 us and off-grid steps among them: the run repeats bit for bit after a restore,
-    into the same radiator and into a fresh one."""
-    receivers = hemisphere(32)
-    plate = PlateDynamics(modes, [(0.3, 0.15)])
-    forces = np.random.default_rng(7).normal(0.0, 50.0, 230)
-    heard = 150  # 0.2 ms steps past the bulk delay (139 samples): the forcing is heard
-    pattern = [MACRO, MACRO, SUB, MACRO - SUB, 37e-6, MACRO - 37e-6]
-    inputs = []
-    for i, force in enumerate(forces):
-        h = MACRO if i < heard else pattern[i % len(pattern)]
-        inputs.append((h, plate.q.copy(), plate.v.copy()))
-        plate.step(h, [force])
-    radiator = Radiator(modes, receivers)
-    for step in inputs[:heard + saved_after]:
+    for step in before:
         radiator.step(*step)
     saved = radiator.get_state()
-    assert saved["block_start"] < saved["coefficient_interval"] <= saved["block_end"]
 
     def run(target: Radiator) -> list[np.ndarray]:
         out = []
-        for step in inputs[heard + saved_after:]:
+        for step in after:
             target.step(*step)
             out.append(np.concatenate([target.pressure, target.exposure,
                                        target.interval_pressure().ravel(),
@@ -286,7 +247,38 @@ def test_state_restores_bit_exactly_inside_a_forced_stretch(modes, saved_after):
     again = run(radiator)
     fresh = Radiator(modes, receivers)
     fresh.set_state(saved)
-    third = run(fresh)
+    return saved, [first, again, run(fresh)]
+
+
+def test_state_restores_bit_exactly(modes):
+    inputs = kicked_plate_inputs(modes, 60)
+    pattern = [MACRO, SUB, 37e-6, MACRO]
+    before = [(pattern[i % 4], q, v) for i, (_, q, v) in enumerate(inputs[:40])]
+    after = [(pattern[i % 3], q, v) for i, (_, q, v) in enumerate(inputs[40:])]
+    saved, (first, again, third) = restored_runs(modes, hemisphere(32), before, after)
+    assert all(np.array_equal(a, b) and np.array_equal(a, c)
+               for a, b, c in zip(first, again, third, strict=True))
+    assert all(isinstance(value, np.ndarray | float | int) for value in saved.values())
+
+
+@pytest.mark.parametrize("saved_after", [3, 9, 16])
+def test_state_restores_bit_exactly_inside_a_forced_stretch(modes, saved_after):
+    """A plate forced at every step (an active force, as in a coupled run: the radiator
+    evaluates such intervals in blocks) saved at steps that fall inside a block, with
+    1 us and off-grid steps among them: the run repeats bit for bit after a restore,
+    into the same radiator and into a fresh one."""
+    plate = PlateDynamics(modes, [(0.3, 0.15)])
+    forces = np.random.default_rng(7).normal(0.0, 50.0, 230)
+    heard = 150  # 0.2 ms steps past the bulk delay (139 samples): the forcing is heard
+    pattern = [MACRO, MACRO, SUB, MACRO - SUB, 37e-6, MACRO - 37e-6]
+    inputs = []
+    for i, force in enumerate(forces):
+        h = MACRO if i < heard else pattern[i % len(pattern)]
+        inputs.append((h, plate.q.copy(), plate.v.copy()))
+        plate.step(h, [force])
+    saved, (first, again, third) = restored_runs(
+        modes, hemisphere(32), inputs[:heard + saved_after], inputs[heard + saved_after:])
+    assert saved["block_start"] < saved["coefficient_interval"] <= saved["block_end"]
     assert np.abs(first[-1]).max() > 0.0
     assert all(np.array_equal(a, b) and np.array_equal(a, c)
                for a, b, c in zip(first, again, third, strict=True))
