@@ -153,23 +153,26 @@ class CachedHandle(ABC):
         self.names = tuple(names)
         self._input_free = slave.input_free.issuperset(self.names)  # unchanged by a set
         self._inputs_only = all(slave.variable(n).causality == "input" for n in self.names)
-        self._read_at = (-1, -1)  # slave.changes and slave.steps when values last matched
+        self._read_changes = self._read_steps = -1  # slave.changes and slave.steps when
+        # values last matched the slave
         self._sent_at = -1  # slave.input_changes after this handle's last write
         self._sent = b""  # the values of that write
-        self._within: tuple[CachedHandle, np.ndarray] | None = None
+        self._within: tuple[CachedHandle, np.ndarray, bool] | None = None  # holder,
+        # positions in it, read through it
 
     def _current(self, state_only: bool) -> bool:
         """Whether ``values`` still match the slave (for input-free variables only, with
         ``state_only``)."""
-        changes, steps = self._read_at
         slave = self.slave
-        return changes == slave.changes or (state_only and steps == slave.steps)
+        return self._read_changes == slave.changes or (
+            state_only and self._read_steps == slave.steps)
 
     def within(self, other: CachedHandle) -> None:
         """Take the values from ``other`` (a handle of the same slave holding all of this
         one's variables) when it holds them up to date, instead of reading; when it holds
         at most _FEW more, read them all through it (one call serves both)."""
-        self._within = (other, np.array([other.names.index(n) for n in self.names], np.intp))
+        self._within = (other, np.array([other.names.index(n) for n in self.names], np.intp),
+                        len(other.names) - len(self.names) <= _FEW)
 
     @abstractmethod
     def read(self) -> np.ndarray:
@@ -181,14 +184,17 @@ class CachedHandle(ABC):
 
     def get(self) -> np.ndarray:
         """The variables' values (``values``, not copied), read if they may have changed."""
-        if not self._current(self._input_free):
-            within = self._within
-            if within is not None and (within[0]._current(self._input_free)
-                                       or len(within[0].names) - len(self.names) <= _FEW):
-                self.values[:] = within[0].get()[within[1]]
-            else:
-                self.read()
-            self._read_at = (self.slave.changes, self.slave.steps)
+        slave = self.slave
+        changes = slave.changes
+        if self._read_changes == changes or (self._input_free
+                                             and self._read_steps == slave.steps):
+            return self.values
+        within = self._within
+        if within is not None and (within[2] or within[0]._current(self._input_free)):
+            self.values[:] = within[0].get()[within[1]]
+        else:
+            self.read()
+        self._read_changes, self._read_steps = changes, slave.steps
         return self.values
 
     def set(self, values: Iterable[float] | np.ndarray | None = None) -> None:
