@@ -5,9 +5,10 @@ Baseline: libcosimpy (the C++ Open Simulation Platform master) running the expor
 .ssp with contact and plate at a fixed 1 us and the radiator every 0.2 ms. Also: our
 fixed-step Jacobi master on the same .ssp at the same steps, and the multi-rate run in
 process (the FMUs' models and the same algorithm without FMI: what the co-simulation
-costs beyond its physics). Accuracy: the first contact against the monolithic reference
-solver (fmus/physics/impact.py) started at first touch. (tests/ hold the multi-rate
-run's radiated energy to the fixed-1-us one.)
+costs beyond its physics; both timed three times, alternating, their medians shown).
+Accuracy: the first contact against the monolithic reference solver
+(fmus/physics/impact.py) started at first touch. (tests/ hold the multi-rate run's
+radiated energy to the fixed-1-us one.)
 
     python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
 
@@ -37,6 +38,7 @@ from orchestrator.ssp import write_ssp
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "impact_position_1.toml"
 FINE = 1e-6
+REPEATS = 3  # timed runs of the multi-rate co-simulation and of its in-process twin: medians
 
 
 def contact_figures(time_s, force, indentation, velocity) -> tuple[float, float, float]:
@@ -128,15 +130,20 @@ def main() -> None:
                                 history.sphere_velocity)
 
     run_scenario(scenario, in_process=True)  # imports and caches warm for both runs
-    start, cpu = time.perf_counter(), time.process_time()
-    local = run_scenario(scenario, in_process=True)
-    local_wall, local_cpu = time.perf_counter() - start, time.process_time() - cpu
+    run_scenario(scenario)
+    timed: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+    results = {}
+    for _ in range(REPEATS):  # alternating, so a slow spell of the machine hits both
+        for in_process in (True, False):
+            start, cpu = time.perf_counter(), time.process_time()
+            results[in_process] = run_scenario(scenario, in_process=in_process)
+            timed[in_process].append((time.perf_counter() - start, time.process_time() - cpu))
+    local, ours = results[True], results[False]
+    (local_wall, local_cpu), (ours_wall, ours_cpu) = (sorted(timed[k])[REPEATS // 2]
+                                                      for k in (True, False))
     local_contact = contact_figures(local.contact.time, local.contact["contact.contact_force"],
                                     local.contact["contact.indentation"],
                                     local.contact["contact.sphere_velocity"])
-    start, cpu = time.perf_counter(), time.process_time()
-    ours = run_scenario(scenario)
-    ours_wall, ours_cpu = time.perf_counter() - start, time.process_time() - cpu
     ours_contact = contact_figures(ours.contact.time, ours.contact["contact.contact_force"],
                                    ours.contact["contact.indentation"],
                                    ours.contact["contact.sphere_velocity"])
