@@ -305,7 +305,7 @@ def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, dict]:
     """An impact's uncontrolled co-simulation with its pressures, and the stage timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("uncontrolled co-simulation (primary paths)"):
-        run = paths.cosimulate(scenario, pressures=True, modal=False)
+        run = paths.cosimulate(scenario, pressures=True, modal=False, mapped=True)
     return run, timer.timings
 
 
@@ -313,7 +313,7 @@ def _secondary(scenario: Scenario) -> tuple[paths.Pressures, dict]:
     """A control point's secondary path (pressures of a unit hat force) and the timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("secondary paths (plate and radiator FMUs)"):
-        secondary = paths.radiate(scenario, paths.secondary_history(scenario))
+        secondary = paths.radiate(scenario, paths.secondary_history(scenario), mapped=True)
     return secondary, timer.timings
 
 

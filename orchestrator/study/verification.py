@@ -77,7 +77,7 @@ def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float
     folder.mkdir(parents=True, exist_ok=True)
     scenario = controlled_scenario(case, record, origin, folder / "record.npy")
     (folder / "scenario.toml").write_text(scenario.resolved())  # impactnoise run replays it
-    run = paths.cosimulate(scenario, pressures, modal=False)
+    run = paths.cosimulate(scenario, pressures, modal=False, mapped=True)
     return Coupled(np.array(record), reduction_db(run.result.summary["radiated_energy_j"],
                                                   uncontrolled), run)
 
