@@ -237,6 +237,11 @@ class PhysicsSlave(Fmi2Slave):
                            description=description, getter=getter), unit)
         self._feedthrough[name] = depends_on
 
+    def depends_on(self, name: str) -> tuple[str, ...]:
+        """The inputs the output ``name`` reads directly (its model-structure
+        ``dependencies``; none unless declared: the outputs are computed in doStep)."""
+        return self._feedthrough.get(name, ())
+
     def boolean_output(self, name: str, description: str, getter: Callable[[], bool]) -> None:
         self._declare(Boolean(name, causality=Fmi2Causality.output,
                               variability=Fmi2Variability.discrete,
@@ -506,9 +511,8 @@ class PhysicsSlave(Fmi2Slave):
         root.insert(position, definitions)
         structure = root.find("ModelStructure")
         index = {var.name: vr + 1 for vr, var in self.vars.items()}
-        for unknown in structure.iter("Unknown"):  # the Outputs: computed in doStep, so
-            name = self.vars[int(unknown.get("index")) - 1].name  # they read no input
-            inputs = self._feedthrough.get(name, ())  # directly unless declared
+        for unknown in structure.iter("Unknown"):  # the Outputs
+            inputs = self.depends_on(self.vars[int(unknown.get("index")) - 1].name)
             unknown.set("dependencies", " ".join(str(index[i]) for i in inputs))
         if self._calculated:
             unknowns = SubElement(structure, "InitialUnknowns")

@@ -84,7 +84,7 @@ class LocalSlave(VariableLookup, ChangeCount):
             for v in self.model.vars.values()}
         self.input_free = frozenset(  # as the FMU's model structure declares them
             name for name, v in self.variables.items()
-            if v.causality == "output" and not self.model._feedthrough.get(name))
+            if v.causality == "output" and not self.model.depends_on(name))
 
     def handle(self, names: Sequence[str]) -> LocalHandle:
         return LocalHandle(self, names)
