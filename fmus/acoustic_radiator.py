@@ -267,11 +267,14 @@ def read_pressure_record(path: str | Path, mapped: bool = False) -> dict[str, np
     with ``mapped``, those stored uncompressed (as np.savez writes them) are read-only
     memory maps of their place in the file instead of copies: nothing is read until
     used, and a map outlives the file's removal (POSIX)."""
+    if not mapped:
+        with np.load(path) as packed:
+            return {name: packed[name] for name in packed.files}
     arrays: dict[str, np.ndarray] = {}
     with np.load(path) as packed, zipfile.ZipFile(path) as archive, open(path, "rb") as raw:
         for info in archive.infolist():
             name = info.filename.removesuffix(".npy")
-            if not mapped or info.compress_type != zipfile.ZIP_STORED:
+            if info.compress_type != zipfile.ZIP_STORED:
                 arrays[name] = packed[name]
                 continue
             raw.seek(info.header_offset)
