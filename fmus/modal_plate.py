@@ -176,7 +176,8 @@ class ModalPlate(PhysicsSlave):
     def _point(self, point: int, which: str) -> float:
         if self.dynamics is None:
             return 0.0
-        return float(self.dynamics.point_shapes[point] @ getattr(self.dynamics, which))
+        d = self.dynamics
+        return d.displacement(point) if which == "q" else d.velocity(point)
 
     def _acoustic_count(self) -> int:
         if self.dynamics is None:
@@ -191,23 +192,17 @@ class ModalPlate(PhysicsSlave):
         if self.dynamics is None:
             return out
         n = min(self._acoustic_count(), ACOUSTIC_MODE_SLOTS)
-        d = self.dynamics
-        if which == "q":
-            out[:n] = d.q[:n]
-        elif which == "v":
-            out[:n] = d.v[:n]
-        elif which == "a":
-            out[:n] = d.modal_acceleration()[:n]
+        if which == "f":
+            out[:n] = self.dynamics.modes.frequency[:n]
         else:
-            out[:n] = d.modes.frequency[:n]
+            out[:n] = self.dynamics.lowest(n)["qva".index(which)]
         return out
 
     def model_state(self) -> dict:
-        d = self.dynamics
-        return {"q": d.q, "v": d.v, "forces": d.forces, "last_start": self._last_start}
+        d = self.dynamics  # z and forces are replaced, never changed in place, by a step
+        return {"z": d.z, "forces": d.forces, "last_start": self._last_start}
 
     def restore_model_state(self, state: dict) -> None:
-        self.dynamics.q, self.dynamics.v = state["q"], state["v"]
-        self.dynamics.forces = state["forces"]
+        self.dynamics.z, self.dynamics.forces = state["z"], state["forces"]
         self._last_start = state["last_start"]
         self._prediction_key = None

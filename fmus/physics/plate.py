@@ -158,19 +158,55 @@ class PlateDynamics:
     """The modal state of a plate loaded by point forces at fixed points.
 
     ``points`` are (x, y) in m; forces are given in that order, positive downward.
+
+    Each mode is held as one complex number z_k = q_k' + delta_k q_k + i Theta_k q_k
+    (m/s), which obeys the first-order equation z_k' = lambda_k z_k + f_k / M with
+    lambda_k = -delta_k + i Theta_k: a step is one complex product per mode plus the
+    forces' terms, and every output is a real linear functional of (Re z, Im z).
     """
 
     def __init__(self, modes: PlateModes, points: list[tuple[float, float]]):
         self.modes = modes
         self.point_shapes = np.array([modes.shapes(x, y) for x, y in points])  # (P, K)
-        self.q = np.zeros(modes.count)  # modal displacement, m
-        self.v = np.zeros(modes.count)  # modal velocity, m/s
+        self._lam = -modes.decay + 1j * modes.damped_omega
+        self.z = np.zeros(modes.count, dtype=complex)  # the modal state, m/s
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
-        self._steps: dict[float, StepCoefficients] = {}
-        self._stacked: dict[float, tuple[np.ndarray, ...]] = {}
+        self._steps: dict[float, tuple[np.ndarray, ...]] = {}
         self._predictors: dict[tuple[float, int], tuple[np.ndarray, ...]] = {}
-        self._work = np.empty((2, modes.count))  # scratch of a step
-        self._last_modal: tuple[bytes, np.ndarray] | None = None  # point forces, modal forces
+        self._work = np.empty(modes.count, dtype=complex)  # scratch of a step
+        # deflection and velocity at each point as rows over z viewed as floats: (2P, 2K)
+        shapes = self.point_shapes
+        self._point_rows = np.concatenate([np.stack([self._row(0.0, phi), self._row(phi, 0.0)])
+                                           for phi in shapes])
+        self._point_values: tuple[np.ndarray, np.ndarray] | None = None  # (z, values)
+
+    # -------------------------------------------------------------- the state
+    @property
+    def q(self) -> np.ndarray:
+        """Modal displacements q_k (m), a new read-only array."""
+        return self._freeze(self.z.imag / self.modes.damped_omega)
+
+    @property
+    def v(self) -> np.ndarray:
+        """Modal velocities q_k' (m/s), a new read-only array."""
+        m = self.modes
+        return self._freeze(self.z.real - m.decay * (self.z.imag / m.damped_omega))
+
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Set the modal displacements q_k (m) and velocities q_k' (m/s)."""
+        m = self.modes
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        self.z = (v + m.decay * q) + 1j * (m.damped_omega * q)
+
+    def lowest(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q_k (m), q_k' (m/s) and q_k'' (m/s^2) of the ``count`` lowest modes at the
+        current time (the accelerations from the state and the current forces)."""
+        m, z = self.modes, self.z[:count]
+        theta, decay = m.damped_omega[:count], m.decay[:count]
+        q = z.imag / theta
+        v = z.real - decay * q
+        force = self.forces @ self.point_shapes[:, :count] / m.modal_mass
+        return q, v, force - 2.0 * decay * v - m.omega[:count] ** 2 * q
 
     def modal_force(self, forces: np.ndarray) -> np.ndarray:
         """Modal forces f_k (N) of point forces (N)."""
@@ -178,65 +214,33 @@ class PlateDynamics:
 
     def modal_acceleration(self) -> np.ndarray:
         """q_k'' (m/s^2) at the current time, from the state and the current forces."""
-        m = self.modes
-        return (self._modal_force_of(self.forces) / m.modal_mass - 2.0 * m.decay * self.v
-                - m.omega**2 * self.q)
+        return self.lowest(self.modes.count)[2]
 
-    def coefficients(self, h: float) -> StepCoefficients:
-        """The step of ``h`` s, computed once per step size."""
-        c = self._steps.get(h)
-        if c is None:
-            if len(self._steps) >= 16:
-                self._steps.clear()
-                self._stacked.clear()
-                self._predictors.clear()
-            c = self._steps[h] = step_coefficients(self.modes, h)
-        return c
-
-    def _stacked_coefficients(self, h: float) -> tuple[np.ndarray, ...]:
-        """The step of ``h`` s as four (2, K) arrays, the rows mapping to q+ and v+: from
-        q, from v, from the start and from the end modal forces."""
-        stacked = self._stacked.get(h)
-        if stacked is None:
-            c = self.coefficients(h)
-            stacked = self._stacked[h] = (np.array([c.qq, c.vq]), np.array([c.qv, c.vv]),
-                                          np.array([c.q0, c.v0]), np.array([c.q1, c.v1]))
-        return stacked
-
-    def _modal_force_of(self, forces: np.ndarray) -> np.ndarray:
-        """modal_force(forces), reused while the point forces stay the same to the bit
-        (the end forces of a step are the start forces of the next)."""
-        key = forces.tobytes()
-        if self._last_modal is None or self._last_modal[0] != key:
-            self._last_modal = (key, self.modal_force(forces))
-        return self._last_modal[1]
-
+    # ---------------------------------------------------------------- stepping
     def step(self, h: float, forces_end: np.ndarray) -> None:
         """Advance by ``h`` s with forces linear from their last values to ``forces_end``.
 
-        The new state is a new array (states read before stay as they were); each mode
-        takes the same floating-point operations in the same order as
-        ``qq q + qv v + q0 f0 + q1 f1`` (and likewise for v), so the result is exact to
-        the bit whatever the grouping.
+        The new state is a new array (states read before stay as they were).
         """
-        from_q, from_v, from_f0, from_f1 = self._stacked_coefficients(h)
+        free, from_f0, from_f1 = self._step(h)
+        z = np.multiply(free, self.z)
         work = self._work
-        state = np.multiply(from_q, self.q)  # rows: qq q, vq q
-        state += np.multiply(from_v, self.v, out=work)
-        if any(self.forces.tolist()):  # (cheaper than ndarray.any for a few forces)
-            state += np.multiply(from_f0, self._modal_force_of(self.forces), out=work)
+        for point, force in enumerate(self.forces.tolist()):
+            if force:
+                z += np.multiply(from_f0[point], force, out=work)
         self.forces = np.array(forces_end, dtype=float)
-        if any(self.forces.tolist()):
-            state += np.multiply(from_f1, self._modal_force_of(self.forces), out=work)
-        self.q, self.v = state
+        for point, force in enumerate(self.forces.tolist()):
+            if force:
+                z += np.multiply(from_f1[point], force, out=work)
+        self.z = z
 
     def displacement(self, point: int) -> float:
         """Deflection (m, downward) at the ``point``-th force point."""
-        return float(self.point_shapes[point] @ self.q)
+        return float(self._points()[2 * point])
 
     def velocity(self, point: int) -> float:
         """Deflection velocity (m/s, downward) at the ``point``-th force point."""
-        return float(self.point_shapes[point] @ self.v)
+        return float(self._points()[2 * point + 1])
 
     def prediction(self, h: float, point: int, forces_end: np.ndarray) -> tuple[float, ...]:
         """What a contact at ``point`` needs to solve the coming step of ``h`` s implicitly.
@@ -247,25 +251,86 @@ class PlateDynamics:
         derivatives with respect to that end force (m/N, m/(s*N)). The true end
         deflection is w_free + compliance * F_end, which is exact for this step.
         """
-        from_q, from_v, from_f0, from_f1 = self._predictor(h, point)
+        rows, from_f0, from_f1 = self._predictor(h, point)
         end = np.array(forces_end, dtype=float)
         end[point] = 0.0
-        free = from_q @ self.q + from_v @ self.v + from_f0 @ self.forces + from_f1 @ end
+        free = rows @ self.z.view(float) + from_f0 @ self.forces + from_f1 @ end
         return float(free[0]), float(free[1]), float(from_f1[0, point]), float(from_f1[1, point])
 
+    # ----------------------------------------------------------------- private
+    def _step(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The step of ``h`` s: exp(lambda h) (K,) and the terms (P, K) of unit start and
+        end point forces, computed once per step size."""
+        step = self._steps.get(h)
+        if step is None:
+            if len(self._steps) >= 16:
+                self._steps.clear()
+                self._predictors.clear()
+            free, start, end = complex_step(self.modes, h)
+            step = self._steps[h] = (free, start * self.point_shapes, end * self.point_shapes)
+        return step
+
     def _predictor(self, h: float, point: int) -> tuple[np.ndarray, ...]:
-        """Rows mapping the state (K,) and point forces (P,) to the end-of-step deflection
-        and velocity at ``point``: (2, K), (2, K), (2, P), (2, P)."""
+        """Rows mapping z (as floats) to the end-of-step deflection and velocity at
+        ``point`` with no force, (2, 2K), and the point forces' terms in them, (2, P)
+        for the start forces and (2, P) for the end ones."""
         key = (h, point)
         if key not in self._predictors:
-            c = self.coefficients(h)
+            free, from_f0, from_f1 = self._step(h)
+            rows = self._point_rows[2 * point:2 * point + 2]
+            forced = [(rows @ np.ascontiguousarray(terms).view(float).reshape(len(terms), -1).T)
+                      for terms in (from_f0, from_f1)]
             phi = self.point_shapes[point]
-            shapes = self.point_shapes.T  # (K, P)
-            self._predictors[key] = (
-                np.array([phi * c.qq, phi * c.vq]), np.array([phi * c.qv, phi * c.vv]),
-                np.array([phi * c.q0, phi * c.v0]) @ shapes,
-                np.array([phi * c.q1, phi * c.v1]) @ shapes)
+            self._predictors[key] = (np.stack([self._row(0.0, phi, free),
+                                               self._row(phi, 0.0, free)]), *forced)
         return self._predictors[key]
+
+    def _row(self, along_v: np.ndarray | float, along_q: np.ndarray | float,
+             factor: np.ndarray | None = None) -> np.ndarray:
+        """The row (2K,) over z viewed as (Re z_k, Im z_k) pairs giving
+        sum_k along_v_k v_k + along_q_k q_k of the state ``factor`` * z (default z)."""
+        m = self.modes
+        a = np.broadcast_to(along_v, (m.count,))
+        b = (np.broadcast_to(along_q, (m.count,)) - a * m.decay) / m.damped_omega
+        # a Re(g z) + b Im(g z) = (a Re g + b Im g) Re z + (b Re g - a Im g) Im z
+        g = np.ones(m.count, dtype=complex) if factor is None else factor
+        row = np.empty(2 * m.count)
+        row[0::2] = a * g.real + b * g.imag
+        row[1::2] = b * g.real - a * g.imag
+        return row
+
+    def _points(self) -> np.ndarray:
+        """Deflection and velocity at every point, (2P,), once per state."""
+        if self._point_values is None or self._point_values[0] is not self.z:
+            self._point_values = (self.z, self._point_rows @ self.z.view(float))
+        return self._point_values[1]
+
+    @staticmethod
+    def _freeze(array: np.ndarray) -> np.ndarray:
+        array.setflags(write=False)
+        return array
+
+
+def complex_step(modes: PlateModes, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact first-order-hold step of ``h`` s of z_k = q_k' + delta_k q_k + i Theta_k
+    q_k: z+ = e^{lambda h} z + s_k f0 + e_k f1 for modal forces f0 at the start and f1 at
+    the end (N), as (e^{lambda h}, s, e), each (K,) complex (s and e in m/(s N))."""
+    return _complex_step(modes.decay.tobytes(), modes.damped_omega.tobytes(),
+                         float(modes.modal_mass), float(h))
+
+
+@lru_cache(maxsize=16)
+def _complex_step(decay_b: bytes, theta_b: bytes, mass: float,
+                  h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if not (h > 0.0 and math.isfinite(h)):
+        raise ValueError(f"step size must be a finite number > 0 s, got {h}")
+    lam = -np.frombuffer(decay_b) + 1j * np.frombuffer(theta_b)
+    phi1, phi2 = _phi_functions(lam * h)
+    scale = h / mass
+    arrays = (np.exp(lam * h), scale * (phi1 - phi2), scale * phi2)
+    for array in arrays:
+        array.setflags(write=False)
+    return arrays
 
 
 def _phi_functions(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -119,7 +119,7 @@ def test_every_mode_decays_at_eta_omega_over_two():
     assert modes.damped_omega == pytest.approx(np.sqrt(omega**2 - (eta * omega / 2) ** 2),
                                                rel=2e-15)  # measured 6.7e-16
     dynamics = PlateDynamics(modes, [(0.4, 0.35)])
-    dynamics.q[:] = 1e-6  # every mode displaced, at rest
+    dynamics.set_state(np.full(modes.count, 1e-6), np.zeros(modes.count))  # at rest
     periods = 100
     period = 2 * math.pi / modes.damped_omega[0]
     for _ in range(periods):
