@@ -350,6 +350,15 @@ def end_of_step(end: float, stop_time: float, step: float) -> float:
     return stop_time if end > stop_time - 1e-9 * step else end
 
 
+def step_between(time: float, end: float, nominal: float) -> float:
+    """The step size [s] from ``time`` to ``end``: ``nominal`` when end - time differs
+    from it by round-off only (1e-9 of it), so a run passes the same step sizes to the
+    bit and the slaves' work kept per step size is reused; else end - time. (The
+    fixed-step algorithm passes end - time, as libcosim does, to agree with it.)"""
+    h = end - time
+    return nominal if abs(h - nominal) <= 1e-9 * nominal else h
+
+
 def _decimation(hint: float | None, h: float) -> int:
     """Steps of h per step of a slave with step size hint [s] (at least 1)."""
     if hint is None:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .algorithms import Algorithm, SystemInstance, end_of_step
+from .algorithms import Algorithm, SystemInstance, end_of_step, step_between
 from .errors import SystemStructureError
 from .ssp import split_name
 
@@ -128,7 +128,7 @@ class ImpactAlgorithm(Algorithm):
     def step(self, system: SystemInstance, time: float) -> float:
         end = end_of_step(self._start + (self._n + 1) * self.macro_step, self._stop,
                           self.macro_step)
-        h = end - time
+        h = step_between(time, end, self.macro_step)
         system.write_inputs()  # every input from the outputs at the start of the step
         self.manipulate(system, time, end)
         held_end = self._held.get().copy() if self._held is not None else None
@@ -176,8 +176,9 @@ class ImpactAlgorithm(Algorithm):
             if held_end is not None:  # the slow inputs' first-order hold over the macro step
                 fraction = (t_next - time) / (end - time)
                 self._held.set(self._held_start + fraction * (held_end - self._held_start))
-            self._pair_step(t, t_next - t)
-            self._follow_step(t, t_next - t)
+            h = step_between(t, t_next, self.fine_step)
+            self._pair_step(t, h)
+            self._follow_step(t, h)
             self.counts.sub_steps += 1
             if k < n - 1:
                 self.notify(t_next)

@@ -80,6 +80,25 @@ def test_rollback_alone_catches_the_contact(reference):
     assert rolled.duration == pytest.approx(predicted.duration, rel=1e-12)
 
 
+def test_the_steps_are_the_macro_and_fine_steps_to_the_bit(monkeypatch):
+    """Communication points are t0 + n H, but the step sizes passed are H and h exactly,
+    not end - time (which varies in its last bits along a run): per-step-size work in
+    the slaves (the plate's step and prediction) is kept, not redone."""
+    from fmus.modal_plate import ModalPlate
+
+    sizes = []
+    advance = ModalPlate.advance
+    monkeypatch.setattr(ModalPlate, "advance",
+                        lambda self, time, step: (sizes.append(step), advance(self, time, step)))
+    scenario = scenario_from_dict({"contact": {"drop_height": 0.05}})
+    system = SystemInstance(impact_system(scenario, components=("contact", "plate")),
+                            local_slave)
+    impact = ImpactAlgorithm()
+    impact.run(system, 0.1026, [])  # 513 macro steps
+    assert set(sizes) == {2e-4, 1e-6}
+    assert sizes.count(1e-6) == impact.counts.sub_steps > 0
+
+
 def radiated_energies(scenario, in_process_fine: bool = False) -> list[float]:
     """Radiated energy (J) under the multi-rate algorithm and with contact and plate at a
     fixed 1 us throughout (``in_process_fine``: that run on the same models without FMI,
