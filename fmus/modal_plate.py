@@ -194,8 +194,10 @@ class ModalPlate(PhysicsSlave):
         n = min(self._acoustic_count(), ACOUSTIC_MODE_SLOTS)
         if which == "f":
             out[:n] = self.dynamics.modes.frequency[:n]
+        elif which == "a":
+            out[:n] = self.dynamics.lowest_acceleration(n)
         else:
-            out[:n] = self.dynamics.lowest(n)["qva".index(which)]
+            out[:n] = self.dynamics.lowest(n)["qv".index(which)]
         return out
 
     def model_state(self) -> dict:

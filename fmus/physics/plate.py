@@ -169,7 +169,8 @@ class PlateDynamics:
         self.modes = modes
         self.point_shapes = np.array([modes.shapes(x, y) for x, y in points])  # (P, K)
         self._lam = -modes.decay + 1j * modes.damped_omega
-        self.z = np.zeros(modes.count, dtype=complex)  # the modal state, m/s
+        self.z = np.zeros(modes.count, dtype=complex)  # the modal state (m/s): replaced,
+        # never changed in place, as are the forces (outputs are kept per state)
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
         self._steps: dict[float, tuple[np.ndarray, ...]] = {}
         self._predictors: dict[tuple[float, int], tuple[np.ndarray, ...]] = {}
@@ -179,6 +180,8 @@ class PlateDynamics:
         self._point_rows = np.concatenate([np.stack([self._row(0.0, phi), self._row(phi, 0.0)])
                                            for phi in shapes])
         self._point_values: tuple[np.ndarray, np.ndarray] | None = None  # (z, values)
+        self._lowest: tuple | None = None  # (z, (q, v) of the lowest modes) last read
+        self._lowest_rows: dict[int, np.ndarray] = {}  # count: rows giving (q, v)
 
     # -------------------------------------------------------------- the state
     @property
@@ -198,15 +201,29 @@ class PlateDynamics:
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         self.z = (v + m.decay * q) + 1j * (m.damped_omega * q)
 
-    def lowest(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q_k (m), q_k' (m/s) and q_k'' (m/s^2) of the ``count`` lowest modes at the
-        current time (the accelerations from the state and the current forces)."""
-        m, z = self.modes, self.z[:count]
-        theta, decay = m.damped_omega[:count], m.decay[:count]
-        q = z.imag / theta
-        v = z.real - decay * q
+    def lowest(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """q_k (m) and q_k' (m/s) of the ``count`` lowest modes, read-only, once per state."""
+        kept = self._lowest
+        if kept is None or kept[0] is not self.z or kept[1].shape[1] != count:
+            rows = self._lowest_rows.get(count)
+            if rows is None:  # (q, v) = rows (2 count, 2 count) @ z[:count] viewed as floats
+                m, index = self.modes, np.arange(count)
+                rows = np.zeros((2, count, count, 2))
+                rows[0, index, index, 1] = 1.0 / m.damped_omega[:count]
+                rows[1, index, index, 0] = 1.0
+                rows[1, index, index, 1] = -m.decay[:count] / m.damped_omega[:count]
+                rows = self._lowest_rows[count] = rows.reshape(2 * count, 2 * count)
+            values = (rows @ self.z[:count].view(float)).reshape(2, count)
+            values.setflags(write=False)
+            kept = self._lowest = (self.z, values)
+        return kept[1][0], kept[1][1]
+
+    def lowest_acceleration(self, count: int) -> np.ndarray:
+        """q_k'' (m/s^2) of the ``count`` lowest modes, from the state and the current forces."""
+        m = self.modes
+        q, v = self.lowest(count)
         force = self.forces @ self.point_shapes[:, :count] / m.modal_mass
-        return q, v, force - 2.0 * decay * v - m.omega[:count] ** 2 * q
+        return force - 2.0 * m.decay[:count] * v - m.omega[:count] ** 2 * q
 
     def modal_force(self, forces: np.ndarray) -> np.ndarray:
         """Modal forces f_k (N) of point forces (N)."""
@@ -214,7 +231,7 @@ class PlateDynamics:
 
     def modal_acceleration(self) -> np.ndarray:
         """q_k'' (m/s^2) at the current time, from the state and the current forces."""
-        return self.lowest(self.modes.count)[2]
+        return self.lowest_acceleration(self.modes.count)
 
     # ---------------------------------------------------------------- stepping
     def step(self, h: float, forces_end: np.ndarray) -> None:
