@@ -231,7 +231,8 @@ class Radiator(ReceiverSound):
         self._amplitude_map = self._interval_amplitude_map()
         self._free_step = np.exp(self._lam * self.sample_period)
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
-        self._innovation_tolerance = 1e4 * np.finfo(float).eps / phase**3
+        self._inverse_tolerance = phase**3 / (1e4 * np.finfo(float).eps)  # innovations
+        # below 1e4 eps / phase^3 of the largest amplitude are round-off
         self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
         self._history_window = np.arange(self._bins)
         lag = np.subtract.outer(np.arange(_BLOCK), np.arange(_BLOCK))  # b - b'
@@ -258,10 +259,23 @@ class Radiator(ReceiverSound):
             if samples == 0 and self._offset == self.sample_period:  # a forced interval's end
                 self._pressure = self._block_ends[self._block_columns[self._reference_interval]]
             else:
-                factor = np.exp(self._lam * self._offset) * self._powers(samples)
-                self._pressure = (factor @ self._reference).real
+                self._pressure = (self._factor() @ self._reference).real
                 self._pressure.setflags(write=False)
         return self._pressure
+
+    @property
+    def power(self) -> float:
+        """Instantaneous radiated power sum_r dA_r p_r^2 / (rho0 c0) in W, once per step:
+        while the reference has its Gram matrix [S | H] (a free stretch), as the quadratic
+        form (1/2) Re a^T (S a + H a*) of the modes' factors a, else from ``pressure``."""
+        if self._power is None:
+            if self._gram is None:
+                self._power = ReceiverSound.power.fget(self)
+            else:
+                a = self._factor()
+                both = np.concatenate([a, a.conj()])
+                self._power = 0.5 * float((a @ (self._gram @ both)).real) / self._impedance
+        return self._power
 
     @property
     def exposure(self) -> np.ndarray:
@@ -310,7 +324,7 @@ class Radiator(ReceiverSound):
                              f"it must be <= max_step = {self.max_step:g} s")
         self._ingest(q, v)
         T = self.sample_period
-        self._pressure = self._exposure = None
+        self._pressure = self._exposure = self._power = self._carried = None
         while True:
             u0, u1 = max(x0 - n, 0.0) * T, min(x1 - n, 1.0) * T
             self._advance_to(n)
@@ -410,7 +424,7 @@ class Radiator(ReceiverSound):
         if self._block_start <= self._coefficient_interval <= self._block_end:
             # a block still in use: the same rows and base give the same bits
             self._evaluate_block()
-        self._pressure = self._exposure = None
+        self._pressure = self._exposure = self._power = self._carried = None
 
     # ---------------------------------------------------------------- private
     def _reset(self) -> None:
@@ -442,7 +456,8 @@ class Radiator(ReceiverSound):
         self._block_base_interval = self._reference_interval  # together, from this
         self._block_base = self._reference  # reference; the rest derives from them
         self._clear_block()
-        self._pressure = self._exposure = None  # outputs, computed when read
+        # outputs, computed when read
+        self._pressure = self._exposure = self._power = self._carried = None
 
     def _clear_block(self) -> None:
         """Drop the block's derived arrays (its start, end and base are kept)."""
@@ -481,13 +496,14 @@ class Radiator(ReceiverSound):
                                                                   qn, vn])
                 free = self._amplitude * self._free_step
                 innovation = amplitude - free
-                scale = np.max(np.abs(amplitude))  # the largest mode sets the pressure scale
-                negligible = np.abs(innovation) <= self._innovation_tolerance * scale
+                scale = np.abs(amplitude).max()  # the largest mode sets the pressure scale
+                relative = np.abs(innovation) * self._inverse_tolerance
                 row = self._history[(n - 1) % self._history_length]
-                if negligible.all():
+                if relative.max() <= scale:  # every innovation negligible
                     row[:] = 0.0
                     self._amplitude = free
                 else:
+                    negligible = relative <= scale
                     row[:] = np.where(negligible, 0.0, innovation)
                     self._amplitude = np.where(negligible, free, amplitude)
                     self._last_forced = n - 1
@@ -520,6 +536,13 @@ class Radiator(ReceiverSound):
             jerk = (f1 - f0) / (T * m.modal_mass) - 2.0 * m.decay * a0 - m.omega**2 * va
             columns.append(np.diag(a0 - 1j * (jerk + m.decay * a0) / m.damped_omega))
         return np.concatenate(columns, axis=1)
+
+    def _factor(self) -> np.ndarray:
+        """exp(lambda_k (time - t_Nf)) (K,): P(N_f) carried to the present time (once a step)."""
+        if self._carried is None:
+            samples = self._coefficient_interval - self._reference_interval
+            self._carried = np.exp(self._lam * self._offset) * self._powers(samples)
+        return self._carried
 
     def _powers(self, samples: int) -> np.ndarray:
         """exp(lambda_k T samples) (K,): the free evolution over whole sample periods."""

@@ -290,6 +290,23 @@ def twice_kicked_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.n
     return kicked_plate_inputs(modes, steps, kicks=(2, 60), fine=(180, 181))
 
 
+def test_power_is_the_receivers_sum_at_every_step(modes):
+    """``power`` (a quadratic form in the modes through free stretches) equals
+    sum_r dA_r p_r^2 / (rho0 c0) of the pressures read at the same step, forced or
+    ringing, on and off the sample grid."""
+    receivers = hemisphere(48)
+    radiator = Radiator(modes, receivers)
+    errors = []
+    for step in twice_kicked_inputs(modes, 260):
+        radiator.step(*step)
+        p = radiator.pressure
+        summed = float(receivers.weights @ (p * p)) / (AIR.density * AIR.sound_speed)
+        errors.append(abs(radiator.power - summed) / max(summed, 1e-300))
+    print(f"largest relative difference {max(errors):.2g}")
+    assert max(errors) < 1e-12  # measured 1.1e-15
+    assert summed > 0.0
+
+
 def test_outputs_are_the_same_whenever_read(modes):
     """Pressures, power, energy, exposure and receiver energies (computed when read) read
     at random steps, and after a restore, equal those of a run that reads them all after
