@@ -96,6 +96,14 @@ class _Block:
     values: Callable[[], np.ndarray]
 
 
+@dataclass(frozen=True)
+class _Member:
+    """An element of an array output in a compact declaration: no variable of its own
+    (the block reads it); its causality, for loops over the variables."""
+
+    causality: Fmi2Causality
+
+
 def _slice_setter(block: _Block, low: int, high: int) -> Callable[[list[float]], None]:
     """A setter of the elements low:high of an array input."""
     def set_slice(values: list[float]) -> None:
@@ -136,6 +144,9 @@ class PhysicsSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # compact (in an FMU, given its resources): array outputs hold their value
+        # references without a variable per element; to_xml declares them all
+        self._compact = bool(kwargs.get("compact", kwargs.get("resources") is not None))
         self._units: dict[str, str] = {}
         self._ranges: dict[str, Range] = {}
         self._tunable: list[str] = []  # parameters and inputs: saved with the FMU state
@@ -266,13 +277,17 @@ class PhysicsSlave(Fmi2Slave):
         """``size`` outputs name[1] .. name[size], elements of the array ``values()``; with
         ``width``, a matrix in row-major order named name[i,j] (j = 1..width)."""
         first = len(self.vars)
+        block = _Block(first, size, values)
+        self._block_of.update(dict.fromkeys(range(first, first + size), block))
+        if self._compact:  # the value references taken, read through the block
+            member = _Member(Fmi2Causality[causality])
+            self.vars.update(dict.fromkeys(range(first, first + size), member))
+            return
         declare = self.output if causality == "output" else self.calculated_parameter
         for i in range(size):
             index = f"{i // width + 1},{i % width + 1}" if width else f"{i + 1}"
             declare(f"{name}[{index}]", unit, f"{description} [{index}]",
                     lambda i=i: values()[i])
-        block = _Block(first, size, values)
-        self._block_of.update(dict.fromkeys(range(first, first + size), block))
 
     def _declare(self, var: Real | Boolean | Integer | String, unit: str | None,
                  tunable: bool = False) -> None:
@@ -496,6 +511,9 @@ class PhysicsSlave(Fmi2Slave):
 
     # -- model description --------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        if self._compact:  # every element of the array outputs declared
+            return type(self)(instance_name=self.instance_name, resources=self.resources,
+                              visible=self.visible, compact=False).to_xml(model_options)
         root = super().to_xml(model_options or {})
         for variable in root.iter("ScalarVariable"):
             unit = self._units.get(variable.get("name"))

@@ -152,9 +152,9 @@ def slave_class(table: str) -> type:
 
 @cache
 def _declared(table: str) -> PhysicsSlave:
-    """An instance of a component's slave class as declared: every default (made once, a
-    radiator's 8,000 variables take a fifth of a second; not to be changed)."""
-    return slave_class(table)(instance_name="scenario")
+    """An instance of a component's slave class as declared: every default (made once;
+    compact, its array outputs without a variable per element; not to be changed)."""
+    return slave_class(table)(instance_name="scenario", compact=True)
 
 
 @cache

@@ -1,5 +1,8 @@
 """Every FMU is a clean, self-describing FMI 2.0 Co-Simulation unit."""
 
+import importlib
+from xml.etree.ElementTree import tostring
+
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
@@ -26,3 +29,28 @@ def test_capabilities_units_and_descriptions(fmu, model):
         if v.type == "Real":
             assert v.unit in units, v.name
     assert {"m", "s", "N"} & units
+
+
+@pytest.mark.parametrize("model", ["ModalPlate", "AcousticRadiator", "SphereRadiator"])
+def test_a_compact_instance_reads_as_its_model_description(fmu, model):
+    """Inside an FMU the array outputs are read through their arrays, without a variable
+    per element: every Real of the built model description reads the same value there
+    as in an instance that declares them all, and the description it writes is the same."""
+    module = importlib.import_module(f"fmus.{SLAVES[model].stem}")
+    compact, full = (getattr(module, model)(instance_name="i", resources=None, compact=c)
+                     for c in (True, False))
+    assert len(compact.vars) == len(full.vars)
+    md = read_model_description(str(fmu(model)))
+    reals = [v.valueReference for v in md.modelVariables if v.type == "Real"]
+    for slave in (compact, full):
+        slave.setup_experiment(0.0)
+        slave.exit_initialization_mode()
+        assert slave.do_step(0.0, 2e-4)
+    assert compact.get_real(reals) == full.get_real(reals)
+    assert any(compact.get_real(reals))
+
+    def without_guid(slave) -> bytes:
+        root = slave.to_xml()
+        root.attrib.pop("guid")
+        return tostring(root)
+    assert without_guid(compact) == without_guid(full)
