@@ -179,7 +179,7 @@ class PlateDynamics:
         shapes = self.point_shapes
         self._point_rows = np.concatenate([np.stack([self._row(0.0, phi), self._row(phi, 0.0)])
                                            for phi in shapes])
-        self._point_values: tuple[np.ndarray, np.ndarray] | None = None  # (z, values)
+        self._point_values: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # point: (z, values)
         self._lowest: tuple | None = None  # (z, (q, v) of the lowest modes) last read
         self._lowest_rows: dict[int, np.ndarray] = {}  # count: rows giving (q, v)
 
@@ -253,11 +253,11 @@ class PlateDynamics:
 
     def displacement(self, point: int) -> float:
         """Deflection (m, downward) at the ``point``-th force point."""
-        return float(self._points()[2 * point])
+        return float(self._point(point)[0])
 
     def velocity(self, point: int) -> float:
         """Deflection velocity (m/s, downward) at the ``point``-th force point."""
-        return float(self._points()[2 * point + 1])
+        return float(self._point(point)[1])
 
     def prediction(self, h: float, point: int, forces_end: np.ndarray) -> tuple[float, ...]:
         """What a contact at ``point`` needs to solve the coming step of ``h`` s implicitly.
@@ -269,9 +269,13 @@ class PlateDynamics:
         deflection is w_free + compliance * F_end, which is exact for this step.
         """
         rows, from_f0, from_f1 = self._predictor(h, point)
-        end = np.array(forces_end, dtype=float)
+        free = rows @ self.z.view(float)
+        if any(self.forces.tolist()):
+            free += from_f0 @ self.forces
+        end = [float(f) for f in forces_end]
         end[point] = 0.0
-        free = rows @ self.z.view(float) + from_f0 @ self.forces + from_f1 @ end
+        if any(end):
+            free += from_f1 @ np.array(end)
         return float(free[0]), float(free[1]), float(from_f1[0, point]), float(from_f1[1, point])
 
     # ----------------------------------------------------------------- private
@@ -316,11 +320,13 @@ class PlateDynamics:
         row[1::2] = b * g.real - a * g.imag
         return row
 
-    def _points(self) -> np.ndarray:
-        """Deflection and velocity at every point, (2P,), once per state."""
-        if self._point_values is None or self._point_values[0] is not self.z:
-            self._point_values = (self.z, self._point_rows @ self.z.view(float))
-        return self._point_values[1]
+    def _point(self, point: int) -> np.ndarray:
+        """Deflection and velocity at the ``point``-th force point, (2,), once per state."""
+        kept = self._point_values.get(point)
+        if kept is None or kept[0] is not self.z:
+            rows = self._point_rows[2 * point:2 * point + 2]
+            kept = self._point_values[point] = (self.z, rows @ self.z.view(float))
+        return kept[1]
 
     @staticmethod
     def _freeze(array: np.ndarray) -> np.ndarray:

@@ -265,16 +265,9 @@ class Radiator(ReceiverSound):
 
     @property
     def power(self) -> float:
-        """Instantaneous radiated power sum_r dA_r p_r^2 / (rho0 c0) in W, once per step:
-        while the reference has its Gram matrix [S | H] (a free stretch), as the quadratic
-        form (1/2) Re a^T (S a + H a*) of the modes' factors a, else from ``pressure``."""
+        """Instantaneous radiated power sum_r dA_r p_r^2 / (rho0 c0) in W (once per step)."""
         if self._power is None:
-            if self._gram is None:
-                self._power = ReceiverSound.power.fget(self)
-            else:
-                a = self._factor()
-                both = np.concatenate([a, a.conj()])
-                self._power = 0.5 * float((a @ (self._gram @ both)).real) / self._impedance
+            self._power = ReceiverSound.power.fget(self)
         return self._power
 
     @property

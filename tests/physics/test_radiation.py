@@ -291,9 +291,9 @@ def twice_kicked_inputs(modes: PlateModes, steps: int) -> list[tuple[float, np.n
 
 
 def test_power_is_the_receivers_sum_at_every_step(modes):
-    """``power`` (a quadratic form in the modes through free stretches) equals
-    sum_r dA_r p_r^2 / (rho0 c0) of the pressures read at the same step, forced or
-    ringing, on and off the sample grid."""
+    """``power`` (kept once computed, until the next step) equals sum_r dA_r p_r^2 /
+    (rho0 c0) of the pressures read at the same step, forced or ringing, on and off the
+    sample grid."""
     receivers = hemisphere(48)
     radiator = Radiator(modes, receivers)
     errors = []
@@ -303,7 +303,7 @@ def test_power_is_the_receivers_sum_at_every_step(modes):
         summed = float(receivers.weights @ (p * p)) / (AIR.density * AIR.sound_speed)
         errors.append(abs(radiator.power - summed) / max(summed, 1e-300))
     print(f"largest relative difference {max(errors):.2g}")
-    assert max(errors) < 1e-12  # measured 1.1e-15
+    assert max(errors) < 1e-12  # measured 0
     assert summed > 0.0
 
 
