@@ -146,7 +146,8 @@ def main() -> None:
     baseline = median_us(one.read)
     by_name = median_us(lambda: plate.get("impact_displacement"))
     print(f"baseline: fmi2GetReal of 1 variable through a handle {baseline:.2f} us "
-          f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x)")
+          f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x); timed again "
+          f"right before each case, whose ratios use that figure")
     forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
     plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
                       plate.handle(PLATE_PREDICTION + MODAL))
@@ -156,19 +157,20 @@ def main() -> None:
         radiators = [radiator_case(h, forced, read) for forced in (True, False)
                      for read in RECEIVERS]
         for case in [*sphere_cases(plate, h), plate_case, *radiators]:
-            step, trip, mean = case.measure(h, CALLS[h])
-            rows.append((case.label, h, step, trip, mean, len(case.inputs),
+            base = median_us(one.read, 2000)  # the machine's speed drifts: the base beside
+            step, trip, mean = case.measure(h, CALLS[h])  # each case
+            rows.append((case.label, h, base, step, trip, mean, len(case.inputs),
                          len(case.outputs)))
             if case.rollback is not None:
                 case.slave.free_state(case.rollback)
             if case is not plate_case:
                 case.slave.close()
     plate.close()
-    print(f"{'FMU':42s} {'step':>6} {'doStep us':>10} {'x base':>7} "
-          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8}  set/get")
-    for label, h, step, trip, mean, n_in, n_out in rows:
-        print(f"{label:42s} {format_step(h):>6} {step:10.1f} {step / baseline:7.1f} "
-              f"{trip:16.1f} {trip / baseline:7.1f} {mean:8.1f}  {n_in}/{n_out}")
+    print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
+          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get")
+    for label, h, base, step, trip, mean, n_in, n_out in rows:
+        print(f"{label:42s} {format_step(h):>6} {base:8.2f} {step:10.1f} {step / base:7.1f} "
+              f"{trip:16.1f} {trip / base:7.1f} {mean:8.1f} {mean / base:7.1f}  {n_in}/{n_out}")
 
 
 def format_step(h: float) -> str:
