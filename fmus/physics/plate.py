@@ -181,6 +181,7 @@ class PlateDynamics:
                                            for phi in shapes])
         self._point_values: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # point: (z, values)
         self._lowest: tuple | None = None  # (z, (q, v) of the lowest modes) last read
+        self._free: tuple = (None,) * 5  # (z, forces, h, point, the prediction's state part)
         self._lowest_rows: dict[int, np.ndarray] = {}  # count: rows giving (q, v)
 
     # -------------------------------------------------------------- the state
@@ -269,13 +270,18 @@ class PlateDynamics:
         deflection is w_free + compliance * F_end, which is exact for this step.
         """
         rows, from_f0, from_f1 = self._predictor(h, point)
-        free = rows @ self.z.view(float)
-        if any(self.forces.tolist()):
-            free += from_f0 @ self.forces
+        kept = self._free
+        if not (kept[0] is self.z and kept[1] is self.forces and kept[2:4] == (h, point)):
+            # the state's part, once per state
+            free = rows @ self.z.view(float)
+            if any(self.forces.tolist()):
+                free += from_f0 @ self.forces
+            kept = self._free = (self.z, self.forces, h, point, free)
+        free = kept[4]
         end = [float(f) for f in forces_end]
         end[point] = 0.0
-        if any(end):
-            free += from_f1 @ np.array(end)
+        if any(end):  # the other points' end forces: a new force there costs only this
+            free = free + from_f1 @ np.array(end)
         return float(free[0]), float(free[1]), float(from_f1[0, point]), float(from_f1[1, point])
 
     # ----------------------------------------------------------------- private

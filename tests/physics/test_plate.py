@@ -92,16 +92,21 @@ def test_free_decay_and_impulse_response_match_the_closed_form():
 
 
 def test_prediction_is_the_exact_step():
+    """In one state, for several end forces at the other point (the state's part of the
+    prediction is kept, the other forces' part is not)."""
     modes = plate_modes(Plate(), 2 * math.pi * 20e3)
     plate = PlateDynamics(modes, [(0.4, 0.35), (0.2, 0.5)])
     plate.step(1e-6, np.array([100.0, -30.0]))
-    h, f_end = 1e-6, np.array([250.0, 40.0])
-    w_free, v_free, comp, vcomp = plate.prediction(h, 0, f_end)
-    plate.step(h, f_end)
-    # measured 0 (bit-equal): the prediction is the step's own arithmetic
-    assert plate.displacement(0) == pytest.approx(w_free + comp * f_end[0], rel=1e-15)
-    assert plate.velocity(0) == pytest.approx(v_free + vcomp * f_end[0], rel=1e-15)
-    assert comp > 0 and vcomp > 0
+    state = plate.z, plate.forces
+    h = 1e-6
+    for f_end in (np.array([250.0, 40.0]), np.array([250.0, -900.0])):
+        plate.z, plate.forces = state
+        w_free, v_free, comp, vcomp = plate.prediction(h, 0, f_end)
+        plate.step(h, f_end)
+        # measured 0 to 4.4e-16
+        assert plate.displacement(0) == pytest.approx(w_free + comp * f_end[0], rel=1e-15)
+        assert plate.velocity(0) == pytest.approx(v_free + vcomp * f_end[0], rel=1e-15)
+        assert comp > 0 and vcomp > 0
 
 
 def test_every_mode_decays_at_eta_omega_over_two():
