@@ -49,8 +49,9 @@ def test_a_compact_instance_reads_as_its_model_description(fmu, model):
     assert compact.get_real(reals) == full.get_real(reals)
     assert any(compact.get_real(reals))
 
-    def without_guid(slave) -> bytes:
+    def made(slave) -> bytes:  # without what differs between any two instances
         root = slave.to_xml()
         root.attrib.pop("guid")
+        root.attrib.pop("generationDateAndTime")
         return tostring(root)
-    assert without_guid(compact) == without_guid(full)
+    assert made(compact) == made(full)
