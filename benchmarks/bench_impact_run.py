@@ -12,8 +12,9 @@ radiated energy to the fixed-1-us one.)
 
     python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
 
-``--fixed-stop`` shortens the two fixed-1-us runs (they take about a minute of wall
-time per simulated second); their wall times are then scaled to 1 s, said so.
+``--fixed-stop`` shortens the two fixed-1-us runs (here libcosim takes about 5.5 minutes
+of wall time per simulated second, our Jacobi master 1.5); their wall times are then
+scaled to 1 s, said so.
 """
 
 from __future__ import annotations
