@@ -31,11 +31,13 @@ from typing import Any
 
 import numpy as np
 
+from fmus.build import ensure_fmus
 from fmus.control.quadratic import PathSpectra, PrimarySpectra
 from fmus.physics.materials import GRAVITY
 
 from ..errors import StudyError
 from ..scenario import Scenario, scenario_from_dict
+from ..ssp import model_description
 from . import paths
 from .identification import Identification, Options, identify, rms
 from .verification import Learning, coupled, learn
@@ -247,15 +249,15 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
         study.uncontrolled[impact], study.primary[impact] = run, run.pressures
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
-    for control, future in controls.items():
+    for control, future in controls.items():  # in order: the first is the lowest
         study.secondary[control], timings = future.result()
         say(f"{physics}: control {control}, secondary path")
         study.add(timings)
         with study.stage(IDENTIFICATION_STAGE):
             study.path_spectra(control)
-    with study.stage(IDENTIFICATION_STAGE):
-        for impact in impacts:
-            study.primary_spectra(impact)
+            if control == min(controls):  # transformed by its spectra: made while the
+                for impact in impacts:  # other controls' runs go on
+                    study.primary_spectra(impact)
     return study
 
 
@@ -361,6 +363,8 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     def say(message: str) -> None:
         print(f"  {message}", flush=True)
 
+    for fmu in ensure_fmus().values():  # parsed here once: forked workers inherit it
+        model_description(fmu)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
         studies = {name: prepare(name, size, chosen, say, pool) for name in physics}
     failures: list[str] = []
