@@ -168,7 +168,6 @@ class PlateDynamics:
     def __init__(self, modes: PlateModes, points: list[tuple[float, float]]):
         self.modes = modes
         self.point_shapes = np.array([modes.shapes(x, y) for x, y in points])  # (P, K)
-        self._lam = -modes.decay + 1j * modes.damped_omega
         self.z = np.zeros(modes.count, dtype=complex)  # the modal state (m/s): replaced,
         # never changed in place, as are the forces (outputs are kept per state)
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
