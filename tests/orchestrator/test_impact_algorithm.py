@@ -194,3 +194,44 @@ def test_plate_reading_forces_at_step_start_couples_a_jacobi_master_without_lag(
         assert errors[0] > 5e-4  # the lag of end-of-step reading
     else:
         assert max(abs(e) for e in errors) < tolerance
+
+
+def test_the_contact_is_asked_ahead_with_the_plates_prediction_under_its_new_inputs(
+        tmp_path, monkeypatch):
+    """An active force that changes every macro step (the controller playing a record):
+    when the algorithm asks the contact for its time to contact, the contact's plate
+    inputs are the plate's prediction over the coming step with the new force, and each
+    macro step of free flight sets them once."""
+    from orchestrator.multirate import PLATE_INPUTS, PREDICTION
+    from orchestrator.run import run_scenario
+
+    n = 100
+    np.save(tmp_path / "record.npy", 30.0 * np.sin(np.arange(n)))  # N, every 0.2 ms
+    scenario = scenario_from_dict({
+        "run": {"stop_time": n * 2e-4, "figures": False},
+        "contact": {"drop_height": 0.01}, "radiator": {"receiver_count": 3},
+        "controller": {"mode": 0, "record_file": str(tmp_path / "record.npy"),
+                       "period": n * 2e-4}})
+    asked, sets = [], []
+    ahead = ImpactAlgorithm._contact_ahead
+
+    def checked(self, h):
+        slaves = self.contact, self.plate
+        asked.append((list(slaves[0].get_values(PLATE_INPUTS).values()),
+                      list(slaves[1].get_values(PREDICTION).values()), len(sets)))
+        return ahead(self, h)
+
+    monkeypatch.setattr(ImpactAlgorithm, "_contact_ahead", checked)
+    from orchestrator.local import LocalHandle
+
+    write = LocalHandle.write
+    monkeypatch.setattr(LocalHandle, "write", lambda self: (
+        sets.append(self.names) if self.slave.instance_name == "contact" else None,
+        write(self)))
+    impact = ImpactAlgorithm()
+    run_scenario(scenario, algorithm=impact, in_process=True)
+    assert impact.counts.coarse == n and len(asked) == n
+    assert all(inputs == prediction for inputs, prediction, _ in asked)
+    assert len({tuple(p) for _, p, _ in asked}) == n  # the force moved the prediction each step
+    stepping = sets[asked[0][2]:]  # after the first step's exchange: the first pair step
+    assert stepping.count(PLATE_INPUTS) == n  # (a new prediction step), then once a step
