@@ -8,9 +8,7 @@ $IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import os
-import py_compile
 import re
 import shutil
 import tempfile
@@ -112,8 +110,7 @@ def self_contain(fmu: Path, model: str) -> str:
              "resources/pythonfmu/": f"resources/{package}/pythonfmu/"}
     fd, temporary = tempfile.mkstemp(suffix=".fmu", dir=fmu.parent)
     os.close(fd)
-    with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as dst, \
-            tempfile.TemporaryDirectory(prefix="impactnoise_pyc_") as scratch:
+    with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as dst:
         for info, data in entries:
             name = info.filename
             for old, new in moves.items():
@@ -124,30 +121,11 @@ def self_contain(fmu: Path, model: str) -> str:
                 data = f"{module}_{digest.hexdigest()[:12]}".encode()
             elif name.endswith(".py"):
                 data = rewrite(data)
-                if name.startswith("resources/"):
-                    dst.writestr(*_bytecode(name, data, Path(scratch), info.date_time))
             moved = zipfile.ZipInfo(name, date_time=info.date_time)
             moved.external_attr, moved.compress_type = info.external_attr, zipfile.ZIP_DEFLATED
             dst.writestr(moved, data)
     os.replace(temporary, fmu)
     return package
-
-
-def _bytecode(name: str, source: bytes, scratch: Path,
-              date_time: tuple[int, ...]) -> tuple[zipfile.ZipInfo, bytes]:
-    """The entry of the module ``name`` (an .py entry of the FMU) compiled by this Python,
-    where its import looks for it (``__pycache__``): checked against the source's hash,
-    not its time stamp, which extraction does not keep. A new process that loads the FMU
-    then need not compile its code (about 0.07 s); another Python version ignores it."""
-    file = scratch / name
-    file.parent.mkdir(parents=True, exist_ok=True)
-    file.write_bytes(source)
-    compiled = py_compile.compile(
-        str(file), cfile=str(scratch / "module.pyc"), dfile=name, doraise=True,
-        invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
-    entry = zipfile.ZipInfo(importlib.util.cache_from_source(name), date_time=date_time)
-    entry.external_attr, entry.compress_type = 0o644 << 16, zipfile.ZIP_DEFLATED
-    return entry, Path(compiled).read_bytes()
 
 
 def source_digest(fmu: str | Path) -> str:

@@ -110,26 +110,6 @@ def test_fmus_carry_their_code_under_their_own_names(fmus, fmu):
                     assert f"from {other}" not in text and f"import {other}" not in text, name
 
 
-def test_a_clean_process_runs_the_bytecode_the_fmus_carry(fmus, reference, tmp_path):
-    """Every module an FMU carries comes compiled for this Python (checked against its
-    source's hash): a clean process that loads the FMU compiles nothing, so no bytecode
-    file is written or changed, and runs the same."""
-    import importlib.util
-
-    folders = {model: tmp_path / model for model in fmus}
-    for model, path in fmus.items():
-        with zipfile.ZipFile(path) as archive:
-            archive.extractall(folders[model])
-        sources = list((folders[model] / "resources").rglob("*.py"))
-        assert sources and all(Path(importlib.util.cache_from_source(str(source))).is_file()
-                               for source in sources), model
-    before = {p: p.read_bytes() for folder in folders.values() for p in folder.rglob("*.pyc")}
-    saved = child("for model in PATHS:\n    save(model, simulate(model))", folders, tmp_path)
-    after = {p: p.read_bytes() for folder in folders.values() for p in folder.rglob("*.pyc")}
-    assert after == before
-    assert all(np.array_equal(saved[model], reference[model]) for model in fmus)
-
-
 def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):
     orders = list(itertools.permutations(MODELS))
     saved = child(f"""
