@@ -16,6 +16,7 @@ import hashlib
 import shutil
 import stat
 import tempfile
+import weakref
 import zipfile
 from abc import ABC, abstractmethod
 from collections import deque
@@ -114,8 +115,8 @@ class ChangeCount:
     value set; an output changes only when the slave steps or an input or its state is
     set, and an output whose model structure lists no dependencies does not change when
     an input is set. ``input_free`` names those outputs. ``last_set`` keeps what the
-    handles last set, variable by variable, so a handle skips a set of values another
-    handle already set and reads inputs without a call.
+    handles that share variables last set, variable by variable, so a handle skips a set
+    of values another handle already set and reads inputs without a call.
     """
 
     changes = 0
@@ -142,24 +143,33 @@ class ChangeCount:
 
 
 class LastSet:
-    """The bits of the values a slave's variables were last set to through its handles,
-    one slot per variable, each with the slave's ``input_changes`` at that set: a slot
-    holds the variable's value while that count has not moved on."""
+    """The bits of the values a slave's variables were last set to through handles that
+    share a variable with another handle, one slot per variable, each with the slave's
+    ``input_changes`` at that set: a slot holds the variable's value while that count
+    has not moved on. A handle that shares no variable keeps what it set itself."""
 
     def __init__(self) -> None:
         self._slot: dict[str, int] = {}
+        self._holders: dict[str, weakref.WeakSet[CachedHandle]] = {}
         self.bits = np.zeros(0, np.uint64)
         self.at = np.zeros(0, np.int64)
 
-    def slots(self, names: Sequence[str]) -> np.ndarray:
-        """The slots of these variables (new ones hold nothing yet)."""
-        for name in names:
+    def join(self, handle: CachedHandle) -> np.ndarray:
+        """The slots of the variables of ``handle`` (one that may set them); the handles
+        that share one of them learn of each other (``CachedHandle.shared``)."""
+        for name in handle.names:
             self._slot.setdefault(name, len(self._slot))
+            holders = self._holders.setdefault(name, weakref.WeakSet())
+            for other in holders:
+                if other not in handle.sharing():
+                    other.shared.append(weakref.ref(handle))
+                    handle.shared.append(weakref.ref(other))
+            holders.add(handle)
         grow = len(self._slot) - self.bits.size
         if grow > 0:
             self.bits = np.concatenate([self.bits, np.zeros(grow, np.uint64)])
             self.at = np.concatenate([self.at, np.full(grow, -1, np.int64)])
-        return np.array([self._slot[name] for name in names], np.intp)
+        return np.array([self._slot[name] for name in handle.names], np.intp)
 
 
 _FEW = 16  # values a read may fetch beyond those asked for: fewer than a call costs
@@ -188,7 +198,12 @@ class CachedHandle(ABC):
         self._inputs_only = all(slave.variable(n).causality == "input" for n in self.names)
         self._read_changes = self._read_steps = -1  # slave.changes and slave.steps when
         # values last matched the slave
-        self._slots = slave.last_set.slots(self.names)
+        self._sent_at = -1  # slave.input_changes when values last matched the slave's
+        self._sent = b""  # inputs, and those values
+        self.shared: list[weakref.ref[CachedHandle]] = []  # the slave's handles with a
+        self._slots = slave.last_set.join(self) if any(  # variable of this one, both able
+        # to set it
+            slave.variable(n).causality in _SETTABLE_CAUSALITIES for n in self.names) else None
         self._within: tuple[CachedHandle, np.ndarray, bool] | None = None  # holder,
         # positions in it, read through it
 
@@ -222,7 +237,7 @@ class CachedHandle(ABC):
                                              and self._read_steps == slave.steps):
             return self.values
         within = self._within
-        if self._inputs_only and self._known():
+        if self._inputs_only and self.sharing() and self._known():
             self._bits()[:] = slave.last_set.bits[self._slots]
         elif within is not None and (within[2] or within[0]._current(self._input_free)):
             self.values[:] = within[0].get()[within[1]]
@@ -236,15 +251,34 @@ class CachedHandle(ABC):
         if values is not None:
             self.values[:] = values
         slave = self.slave
-        record, slots = slave.last_set, self._slots
-        bits = self._bits()
-        if self._known() and np.array_equal(record.bits[slots], bits):
+        sent = self.values.tobytes()
+        if self._sent_at == slave.input_changes and sent == self._sent:
             return
+        record, slots = slave.last_set, self._slots
+        sharing = self.sharing()
+        if sharing and self._known() and np.array_equal(record.bits[slots], self._bits()):
+            self._sent, self._sent_at = sent, slave.input_changes  # another handle set them
+            return
+        self._sent_at = -1
         slave.changed(inputs=False, state=not self._inputs_only)
-        record.at[slots] = -1  # unknown if the write fails
+        if sharing:
+            record.at[slots] = -1  # unknown if the write fails
         self.write()
-        record.bits[slots] = bits
-        record.at[slots] = slave.input_changes
+        self._sent, self._sent_at = sent, slave.input_changes
+        if sharing:
+            record.bits[slots] = self._bits()
+            record.at[slots] = slave.input_changes
+            for other in sharing:
+                other._sent_at = -1
+
+    def sharing(self) -> list[CachedHandle]:
+        """The live handles of the slave that can set a variable of this one."""
+        if not self.shared:
+            return []
+        live = [other for ref in self.shared if (other := ref()) is not None]
+        if len(live) < len(self.shared):
+            self.shared = [weakref.ref(other) for other in live]
+        return live
 
     def _known(self) -> bool:
         """Whether the slave's record holds every variable of this handle."""
