@@ -15,16 +15,14 @@ and feeding nothing back, steps right after the pair, at every fine sub-step and
 coarse step that stands, with the contact's outputs at the step's end.
 
 The slow slaves take the macro step as in a Jacobi scheme: their inputs are the
-values at the start of the step (the radiator's output at t + H depends only on its
-inputs up to t + H - 28 ms, so nothing is lost), and so are the pair's inputs from
-them. The contact's inputs from the plate (its prediction over the coming step) are
-read after the plate's inputs are set, since they depend on them. The plate reads
-its forces as end-of-step values, linear over the step; through fine sub-steps its
-inputs from slow slaves (the active force) are ramped linearly from their last macro
-step's values to the new ones, so a force is the same first-order hold whether its
-macro step is taken coarse or fine. The plate's Real inputs set by a manipulator (a
-force replayed or set by an event) are ramped in the same way; manipulators act at
-the macro steps only.
+values at the start of the step (the radiator's output at t + H depends only on
+its inputs up to t + H - 28 ms, so nothing is lost), and so are the pair's inputs
+from them. The plate reads its forces as end-of-step values, linear over the step;
+through fine sub-steps its inputs from slow slaves (the active force) are ramped
+linearly from their last macro step's values to the new ones, so a force is the
+same first-order hold whether its macro step is taken coarse or fine. The plate's
+Real inputs set by a manipulator (a force replayed or set by an event) are ramped
+in the same way; manipulators act at the macro steps only.
 """
 
 from __future__ import annotations
@@ -99,7 +97,6 @@ class ImpactAlgorithm(Algorithm):
         self._state = self.contact.handle(["time_to_contact"])
         self._touching = self.contact.handle(["in_contact"])
         self._pair = (self.contact_name, self.plate_name)
-        self._before_contact = [name for name in system.slaves if name != self.contact_name]
         self._follower = system.slaves.get(self.follower_name)
         self._follow = None
         if self._follower is not None:
@@ -132,9 +129,7 @@ class ImpactAlgorithm(Algorithm):
         end = end_of_step(self._start + (self._n + 1) * self.macro_step, self._stop,
                           self.macro_step)
         h = step_between(time, end, self.macro_step)
-        system.write_inputs(self._before_contact)  # from the outputs at the step's start;
-        system.read_outputs([self.plate_name])  # the contact's from the plate's prediction
-        system.write_inputs([self.contact_name])  # over the step with the plate's new inputs
+        system.write_inputs()  # every input from the outputs at the start of the step
         self.manipulate(system, time, end)
         held_end = self._held.get().copy() if self._held is not None else None
         if self.always_fine or self._contact_ahead(h):
