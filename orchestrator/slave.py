@@ -16,7 +16,6 @@ import hashlib
 import shutil
 import stat
 import tempfile
-import weakref
 import zipfile
 from abc import ABC, abstractmethod
 from collections import deque
@@ -108,15 +107,12 @@ class ChangeCount:
     """What a handle of a slave needs to skip a call that cannot change anything.
 
     ``changes`` counts the calls that may change an output (a step, a set, a state
-    restored, initialisation), ``input_changes`` those that may change an input other
-    than a handle's set (a set by name, a state restored, initialisation) and ``steps``
-    those that may change an output whatever its inputs (all but the set of inputs):
-    FMI 2.0 keeps every input until it is set again, and a get of an input returns the
-    value set; an output changes only when the slave steps or an input or its state is
-    set, and an output whose model structure lists no dependencies does not change when
-    an input is set. ``input_free`` names those outputs. ``last_set`` keeps what the
-    handles that share variables last set, variable by variable, so a handle skips a set
-    of values another handle already set and reads inputs without a call.
+    restored, initialisation), ``input_changes`` those that may change an input (a set,
+    a state restored) and ``steps`` those that may change an output whatever its inputs
+    (all but the set of inputs): FMI 2.0 keeps every input until it is set again, an
+    output changes only when the slave steps or an input or its state is set, and an
+    output whose model structure lists no dependencies does not change when an input is
+    set. ``input_free`` names those outputs.
     """
 
     changes = 0
@@ -133,44 +129,6 @@ class ChangeCount:
         if state:
             self.steps += 1
 
-    @property
-    def last_set(self) -> LastSet:
-        """The values the handles of this slave last set (made on first use)."""
-        record = self.__dict__.get("_last_set")
-        if record is None:
-            record = self.__dict__["_last_set"] = LastSet()
-        return record
-
-
-class LastSet:
-    """The bits of the values a slave's variables were last set to through handles that
-    share a variable with another handle, one slot per variable, each with the slave's
-    ``input_changes`` at that set: a slot holds the variable's value while that count
-    has not moved on. A handle that shares no variable keeps what it set itself."""
-
-    def __init__(self) -> None:
-        self._slot: dict[str, int] = {}
-        self._holders: dict[str, weakref.WeakSet[CachedHandle]] = {}
-        self.bits = np.zeros(0, np.uint64)
-        self.at = np.zeros(0, np.int64)
-
-    def join(self, handle: CachedHandle) -> np.ndarray:
-        """The slots of the variables of ``handle`` (one that may set them); the handles
-        that share one of them learn of each other (``CachedHandle.shared``)."""
-        for name in handle.names:
-            self._slot.setdefault(name, len(self._slot))
-            holders = self._holders.setdefault(name, weakref.WeakSet())
-            for other in holders:
-                if other not in handle.sharing():
-                    other.shared.append(weakref.ref(handle))
-                    handle.shared.append(weakref.ref(other))
-            holders.add(handle)
-        grow = len(self._slot) - self.bits.size
-        if grow > 0:
-            self.bits = np.concatenate([self.bits, np.zeros(grow, np.uint64)])
-            self.at = np.concatenate([self.at, np.full(grow, -1, np.int64)])
-        return np.array([self._slot[name] for name in handle.names], np.intp)
-
 
 _FEW = 16  # values a read may fetch beyond those asked for: fewer than a call costs
 
@@ -179,10 +137,9 @@ class CachedHandle(ABC):
     """A fixed list of variables of one slave read and written in one call each.
 
     ``get`` reads only if the slave may have changed since this handle last read or
-    set, and takes inputs that the slave's handles set from what they set; ``set``
-    writes only if the values differ (to the bit) from those the slave's handles last
-    set or the slave's inputs may have changed since. ``values`` is the buffer both use:
-    change it only to set it.
+    set; ``set`` writes only if the values differ (to the bit) from those this handle
+    last wrote or the slave's inputs may have changed since. ``values`` is the buffer
+    both use: change it only to set it.
     """
 
     names: tuple[str, ...]
@@ -198,12 +155,8 @@ class CachedHandle(ABC):
         self._inputs_only = all(slave.variable(n).causality == "input" for n in self.names)
         self._read_changes = self._read_steps = -1  # slave.changes and slave.steps when
         # values last matched the slave
-        self._sent_at = -1  # slave.input_changes when values last matched the slave's
-        self._sent = b""  # inputs, and those values
-        self.shared: list[weakref.ref[CachedHandle]] = []  # the slave's handles with a
-        self._slots = slave.last_set.join(self) if any(  # variable of this one, both able
-        # to set it
-            slave.variable(n).causality in _SETTABLE_CAUSALITIES for n in self.names) else None
+        self._sent_at = -1  # slave.input_changes after this handle's last write
+        self._sent = b""  # the values of that write
         self._within: tuple[CachedHandle, np.ndarray, bool] | None = None  # holder,
         # positions in it, read through it
 
@@ -237,9 +190,7 @@ class CachedHandle(ABC):
                                              and self._read_steps == slave.steps):
             return self.values
         within = self._within
-        if self._inputs_only and self.sharing() and self._known():
-            self._bits()[:] = slave.last_set.bits[self._slots]
-        elif within is not None and (within[2] or within[0]._current(self._input_free)):
+        if within is not None and (within[2] or within[0]._current(self._input_free)):
             self.values[:] = within[0].get()[within[1]]
         else:
             self.read()
@@ -254,39 +205,10 @@ class CachedHandle(ABC):
         sent = self.values.tobytes()
         if self._sent_at == slave.input_changes and sent == self._sent:
             return
-        record, slots = slave.last_set, self._slots
-        sharing = self.sharing()
-        if sharing and self._known() and np.array_equal(record.bits[slots], self._bits()):
-            self._sent, self._sent_at = sent, slave.input_changes  # another handle set them
-            return
         self._sent_at = -1
-        slave.changed(inputs=False, state=not self._inputs_only)
-        if sharing:
-            record.at[slots] = -1  # unknown if the write fails
+        slave.changed(state=not self._inputs_only)
         self.write()
         self._sent, self._sent_at = sent, slave.input_changes
-        if sharing:
-            record.bits[slots] = self._bits()
-            record.at[slots] = slave.input_changes
-            for other in sharing:
-                other._sent_at = -1
-
-    def sharing(self) -> list[CachedHandle]:
-        """The live handles of the slave that can set a variable of this one."""
-        if not self.shared:
-            return []
-        live = [other for ref in self.shared if (other := ref()) is not None]
-        if len(live) < len(self.shared):
-            self.shared = [weakref.ref(other) for other in live]
-        return live
-
-    def _known(self) -> bool:
-        """Whether the slave's record holds every variable of this handle."""
-        return bool((self.slave.last_set.at[self._slots] == self.slave.input_changes).all())
-
-    def _bits(self) -> np.ndarray:
-        """``values`` as unsigned integers of their size (a view: the bits themselves)."""
-        return self.values.view(np.uint64 if self.values.itemsize == 8 else np.uint32)
 
 
 class Handle(CachedHandle):

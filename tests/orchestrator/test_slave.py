@@ -203,27 +203,3 @@ def test_handles_read_only_what_a_step_or_a_set_may_have_changed():
         assert force.get()[0] == wide.values[0] and len(library.calls) == 5  # one read, both
         assert wide.get() is wide.values and len(library.calls) == 5
         assert state.get().tolist() == [s.get("contact_force"), s.get("sphere_position")]
-
-
-def test_handles_share_what_they_set_until_a_state_is_restored():
-    with Slave(ensure_fmu("ModalPlate"), "plate") as s:
-        s.initialize(0.0)
-        library = s._dll = _CountingLibrary(s._dll)
-        both = s.handle(["contact_force", "active_force"])
-        force = s.handle(["contact_force"])
-        active = s.handle(["active_force"])
-        both.set([0.0, 3.0])
-        assert library.calls == ["fmi2SetReal"]
-        force.set([0.0])  # the value another handle set: no call
-        assert active.get().tolist() == [3.0] and library.calls == ["fmi2SetReal"]
-        force.set([-0.0])  # another value to the bit
-        assert library.calls == ["fmi2SetReal"] * 2
-        assert both.get().tolist() == [-0.0, 3.0] and len(library.calls) == 2
-        state = s.get_state()
-        active.set([5.0])
-        s.set_state(state)  # the inputs as they were at get_state: unknown to the handles
-        assert active.get().tolist() == [3.0] and library.calls[-1] == "fmi2GetReal"
-        calls = len(library.calls)
-        both.set([-0.0, 3.0])
-        assert len(library.calls) == calls + 1  # written: the restored values are not known
-        s.free_state(state)
