@@ -149,6 +149,15 @@ class SystemInstance:
             handle.within(holder)
         return handle
 
+    def input_handle(self, component: str, name: str) -> tuple[Handle, int] | None:
+        """The system's handle of the component's connected inputs that holds ``name``
+        (set from the outputs by ``write_inputs``) and the variable's position in it, or
+        None if ``name`` is not a connected input."""
+        for target, _ in self._inputs[component]:
+            if name in target.names:
+                return target, target.names.index(name)
+        return None
+
     def read_outputs(self, names: Iterable[str] | None = None) -> None:
         """Read the connected outputs of the named slaves (all when None) into the cache."""
         for name in self.slaves if names is None else names:

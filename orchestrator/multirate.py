@@ -93,7 +93,6 @@ class ImpactAlgorithm(Algorithm):
         self._prediction = shared(self.plate_name, PREDICTION)  # that change nothing skipped
         self._plate_inputs = shared(self.contact_name, PLATE_INPUTS)
         self._force_out = shared(self.contact_name, ["contact_force"])
-        self._force_in = shared(self.plate_name, ["contact_force"])
         self._state = self.contact.handle(["time_to_contact"])
         self._touching = self.contact.handle(["in_contact"])
         self._pair = (self.contact_name, self.plate_name)
@@ -119,6 +118,15 @@ class ImpactAlgorithm(Algorithm):
                       if self.plate.variable(name).type == "Real")
         self._held = self.plate.handle(held) if held else None
         self._held_start = self._held.get().copy() if held else None
+        exchanged = [system.input_handle(self.plate_name, name) for name in held]
+        self._held_sent = None  # where the exchange holds the slow inputs it just set, if
+        if held and not manipulated & set(held) and all(exchanged) and len(  # it sets them
+                {id(handle) for handle, _ in exchanged}) == 1:  # all, and nothing else does
+            self._held_sent = (exchanged[0][0], np.array([i for _, i in exchanged], np.intp))
+        force_in = system.input_handle(self.plate_name, "contact_force")
+        alone = force_in is not None and (  # the exchange's handle, when it is the only one
+            not held or self._held_sent is not None and self._held_sent[0] is force_in[0])
+        self._force_in = force_in if alone else (self.plate.handle(["contact_force"]), 0)
         self._start = start_time
         self._stop = stop_time
         self._n = 0
@@ -131,7 +139,10 @@ class ImpactAlgorithm(Algorithm):
         h = step_between(time, end, self.macro_step)
         system.write_inputs()  # every input from the outputs at the start of the step
         self.manipulate(system, time, end)
-        held_end = self._held.get().copy() if self._held is not None else None
+        if self._held_sent is not None:  # the values just set: no read
+            held_end = self._held_sent[0].values[self._held_sent[1]]
+        else:
+            held_end = self._held.get().copy() if self._held is not None else None
         if self.always_fine or self._contact_ahead(h):
             self._fine(time, end, held_end)
         elif not self._coarse(time, h):
@@ -156,7 +167,9 @@ class ImpactAlgorithm(Algorithm):
             self._prediction_step = h
         self._plate_inputs.set(self._prediction.get())
         self.contact.do_step(time, h, may_roll_back)
-        self._force_in.set(self._force_out.get())
+        handle, position = self._force_in
+        handle.values[position] = self._force_out.get()[0]
+        handle.set()
         self.plate.do_step(time, h, may_roll_back)
 
     def _follow_step(self, time: float, h: float) -> None:
@@ -175,7 +188,13 @@ class ImpactAlgorithm(Algorithm):
             t_next = end if k == n - 1 else time + (k + 1) * self.fine_step
             if held_end is not None:  # the slow inputs' first-order hold over the macro step
                 fraction = (t_next - time) / (end - time)
-                self._held.set(self._held_start + fraction * (held_end - self._held_start))
+                ramp = self._held_start + fraction * (held_end - self._held_start)
+                if self._held_sent is not None:  # through the handle that sets the force
+                    handle, where = self._held_sent
+                    handle.values[where] = ramp
+                    handle.set()
+                else:
+                    self._held.set(ramp)
             h = step_between(t, t_next, self.fine_step)
             self._pair_step(t, h)
             self._follow_step(t, h)
