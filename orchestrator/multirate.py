@@ -124,8 +124,9 @@ class ImpactAlgorithm(Algorithm):
                 {id(handle) for handle, _ in exchanged}) == 1:  # all, and nothing else does
             self._held_sent = (exchanged[0][0], np.array([i for _, i in exchanged], np.intp))
         force_in = system.input_handle(self.plate_name, "contact_force")
-        alone = force_in is not None and (  # the exchange's handle, when it is the only one
-            not held or self._held_sent is not None and self._held_sent[0] is force_in[0])
+        alone = force_in is not None and (  # the exchange's handle, when nothing else sets
+            not set(force_in[0].names) & set(held)  # its other inputs within a step
+            or self._held_sent is not None and self._held_sent[0] is force_in[0])
         self._force_in = force_in if alone else (self.plate.handle(["contact_force"]), 0)
         self._start = start_time
         self._stop = stop_time
