@@ -22,7 +22,6 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path, PurePosixPath
 from types import TracebackType
-from xml.etree import ElementTree
 
 import numpy as np
 from fmpy import calloc, free, read_model_description
@@ -264,26 +263,19 @@ def described(source: str | Path, text: bytes, validate: bool = True
     if key not in _DESCRIPTIONS:
         md = read_model_description(str(source), validate=validate)
         _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
-        _INPUT_FREE[key] = input_free_outputs(md, text)
+        _INPUT_FREE[key] = input_free_outputs(md)
     return _DESCRIPTIONS[key]
 
 
 _INPUT_FREE: dict[tuple[bytes, bool], frozenset[str]] = {}
 
 
-def input_free_outputs(md: ModelDescription, text: bytes) -> frozenset[str]:
-    """The outputs of ``md`` (its modelDescription.xml ``text``) whose model structure
-    gives an empty ``dependencies``: they depend on no input directly, so setting an
-    input leaves them as they are. An output without the attribute depends on every
-    input (FMI 2.0, 2.2.8); fmpy reads both as an empty list, hence this reader."""
-    start, end = text.find(b"<ModelStructure"), text.find(b"</ModelStructure>")
-    if start < 0 or end < 0:
-        return frozenset()
-    structure = ElementTree.fromstring(text[start:end + len(b"</ModelStructure>")])
-    return frozenset(md.modelVariables[int(unknown.get("index")) - 1].name
-                     for unknown in structure.iterfind("Outputs/Unknown")
-                     if unknown.get("dependencies") is not None
-                     and not unknown.get("dependencies").strip())
+def input_free_outputs(md: ModelDescription) -> frozenset[str]:
+    """The outputs of ``md`` whose model structure gives an empty ``dependencies``: they
+    depend on no input directly, so setting an input leaves them as they are. An output
+    without the attribute depends on every input (FMI 2.0, 2.2.8); fmpy (0.3.28 on)
+    reads it as None, an empty one as []."""
+    return frozenset(u.variable.name for u in md.outputs if u.dependencies == [])
 
 
 class VariableLookup:

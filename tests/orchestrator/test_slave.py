@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import stat
 import zipfile
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 
 from fmus.build import ensure_fmu
 from orchestrator.errors import FmuFileError, ModelError, SimulationError
@@ -154,13 +154,19 @@ def test_symlink_entry_refused(fmus, tmp_path):
 
 
 
-def test_model_structure_dependencies_absent_empty_and_listed():
-    variables = SimpleNamespace(modelVariables=[SimpleNamespace(name=n) for n in "uxyz"])
-    text = b"""<fmiModelDescription><ModelStructure><Outputs>
-        <Unknown index="2" dependencies=""/><Unknown index="3" dependencies="1"/>
-        <Unknown index="4"/></Outputs></ModelStructure></fmiModelDescription>"""
+def test_model_structure_dependencies_absent_empty_and_listed(tmp_path):
+    inputs = '<ScalarVariable name="u" valueReference="0" causality="input"><Real start="0"/>'
+    outputs = "".join(f'<ScalarVariable name="{n}" valueReference="{k}" causality="output">'
+                      "<Real/></ScalarVariable>" for k, n in enumerate("xyz", 1))
+    path = tmp_path / "modelDescription.xml"
+    path.write_text(f"""<fmiModelDescription fmiVersion="2.0" modelName="m" guid="g">
+        <CoSimulation modelIdentifier="m"/>
+        <ModelVariables>{inputs}</ScalarVariable>{outputs}</ModelVariables>
+        <ModelStructure><Outputs><Unknown index="2" dependencies=""/>
+        <Unknown index="3" dependencies="1"/><Unknown index="4"/></Outputs>
+        </ModelStructure></fmiModelDescription>""")
     # empty: depends on no input; listed: on those; absent: on every input (FMI 2.0)
-    assert input_free_outputs(variables, text) == {"x"}
+    assert input_free_outputs(read_model_description(str(path), validate=False)) == {"x"}
 
 
 class _CountingLibrary:
