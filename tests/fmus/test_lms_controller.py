@@ -28,6 +28,7 @@ from orchestrator.errors import SimulationError
 from orchestrator.observers import MemoryObserver
 from orchestrator.slave import Slave
 from orchestrator.ssp import Component, Connection, System
+from tests.fmus.test_self_contained import carried_code
 
 MODEL = "LmsController"
 T = 2e-4  # s, the sample period and communication step
@@ -120,10 +121,9 @@ def relative(a: np.ndarray, b: np.ndarray) -> float:
 
 def test_fmu_carries_the_control_library(fmu):
     with zipfile.ZipFile(fmu(MODEL)) as archive:
-        names = set(archive.namelist())
-    package = next(n.split("/")[1] for n in names if n.startswith("resources/impactnoise_"))
+        package, files = carried_code(archive)
     for module in ("lms.py", "pathfile.py", "quadratic.py", "__init__.py"):
-        assert f"resources/{package}/control/{module}" in names
+        assert f"{package}/control/{module}" in files
 
 
 def test_string_parameters_through_slave_set_and_get(open_slave):

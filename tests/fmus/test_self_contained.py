@@ -4,6 +4,8 @@ under a host that imported a pythonfmu of its own first."""
 
 from __future__ import annotations
 
+import importlib.util
+import io
 import itertools
 import json
 import subprocess
@@ -91,23 +93,52 @@ def reference(fmus) -> dict[str, np.ndarray]:
     return {model: in_process(path, model) for model, path in fmus.items()}
 
 
+def carried_code(archive: zipfile.ZipFile) -> tuple[str, dict[str, bytes]]:
+    """The package an FMU's code is bundled in, and every file it carries in resources
+    (the slave module, and the bundle's files under their names in it)."""
+    names = archive.namelist()
+    bundles = [n for n in names if n.startswith("resources/") and n.endswith(".zip")]
+    assert len(bundles) == 1, bundles
+    package = bundles[0].removeprefix("resources/").removesuffix(".zip")
+    files = {n: archive.read(n) for n in names if n.endswith(".py")}
+    with zipfile.ZipFile(io.BytesIO(archive.read(bundles[0]))) as bundle:
+        files.update({n: bundle.read(n) for n in bundle.namelist()})
+    return package, files
+
+
 def test_fmus_carry_their_code_under_their_own_names(fmus, fmu):
     for model, path in {**fmus, "ImpactSystem": fmu("ImpactSystem")}.items():
         with zipfile.ZipFile(path) as archive:
             names = archive.namelist()
             module = archive.read("resources/slavemodule.txt").decode()
-            scripts = [n for n in names if n.endswith(".py")]
-            assert not any(n.startswith(("resources/fmus/", "resources/pythonfmu/"))
-                           for n in names), model
-            packages = {n.split("/")[1] for n in scripts if n.count("/") > 1}
-            assert len(packages) == 1, packages
-            package = packages.pop()
-            assert package.startswith(f"impactnoise_{model.lower()}_")
-            assert module.endswith(package.rsplit("_", 1)[1])  # the slave module's name too
-            for name in scripts:
-                text = archive.read(name).decode()
+            package, files = carried_code(archive)
+        assert not any(n.startswith(("resources/fmus/", "resources/pythonfmu/"))
+                       for n in names), model
+        assert package.startswith(f"impactnoise_{model.lower()}_")
+        assert module.endswith(package.rsplit("_", 1)[1])  # the slave module's name too
+        assert f"resources/{module}.py" in files
+        assert all(n.startswith(f"{package}/") for n in files if not n.startswith("resources/"))
+        for name, data in files.items():
+            if name.endswith(".py"):
+                text = data.decode()
                 for other in ("fmus", "pythonfmu", "orchestrator"):
                     assert f"from {other}" not in text and f"import {other}" not in text, name
+
+
+def test_the_bundle_carries_the_bytecode_of_its_sources(fmus):
+    """Each module in the bundle beside bytecode of this Python, compiled from that very
+    source (unchecked hash-based .pyc: its header holds the source's hash), so that an
+    importer running this Python compiles none of it."""
+    for model, path in fmus.items():
+        with zipfile.ZipFile(path) as archive:
+            _, files = carried_code(archive)
+        sources = [n for n in files if n.endswith(".py") and not n.startswith("resources/")]
+        assert len(sources) > 10, model
+        for name in sources:
+            pyc = files[name + "c"]
+            assert pyc[:4] == importlib.util.MAGIC_NUMBER, name
+            assert int.from_bytes(pyc[4:8], "little") == 0b01, name  # hash-based, unchecked
+            assert pyc[8:16] == importlib.util.source_hash(files[name]), name
 
 
 def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):
