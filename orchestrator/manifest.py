@@ -20,13 +20,11 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from fmpy import read_model_description
-
 from fmus.build import PACKAGE, source_digest, source_files
 
 from .multirate import ImpactAlgorithm
 from .scenario import Scenario
-from .ssp import System
+from .ssp import System, model_description
 
 MANIFEST = "manifest.json"
 FORMAT = 1  # manifest layout version
@@ -111,8 +109,9 @@ def code_digest() -> str:
 
 
 def fmu_record(fmu: Path) -> dict:
-    """Model identifier, GUID and source digest of a built FMU."""
-    description = read_model_description(str(fmu))
+    """Model identifier, GUID and source digest of a built FMU (its model description
+    parsed once per process: the run parses it anyway)."""
+    description = model_description(fmu)
     return {"model": description.coSimulation.modelIdentifier, "guid": description.guid,
             "source_digest": source_digest(fmu)}
 
