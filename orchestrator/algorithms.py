@@ -103,6 +103,7 @@ class SystemInstance:
             names += [name for name in extra if name not in names]
         out_handles = {key: self.slaves[key[0]].handle(names) for key, names in out_names.items()}
         self._handles = {(key[0], handle.names): handle for key, handle in out_handles.items()}
+        self._given: dict[tuple[str, tuple[str, ...]], Handle] = {}  # by ``handle``
         in_conns: dict[tuple[str, str], list] = {}
         for c in self.system.connections:
             var_type = self.slaves[c.end_component].variable(c.end_variable).type
@@ -130,20 +131,23 @@ class SystemInstance:
         """The system's own handle of exactly these variables of a component (its
         connected outputs or inputs of one type) if it has one, else a new handle, which
         takes its values from a system handle holding them all while that one is up to
-        date.
+        date. A handle given out before for the same variables is given again: two
+        observers of the same variables read them once a sample.
 
         Sharing lets a handle skip a read of values already read, or a write of values
         the slave already has; only for an algorithm whose own reads and writes of these
         variables agree with the data exchange (the values a step reads are those the
         exchange would see).
         """
-        names = tuple(names)
-        shared = self._handles.get((component, names))
+        key = (component, tuple(names))
+        shared = self._handles.get(key)
+        if shared is None:
+            shared = self._given.get(key)
         if shared is not None:
             return shared
-        handle = self.slaves[component].handle(names)
+        handle = self._given[key] = self.slaves[component].handle(key[1])
         holder = next((h for (c, held), h in self._handles.items()
-                       if c == component and h.type == handle.type and set(names) <= set(held)),
+                       if c == component and h.type == handle.type and set(key[1]) <= set(held)),
                       None)
         if holder is not None:
             handle.within(holder)

@@ -11,6 +11,7 @@ import scipy.io
 
 from orchestrator.algorithms import FixedStepAlgorithm
 from orchestrator.observers import CsvObserver, MatObserver, MemoryObserver
+from orchestrator.slave import Handle
 
 VARIABLES = ["mass.x", "mass.v", "spring.F", "mass.m", "spring.k"]
 
@@ -71,3 +72,26 @@ def test_the_stop_time_is_always_sampled(msd_system):
     memory = MemoryObserver(["mass.x"], interval=1.0)
     FixedStepAlgorithm(step_size=1e-3).run(msd_system, 0.0105, [memory])
     assert list(memory.time) == pytest.approx([0.0, 0.0105])
+
+
+def test_observers_of_the_same_variables_read_them_once_a_sample(msd_system, monkeypatch):
+    """Three observers of the same variables (not the exchange's) cost the slaves the
+    reads of one, and record the same samples."""
+    reads = []
+    original = Handle.read
+    monkeypatch.setattr(Handle, "read", lambda self: (reads.append(self.names),
+                                                      original(self))[1])
+
+    def run(count: int) -> list[MemoryObserver]:
+        reads.clear()
+        observers = [MemoryObserver(["mass.m", "spring.k", "mass.F"], interval=0.01)
+                     for _ in range(count)]
+        FixedStepAlgorithm().run(msd_system, 0.1, observers)
+        return observers
+
+    one = run(1)
+    alone = len(reads)
+    three = run(3)
+    assert alone >= len(one[0].time) and len(reads) == alone
+    for observer in three:
+        np.testing.assert_array_equal(observer.values, one[0].values)
