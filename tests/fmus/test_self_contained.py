@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmus.build import bundle
+
 MODELS = ("SphereContact", "ModalPlate", "AcousticRadiator")
 SETTINGS = {  # model -> (stop time s, step s, start values)
     "SphereContact": (2e-3, 1e-6, {"drop_height": 1e-4}),
@@ -139,6 +141,28 @@ def test_the_bundle_carries_the_bytecode_of_its_sources(fmus):
             assert pyc[:4] == importlib.util.MAGIC_NUMBER, name
             assert int.from_bytes(pyc[4:8], "little") == 0b01, name  # hash-based, unchecked
             assert pyc[8:16] == importlib.util.source_hash(files[name]), name
+
+
+def test_a_bundle_imports_its_bytecode_and_the_source_under_another_python(tmp_path):
+    """Python imports a bundle's module from its bytecode (a source edited after the build
+    is not compiled), and from its source when the bytecode's magic number is another
+    Python's."""
+    info = zipfile.ZipInfo("pkg/__init__.py")
+    built = bundle({"pkg/__init__.py": (info, b"WHICH = 'built'\n")})
+    for magic, expected in ((None, "built"), (b"\x00\x00\r\n", "edited")):
+        with zipfile.ZipFile(io.BytesIO(built)) as src:
+            files = {n: src.read(n) for n in src.namelist()}
+        files["pkg/__init__.py"] = b"WHICH = 'edited'\n"
+        if magic:
+            files["pkg/__init__.pyc"] = magic + files["pkg/__init__.pyc"][4:]
+        path = tmp_path / f"{expected}.zip"
+        with zipfile.ZipFile(path, "w") as dst:
+            for name, data in files.items():
+                dst.writestr(name, data)
+        found = subprocess.run([sys.executable, "-I", "-c", "import sys; sys.path.insert(0, "
+                                f"{str(path)!r}); import pkg; print(pkg.WHICH)"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        assert found == expected
 
 
 def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):
