@@ -17,8 +17,6 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from pythonfmu.builder import FmuBuilder
-
 from fmus.fmi_slave import FAILED_FLAG
 from fmus.shim import install_error_shim
 
@@ -194,6 +192,8 @@ def source_digest(fmu: str | Path) -> str:
 
 def build_fmu(model: str) -> Path:
     """Build one FMU and return its path (Linux x86-64: the error shim is built for it)."""
+    from pythonfmu.builder import FmuBuilder  # 13 ms to import: only to build
+
     dest = fmu_path(model)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="impactnoise_fmu_") as temp:
