@@ -2,7 +2,9 @@
 
 ``impactnoise run scenarios/impact_position_1.toml`` without figures, once to build and
 warm the FMUs, then timed three times: the median run (wall and CPU) is the baseline, so
-one run slowed by the machine does not set every ratio."""
+one run slowed by the machine does not set every ratio. A benchmark that runs for minutes
+times it before and after (the machine's speed drifts over minutes here) and takes the
+median of both."""
 
 from __future__ import annotations
 
@@ -23,8 +25,15 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def baseline_run(repeats: int = 3) -> tuple[float, float]:
-    """Wall and CPU time (s) of the median of ``repeats`` uncontrolled 1 s runs, printed."""
+def baseline_run(repeats: int = 3, when: str = "") -> tuple[float, float]:
+    """Wall and CPU time (s) of the median of ``repeats`` uncontrolled 1 s runs, printed
+    (``when``: said after "baseline")."""
+    return median_run(baseline_runs(repeats, when))
+
+
+def baseline_runs(repeats: int = 3, when: str = "") -> list[tuple[float, float]]:
+    """Wall and CPU time (s) of each of ``repeats`` uncontrolled 1 s runs, printed with
+    their median."""
     scenario = load_scenario(SCENARIO)
     scenario.run["figures"] = False
     run_scenario(scenario)  # FMUs built and warm: the baseline times the run alone
@@ -33,7 +42,12 @@ def baseline_run(repeats: int = 3) -> tuple[float, float]:
         wall, cpu = time.perf_counter(), cpu_seconds()
         run_scenario(scenario)
         runs.append((time.perf_counter() - wall, cpu_seconds() - cpu))
-    wall, cpu = sorted(runs)[len(runs) // 2]
-    print(f"baseline: uncontrolled 1 s run   wall {wall:7.2f} s   cpu {cpu:7.2f} s   (median of "
-          f"{repeats}: {', '.join(f'{w:.2f}' for w, _ in runs)} s)")
-    return wall, cpu
+    wall, cpu = median_run(runs)
+    print(f"baseline{when}: uncontrolled 1 s run   wall {wall:7.2f} s   cpu {cpu:7.2f} s   "
+          f"(median of {repeats}: {', '.join(f'{w:.2f}' for w, _ in runs)} s)")
+    return runs
+
+
+def median_run(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    """The (wall, cpu) of the run of median wall time."""
+    return sorted(runs)[len(runs) // 2]

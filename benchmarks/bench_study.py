@@ -1,7 +1,8 @@
 """The thesis study (``impactnoise study thesis``) against one uncontrolled 1 s impact run.
 
 Baseline, in the same run: ``impactnoise run scenarios/impact_position_1.toml`` (the
-uncontrolled 1 s co-simulation, no figures), wall and CPU time. Then the whole study
+uncontrolled 1 s co-simulation, no figures), wall and CPU time, three times before the
+study and three times after: the median of the six. Then the whole study
 (twelve cases, every column: thesis LMS, accelerated, exact optimum, coupled
 verification, iterative learning, constrained variants, report) with the wall time
 of each stage summed over the processes, and the whole as a ratio to the baseline.
@@ -17,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from baseline import baseline_run, cpu_seconds
+from baseline import baseline_runs, cpu_seconds, median_run
 
 from orchestrator.study import thesis
 
@@ -28,7 +29,7 @@ def main() -> None:
                         default="correct")
     parser.add_argument("--quick", action="store_true", help="the reduced-size study")
     args = parser.parse_args()
-    base_wall, _ = baseline_run()
+    before = baseline_runs(when=" before the study")
     physics = tuple(thesis.PHYSICS) if args.physics == "both" else (args.physics,)
     size = thesis.QUICK if args.quick else thesis.FULL
     with tempfile.TemporaryDirectory(prefix="bench_study_") as folder:
@@ -37,6 +38,9 @@ def main() -> None:
         study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
         timings = (Path(report).parent / "timings.txt").read_text() \
             if (Path(report).parent / "timings.txt").exists() else ""
+    runs = before + baseline_runs(when=" after the study")
+    base_wall, _ = median_run(runs)
+    print(f"baseline: the median of those {len(runs)} runs, wall {base_wall:.2f} s")
     print(f"study thesis ({', '.join(physics)}, {'reduced' if args.quick else 'full'} size, "
           f"2 processes)")
     print(timings, end="")
