@@ -9,6 +9,7 @@ median of both."""
 from __future__ import annotations
 
 import resource
+import statistics
 import time
 from pathlib import Path
 
@@ -49,5 +50,5 @@ def baseline_runs(repeats: int = 3, when: str = "") -> list[tuple[float, float]]
 
 
 def median_run(runs: list[tuple[float, float]]) -> tuple[float, float]:
-    """The (wall, cpu) of the run of median wall time."""
-    return sorted(runs)[len(runs) // 2]
+    """The median wall and the median CPU time of ``runs`` (wall, cpu), s."""
+    return statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
