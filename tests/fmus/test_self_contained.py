@@ -103,8 +103,8 @@ def carried_code(archive: zipfile.ZipFile) -> tuple[str, dict[str, bytes]]:
     assert len(bundles) == 1, bundles
     package = bundles[0].removeprefix("resources/").removesuffix(".zip")
     files = {n: archive.read(n) for n in names if n.endswith(".py")}
-    with zipfile.ZipFile(io.BytesIO(archive.read(bundles[0]))) as bundle:
-        files.update({n: bundle.read(n) for n in bundle.namelist()})
+    with zipfile.ZipFile(io.BytesIO(archive.read(bundles[0]))) as inner:
+        files.update({n: inner.read(n) for n in inner.namelist()})
     return package, files
 
 
