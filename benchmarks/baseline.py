@@ -1,10 +1,10 @@
 """The benchmarks' common baseline: one uncontrolled 1 s impact run, timed in the same run.
 
 ``impactnoise run scenarios/impact_position_1.toml`` without figures, once to build and
-warm the FMUs, then timed three times: the median run (wall and CPU) is the baseline, so
-one run slowed by the machine does not set every ratio. A benchmark that runs for minutes
-times it before and after (the machine's speed drifts over minutes here) and takes the
-median of both."""
+warm the FMUs, then timed three times: the median wall and the median CPU time are the
+baseline, so one run slowed by the machine does not set every ratio. A benchmark that
+runs for minutes times it before and after (the machine's speed drifts over minutes
+here) and takes the median of all six runs."""
 
 from __future__ import annotations
 

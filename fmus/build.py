@@ -7,6 +7,7 @@ $IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import io
 import os
@@ -139,20 +140,21 @@ def self_contain(fmu: Path, model: str) -> str:
     return package
 
 
-_FIRST_IMPORT = "^(from|import) {package}\\b"
-
-
 def _on_path(source: bytes, package: str) -> bytes:
     """The slave module ``source`` with the package's bundle put on ``sys.path`` before
-    its first import of the package."""
+    its first statement after the docstring and ``__future__`` imports."""
     text = source.decode()
-    first = re.search(_FIRST_IMPORT.format(package=package), text, re.MULTILINE)
-    if first is None:
-        raise ValueError(f"the slave module does not import {package}")
-    line = ("import os as _os, sys as _sys  # the package's bundle: fmus.build.bundle\n"
+    body = ast.parse(text).body
+    first = next(node for node in body if not (
+        isinstance(node, ast.ImportFrom) and node.module == "__future__"
+        or isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+        and node is body[0]))
+    start = min([first.lineno, *(d.lineno for d in getattr(first, "decorator_list", []))])
+    lines = text.splitlines(keepends=True)
+    path = ("import os as _os, sys as _sys  # the package's bundle: fmus.build.bundle\n"
             f"_sys.path.insert(0, _os.path.join(_os.path.dirname(__file__), \"{package}.zip\"))\n"
             "del _os, _sys\n")
-    return (text[:first.start()] + line + text[first.start():]).encode()
+    return "".join(lines[:start - 1] + [path] + lines[start - 1:]).encode()
 
 
 def bundle(files: dict[str, tuple[zipfile.ZipInfo, bytes]]) -> bytes:
@@ -177,6 +179,7 @@ def bundle(files: dict[str, tuple[zipfile.ZipInfo, bytes]]) -> bytes:
                 source.write_bytes(data)
                 compiled = py_compile.compile(
                     str(source), cfile=str(source) + "c", dfile=name, doraise=True,
+                    optimize=0,  # zipimport ignores optimisation levels: asserts kept
                     invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
                 add(name + "c", info, Path(compiled).read_bytes())
     return buffer.getvalue()

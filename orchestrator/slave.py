@@ -39,7 +39,7 @@ from fmpy.fmi2 import (
     fmi2String,
     fmi2ValueReference,
 )
-from fmpy.model_description import ModelDescription, ScalarVariable
+from fmpy.model_description import ModelDescription, ScalarVariable, Unknown
 
 from .errors import (
     STATUS_NAMES,
@@ -270,11 +270,17 @@ def described(source: str | Path, text: bytes, validate: bool = True
 _INPUT_FREE: dict[tuple[bytes, bool], frozenset[str]] = {}
 
 
+_ABSENT_IS_NONE = Unknown().dependencies is None  # fmpy 0.3.28 on
+
+
 def input_free_outputs(md: ModelDescription) -> frozenset[str]:
     """The outputs of ``md`` whose model structure gives an empty ``dependencies``: they
     depend on no input directly, so setting an input leaves them as they are. An output
     without the attribute depends on every input (FMI 2.0, 2.2.8); fmpy (0.3.28 on)
-    reads it as None, an empty one as []."""
+    reads it as None, an empty one as []. An older fmpy reads both as [], so then none
+    is taken as input-free (every output read again after a set)."""
+    if not _ABSENT_IS_NONE:
+        return frozenset()
     return frozenset(u.variable.name for u in md.outputs if u.dependencies == [])
 
 

@@ -117,9 +117,9 @@ _RECEIVER_CHUNK = 32
 _MODAL_AFTER = 4  # intervals after a forced one from which the energy takes the modal form
 # (its Gram matrix and the exposure it settles cost about three node evaluations)
 _BLOCK = 16  # intervals evaluated together (16 to 32 cost the same; 16 holds less memory)
-_SOURCE = hashlib.sha256(__loader__.get_data(__file__)).hexdigest()  # the kernel's code
-# (a file, or an FMU's bundle) in its cache key: a changed module never reads a kernel an
-# older one built
+_SOURCE = hashlib.sha256(__loader__.get_source(__name__).encode()).hexdigest()  # the
+# kernel's code (this module's source, from a file or an FMU's bundle, which imports its
+# bytecode) in its cache key: a changed module never reads a kernel an older one built
 
 
 def level(value: float, reference: float) -> float:

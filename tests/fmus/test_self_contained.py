@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.build import bundle
+from fmus.build import _on_path, bundle
+from fmus.physics import radiation
 
 MODELS = ("SphereContact", "ModalPlate", "AcousticRadiator")
 SETTINGS = {  # model -> (stop time s, step s, start values)
@@ -163,6 +164,29 @@ def test_a_bundle_imports_its_bytecode_and_the_source_under_another_python(tmp_p
                                 f"{str(path)!r}); import pkg; print(pkg.WHICH)"],
                                capture_output=True, text=True, check=True).stdout.strip()
         assert found == expected
+
+
+def test_the_radiation_kernel_cache_is_shared_with_the_fmus(fmus, tmp_path):
+    """The kernel's cache key takes the radiation module's source, the same in this
+    process and in an FMU, which imports the module's bytecode: one kernel for both."""
+    with zipfile.ZipFile(fmus["AcousticRadiator"]) as archive:
+        package, _ = carried_code(archive)
+        path = tmp_path / f"{package}.zip"
+        path.write_bytes(archive.read(f"resources/{package}.zip"))
+    found = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, "
+                            f"{str(path)!r}); import {package}.physics.radiation as r; "
+                            "print(r.__file__, r._SOURCE)"],
+                           capture_output=True, text=True, check=True).stdout.split()
+    assert found[0].endswith(".pyc")  # its bytecode imported
+    assert found[1] == radiation._SOURCE
+
+
+def test_the_slave_module_puts_the_bundle_on_the_path_after_its_docstring_and_future():
+    source = b'"""doc\n"""\n\nfrom __future__ import annotations\n\n@d\nclass A:\n    pass\n'
+    lines = _on_path(source, "pkg").decode().splitlines()
+    assert lines[:4] == ['"""doc', '"""', "", "from __future__ import annotations"]
+    assert lines[6].startswith("_sys.path.insert(0,") and lines[-3:] == ["@d", "class A:",
+                                                                         "    pass"]
 
 
 def test_every_order_one_after_another_in_a_clean_process(fmus, reference, tmp_path):

@@ -10,6 +10,7 @@ import pytest
 from fmpy import read_model_description
 
 from fmus.build import ensure_fmu
+from orchestrator import slave as slave_module
 from orchestrator.errors import FmuFileError, ModelError, SimulationError
 from orchestrator.slave import Slave, input_free_outputs
 
@@ -154,7 +155,7 @@ def test_symlink_entry_refused(fmus, tmp_path):
 
 
 
-def test_model_structure_dependencies_absent_empty_and_listed(tmp_path):
+def test_model_structure_dependencies_absent_empty_and_listed(tmp_path, monkeypatch):
     inputs = '<ScalarVariable name="u" valueReference="0" causality="input"><Real start="0"/>'
     outputs = "".join(f'<ScalarVariable name="{n}" valueReference="{k}" causality="output">'
                       "<Real/></ScalarVariable>" for k, n in enumerate("xyz", 1))
@@ -166,7 +167,10 @@ def test_model_structure_dependencies_absent_empty_and_listed(tmp_path):
         <Unknown index="3" dependencies="1"/><Unknown index="4"/></Outputs>
         </ModelStructure></fmiModelDescription>""")
     # empty: depends on no input; listed: on those; absent: on every input (FMI 2.0)
-    assert input_free_outputs(read_model_description(str(path), validate=False)) == {"x"}
+    md = read_model_description(str(path), validate=False)
+    assert input_free_outputs(md) == {"x"}
+    monkeypatch.setattr(slave_module, "_ABSENT_IS_NONE", False)  # an fmpy before 0.3.28
+    assert input_free_outputs(md) == frozenset()
 
 
 class _CountingLibrary:
