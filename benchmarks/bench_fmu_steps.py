@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 import sys
+import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fmus.build import ensure_fmu  # noqa: E402
 from fmus.physics.materials import Plate  # noqa: E402
 from fmus.physics.plate import PlateDynamics, plate_modes  # noqa: E402
+from fmus.physics.radiation import Radiator  # noqa: E402
+from fmus.physics.receivers import hemisphere  # noqa: E402
 from orchestrator.slave import Handle, Slave  # noqa: E402
 
 STEPS = (1e-6, 2e-4)  # s
@@ -54,6 +58,22 @@ class Case:
     rollback: object | None = None
     span: int = 0
     time: float = 0.0
+    model: Callable[[float, int], None] | None = None  # the model's own step i of h s
+    model_reads: Callable[[], None] = lambda: None  # and its reads of the outputs read
+
+    def measure_model(self, h: float, calls: int) -> tuple[float, float] | None:
+        """Median us of the model's own step (numpy, no FMI) and mean us of the step and
+        its reads, if it has a model."""
+        if self.model is None:
+            return None
+        step, trip = np.empty(calls), np.empty(calls)
+        for i in range(calls):
+            t0 = time.perf_counter()
+            self.model(h, i)
+            t1 = time.perf_counter()
+            self.model_reads()
+            step[i], trip[i] = t1 - t0, time.perf_counter() - t0
+        return float(np.median(step) * 1e6), float(np.mean(trip) * 1e6)
 
     def measure(self, h: float, calls: int) -> tuple[float, float, float]:
         """Median us of do_step alone and of set + do_step + get, and the latter's mean."""
@@ -134,9 +154,60 @@ def radiator_case(h: float, forced: bool, read: str) -> Case:
     inputs = radiator.handle(MODAL)
     warm_up = Case("warm-up", radiator, inputs, np.array(rows[:warm]), inputs)
     warm_up.measure(2e-4, warm)
+    twin = Radiator(modes, hemisphere())
+    for row in rows[:warm]:
+        twin.step(2e-4, row[:ACOUSTIC], row[ACOUSTIC:])
+    timed = np.array(rows[warm:])
+
+    def model(step: float, i: int) -> None:  # the same steps and reads, in numpy
+        row = timed[i % len(timed)]
+        twin.step(step, row[:ACOUSTIC], row[ACOUSTIC:])
+
+    def reads() -> None:
+        _ = twin.power, twin.energy, twin.pressure
+
     kind = "forced" if forced else "free"
-    return Case(f"AcousticRadiator, {kind}, {read}", radiator, inputs, np.array(rows[warm:]),
-                radiator.handle([*RECEIVERS[read], "power", "energy"]), time=warm_up.time)
+    return Case(f"AcousticRadiator, {kind}, {read}", radiator, inputs, timed,
+                radiator.handle([*RECEIVERS[read], "power", "energy"]), time=warm_up.time,
+                model=model, model_reads=reads)
+
+
+IDLE_SOURCE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Idle(Fmi2Slave):
+    """An FMU whose step does nothing: what any pythonfmu doStep costs at the least."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = 0.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def idle_slave(folder: Path) -> Slave:
+    """The Idle FMU, built into ``folder`` by pythonfmu's builder, instantiated."""
+    from pythonfmu.builder import FmuBuilder
+
+    source = folder / "idle.py"
+    source.write_text(IDLE_SOURCE)
+    slave = Slave(FmuBuilder.build_FMU(source, dest=folder), "idle")
+    slave.initialize(0.0)
+    return slave
+
+
+def plate_model(plate: Slave, forces: np.ndarray) -> Callable[[float, int], None]:
+    """The plate FMU's own step in numpy: PlateDynamics.step of its modes and its two
+    force points (contact, active), the contact force cycled through ``forces``."""
+    modes = plate_modes(Plate(), 2.0 * math.pi * plate.get("mode_frequency_limit"))
+    dynamics = PlateDynamics(modes, [(plate.get("impact_x"), plate.get("impact_y")),
+                                     (plate.get("control_x"), plate.get("control_y"))])
+    ends = [np.array([f, 0.0]) for f in forces[:, 0]]
+    return lambda h, i: dynamics.step(h, ends[i % len(ends)])
 
 
 def main() -> None:
@@ -150,7 +221,13 @@ def main() -> None:
           f"right before each case, whose ratios use that figure")
     forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
     plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
-                      plate.handle(PLATE_PREDICTION + MODAL))
+                      plate.handle(PLATE_PREDICTION + MODAL), model=plate_model(plate, forces))
+    with tempfile.TemporaryDirectory() as folder:
+        idle = idle_slave(Path(folder))
+        clock = iter(range(10**9))
+        idle_step = median_us(lambda: idle.do_step(next(clock) * 2e-4, 2e-4))
+        idle_base = median_us(one.read)
+        idle.close()
     rows = []
     for h in STEPS:
         plate.set("prediction_step", h)
@@ -160,17 +237,44 @@ def main() -> None:
             base = median_us(one.read, 2000)  # the machine's speed drifts: the base beside
             step, trip, mean = case.measure(h, CALLS[h])  # each case
             rows.append((case.label, h, base, step, trip, mean, len(case.inputs),
-                         len(case.outputs)))
+                         len(case.outputs), case.measure_model(h, CALLS[h])))
             if case.rollback is not None:
                 case.slave.free_state(case.rollback)
             if case is not plate_case:
                 case.slave.close()
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
-          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get")
-    for label, h, base, step, trip, mean, n_in, n_out in rows:
+          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get"
+          f"  {'model us':>9} {'mean':>7}")
+    for label, h, base, step, trip, mean, n_in, n_out, model in rows:
+        alone = f"  {model[0]:9.1f} {model[1]:7.1f}" if model else ""
         print(f"{label:42s} {format_step(h):>6} {base:8.2f} {step:10.1f} {step / base:7.1f} "
-              f"{trip:16.1f} {trip / base:7.1f} {mean:8.1f} {mean / base:7.1f}  {n_in}/{n_out}")
+              f"{trip:16.1f} {trip / base:7.1f} {mean:8.1f} {mean / base:7.1f}  {n_in}/{n_out}"
+              + alone)
+    print(f"model us: the model's own step in numpy, no FMI (median), and the mean of it and "
+          f"its reads. An FMU whose "
+          f"doStep does nothing: {idle_step:.2f} us = {idle_step / idle_base:.2f}x a get "
+          f"({idle_base:.2f} us, timed beside it)")
+    print_goals(rows, idle_step / idle_base)
+
+
+GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean, goal)
+    ("ModalPlate, 5748 modes", 2e-4, "doStep", 8.0),
+    ("AcousticRadiator, forced, 513 receivers", 2e-4, "mean", 15.0),
+    ("AcousticRadiator, free, 3 receivers", 2e-4, "doStep", 3.0),
+)
+
+
+def print_goals(rows: list[tuple], idle: float) -> None:
+    """Each goal (x a get) beside the measured ratio and the floor: the idle doStep plus
+    the model's own step (median for a doStep, mean for a mean), both in gets."""
+    print(f"{'goal (x a get, 0.2 ms)':66s} {'goal':>6} {'measured':>9} {'floor':>7}")
+    for label, h, figure, goal in GOALS:
+        row = next(r for r in rows if r[0] == label and r[1] == h)
+        base, step, mean, model = row[2], row[3], row[5], row[8]
+        measured, alone = (step, model[0]) if figure == "doStep" else (mean, model[1])
+        name = f"{label}, {'doStep' if figure == 'doStep' else 'set + doStep + get, mean'}"
+        print(f"{name:66s} {goal:6.1f} {measured / base:9.1f} {idle + alone / base:7.1f}")
 
 
 def format_step(h: float) -> str:

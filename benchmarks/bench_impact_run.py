@@ -6,6 +6,7 @@ Baseline: libcosimpy (the C++ Open Simulation Platform master) running the expor
 fixed-step Jacobi master on the same .ssp at the same steps, and the multi-rate run in
 process (the FMUs' models and the same algorithm without FMI: what the co-simulation
 costs beyond its physics; both timed three times, alternating, their medians shown).
+The start-up share is beside its floor: a new process that imports numpy and fmpy only.
 Accuracy: the first contact against the monolithic reference solver
 (fmus/physics/impact.py) started at first touch. (tests/ hold the multi-rate run's
 radiated energy to the fixed-1-us one.)
@@ -85,6 +86,20 @@ def runs_at_once(stop: float, count: int) -> tuple[float, float]:
             raise RuntimeError(f"a run in a new process failed (exit {process.returncode})")
         times.append(json.loads(out.splitlines()[-1]))
     return (max(t["first_step"] for t in times) - launch, max(t["end"] for t in times) - launch)
+
+
+IMPORTS_ONLY = "import numpy, fmpy.fmi2, fmpy.model_description"
+
+
+def imports_only(repeats: int = 3) -> float:
+    """Median wall s of a new process that imports numpy and fmpy and ends: what any
+    run's start-up in a new process costs at the least."""
+    spent = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", IMPORTS_ONLY], check=True)
+        spent.append(time.perf_counter() - start)
+    return sorted(spent)[repeats // 2]
 
 
 PARTS = (  # (part, what the profiled functions' files contain), first match wins
@@ -193,8 +208,12 @@ def main() -> None:
           "functions): " + "; ".join(f"{name} {seconds:.2f} s ({seconds / total:.0%})"
                                      for name, seconds in parts.items()))
     startup, whole = startup_share(args.stop)
+    floor = imports_only()
     print(f"start-up (process start to the first macro step) {startup:.2f} s of a "
-          f"{whole:.2f} s run in a new process: {startup / whole:.1%} (goal at most 10 %)")
+          f"{whole:.2f} s run in a new process: {startup / whole:.1%} (goal at most 10 %); "
+          f"a new process that only imports numpy and fmpy takes {floor:.2f} s: a start-up "
+          f"of only that before the same run's steps would be "
+          f"{floor / (floor + whole - startup):.1%}")
     _, both = runs_at_once(args.stop, 2)
     print(f"two such runs at once in two processes: {both:.2f} s, {both / whole:.2f}x one run "
           f"(one core each: about 1x on 2 free cores)")
