@@ -230,6 +230,8 @@ class Radiator(ReceiverSound):
         self._history_length = self._delay + self._bins + _BLOCK
         self._amplitude_map = self._interval_amplitude_map()
         self._free_step = np.exp(self._lam * self.sample_period)
+        self._free_step.setflags(write=False)
+        self._kept_powers: tuple[int | None, np.ndarray | None] = (None, None)  # _powers
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
         self._inverse_tolerance = phase**3 / (1e4 * np.finfo(float).eps)  # innovations
         # below 1e4 eps / phase^3 of the largest amplitude are round-off
@@ -489,10 +491,11 @@ class Radiator(ReceiverSound):
                                                                   qn, vn])
                 free = self._amplitude * self._free_step
                 innovation = amplitude - free
-                scale = np.abs(amplitude).max()  # the largest mode sets the pressure scale
+                # the largest mode sets the pressure scale
+                scale = np.maximum.reduce(np.abs(amplitude))
                 relative = np.abs(innovation) * self._inverse_tolerance
                 row = self._history[(n - 1) % self._history_length]
-                if relative.max() <= scale:  # every innovation negligible
+                if np.maximum.reduce(relative) <= scale:  # every innovation negligible
                     row[:] = 0.0
                     self._amplitude = free
                 else:
@@ -534,14 +537,22 @@ class Radiator(ReceiverSound):
         """exp(lambda_k (time - t_Nf)) (K,): P(N_f) carried to the present time (once a step)."""
         if self._carried is None:
             samples = self._coefficient_interval - self._reference_interval
-            self._carried = np.exp(self._lam * self._offset) * self._powers(samples)
+            within = (self._free_step if self._offset == self.sample_period  # on the grid
+                      else np.exp(self._lam * self._offset))
+            self._carried = within * self._powers(samples)
         return self._carried
 
     def _powers(self, samples: int) -> np.ndarray:
-        """exp(lambda_k T samples) (K,): the free evolution over whole sample periods."""
+        """exp(lambda_k T samples) (K,), read-only: the free evolution over whole sample
+        periods (the last count's is kept: a step's energy and pressures ask for it)."""
         if samples == 1:
             return self._free_step
-        return np.exp(self._lam * (samples * self.sample_period))
+        kept = self._kept_powers
+        if kept[0] != samples:
+            powers = np.exp(self._lam * (samples * self.sample_period))
+            powers.setflags(write=False)
+            kept = self._kept_powers = (samples, powers)
+        return kept[1]
 
     def _advance_to(self, n: int) -> None:
         """Carry P to interval n; a forced interval becomes the reference, the moments
