@@ -10,6 +10,14 @@ evaluates forced intervals in blocks, one step in a block's length carrying the
 block's cost, which only the mean shows. The radiator runs forced at every step (an
 active force) and ringing freely (an impact's tail), read at all 513 receivers or at
 3, with its power and energy.
+
+Floors, timed in the same run: the doStep of a pythonfmu FMU that does nothing (built
+here from IDLE_SOURCE: the call's own cost), each model's own step in numpy with no FMI
+(PlateDynamics.step, Radiator.step, fed the FMU's inputs; the "model us" columns: the
+step's median, and the mean of it and the reads of the outputs the FMU is read for),
+and the set and get of the case's values with no step between (the FMI transfer alone).
+The last table sets each per-step goal beside the measured ratio and that floor: the
+idle doStep and the model's step, plus the transfer for a set + doStep + get.
 """
 
 from __future__ import annotations
@@ -59,7 +67,7 @@ class Case:
     span: int = 0
     time: float = 0.0
     model: Callable[[float, int], None] | None = None  # the model's own step i of h s
-    model_reads: Callable[[], None] = lambda: None  # and its reads of the outputs read
+    model_reads: Callable[[], None] | None = None  # and its reads of the outputs read
 
     def measure_model(self, h: float, calls: int) -> tuple[float, float] | None:
         """Median us of the model's own step (numpy, no FMI) and mean us of the step and
@@ -71,9 +79,17 @@ class Case:
             t0 = time.perf_counter()
             self.model(h, i)
             t1 = time.perf_counter()
-            self.model_reads()
+            if self.model_reads is not None:
+                self.model_reads()
             step[i], trip[i] = t1 - t0, time.perf_counter() - t0
         return float(np.median(step) * 1e6), float(np.mean(trip) * 1e6)
+
+    def transfer(self, calls: int = 500) -> float:
+        """Median us of the set and the get of the case's values with no step between."""
+        def both() -> None:
+            self.inputs.write()
+            self.outputs.read()
+        return median_us(both, calls)
 
     def measure(self, h: float, calls: int) -> tuple[float, float, float]:
         """Median us of do_step alone and of set + do_step + get, and the latter's mean."""
@@ -159,7 +175,7 @@ def radiator_case(h: float, forced: bool, read: str) -> Case:
         twin.step(2e-4, row[:ACOUSTIC], row[ACOUSTIC:])
     timed = np.array(rows[warm:])
 
-    def model(step: float, i: int) -> None:  # the same steps and reads, in numpy
+    def model(step: float, i: int) -> None:  # the same steps, in numpy
         row = timed[i % len(timed)]
         twin.step(step, row[:ACOUSTIC], row[ACOUSTIC:])
 
@@ -189,25 +205,44 @@ class Idle(Fmi2Slave):
 '''
 
 
-def idle_slave(folder: Path) -> Slave:
-    """The Idle FMU, built into ``folder`` by pythonfmu's builder, instantiated."""
+def idle_step_us(folder: Path, calls: int = 5000) -> float:
+    """Median us of the doStep of the Idle FMU (built into ``folder`` by pythonfmu's
+    builder), timed as Case.measure times a doStep."""
     from pythonfmu.builder import FmuBuilder
 
     source = folder / "idle.py"
     source.write_text(IDLE_SOURCE)
-    slave = Slave(FmuBuilder.build_FMU(source, dest=folder), "idle")
-    slave.initialize(0.0)
-    return slave
+    with Slave(FmuBuilder.build_FMU(source, dest=folder), "idle") as idle:
+        idle.initialize(0.0)
+        spent, t, h = np.empty(calls), 0.0, 2e-4
+        for i in range(calls):
+            start = time.perf_counter()
+            idle.do_step(t, h)
+            spent[i] = time.perf_counter() - start
+            t += h
+    return float(np.median(spent) * 1e6)
 
 
-def plate_model(plate: Slave, forces: np.ndarray) -> Callable[[float, int], None]:
-    """The plate FMU's own step in numpy: PlateDynamics.step of its modes and its two
-    force points (contact, active), the contact force cycled through ``forces``."""
+def plate_model(plate: Slave, forces: np.ndarray) -> tuple[Callable[[float, int], None],
+                                                           Callable[[], None]]:
+    """The plate FMU's own step in numpy (PlateDynamics.step of its modes and its two
+    force points, contact and active, the contact force cycled through ``forces``) and
+    the reads of what the plate case reads: the prediction for the step and the 24
+    acoustic modes' q and q'."""
     modes = plate_modes(Plate(), 2.0 * math.pi * plate.get("mode_frequency_limit"))
     dynamics = PlateDynamics(modes, [(plate.get("impact_x"), plate.get("impact_y")),
                                      (plate.get("control_x"), plate.get("control_y"))])
     ends = [np.array([f, 0.0]) for f in forces[:, 0]]
-    return lambda h, i: dynamics.step(h, ends[i % len(ends)])
+    step = [0.0]
+
+    def model(h: float, i: int) -> None:
+        dynamics.step(h, ends[i % len(ends)])
+        step[0] = h
+
+    def reads() -> None:
+        dynamics.prediction(step[0], 0, np.zeros(2))
+        dynamics.lowest(ACOUSTIC)
+    return model, reads
 
 
 def main() -> None:
@@ -220,14 +255,12 @@ def main() -> None:
           f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x); timed again "
           f"right before each case, whose ratios use that figure")
     forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
+    model, reads = plate_model(plate, forces)
     plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
-                      plate.handle(PLATE_PREDICTION + MODAL), model=plate_model(plate, forces))
+                      plate.handle(PLATE_PREDICTION + MODAL), model=model, model_reads=reads)
     with tempfile.TemporaryDirectory() as folder:
-        idle = idle_slave(Path(folder))
-        clock = iter(range(10**9))
-        idle_step = median_us(lambda: idle.do_step(next(clock) * 2e-4, 2e-4))
-        idle_base = median_us(one.read)
-        idle.close()
+        idle_step = idle_step_us(Path(folder))
+    idle_base = median_us(one.read)
     rows = []
     for h in STEPS:
         plate.set("prediction_step", h)
@@ -237,7 +270,7 @@ def main() -> None:
             base = median_us(one.read, 2000)  # the machine's speed drifts: the base beside
             step, trip, mean = case.measure(h, CALLS[h])  # each case
             rows.append((case.label, h, base, step, trip, mean, len(case.inputs),
-                         len(case.outputs), case.measure_model(h, CALLS[h])))
+                         len(case.outputs), case.measure_model(h, CALLS[h]), case.transfer()))
             if case.rollback is not None:
                 case.slave.free_state(case.rollback)
             if case is not plate_case:
@@ -245,15 +278,16 @@ def main() -> None:
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
           f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get"
-          f"  {'model us':>9} {'mean':>7}")
-    for label, h, base, step, trip, mean, n_in, n_out, model in rows:
-        alone = f"  {model[0]:9.1f} {model[1]:7.1f}" if model else ""
+          f"  {'model us':>9} {'mean':>7} {'transfer us':>12}")
+    for label, h, base, step, trip, mean, n_in, n_out, model, transfer in rows:
+        alone = (f"  {model[0]:9.1f} {model[1]:7.1f}" if model else " " * 19) \
+            + f" {transfer:12.1f}"
         print(f"{label:42s} {format_step(h):>6} {base:8.2f} {step:10.1f} {step / base:7.1f} "
               f"{trip:16.1f} {trip / base:7.1f} {mean:8.1f} {mean / base:7.1f}  {n_in}/{n_out}"
               + alone)
     print(f"model us: the model's own step in numpy, no FMI (median), and the mean of it and "
-          f"its reads. An FMU whose "
-          f"doStep does nothing: {idle_step:.2f} us = {idle_step / idle_base:.2f}x a get "
+          f"its reads; transfer us: the case's set and get with no step between. An FMU "
+          f"whose doStep does nothing: {idle_step:.2f} us = {idle_step / idle_base:.2f}x a get "
           f"({idle_base:.2f} us, timed beside it)")
     print_goals(rows, idle_step / idle_base)
 
@@ -266,15 +300,17 @@ GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean
 
 
 def print_goals(rows: list[tuple], idle: float) -> None:
-    """Each goal (x a get) beside the measured ratio and the floor: the idle doStep plus
-    the model's own step (median for a doStep, mean for a mean), both in gets."""
+    """Each goal (x a get) beside the measured ratio and the floor, in gets: the idle
+    doStep and the model's own step (its median for a doStep; for a set + doStep + get,
+    the mean of it and its reads, and the case's transfer)."""
     print(f"{'goal (x a get, 0.2 ms)':66s} {'goal':>6} {'measured':>9} {'floor':>7}")
     for label, h, figure, goal in GOALS:
         row = next(r for r in rows if r[0] == label and r[1] == h)
-        base, step, mean, model = row[2], row[3], row[5], row[8]
-        measured, alone = (step, model[0]) if figure == "doStep" else (mean, model[1])
+        base, step, mean, model, transfer = row[2], row[3], row[5], row[8], row[9]
+        measured, floor = ((step, model[0]) if figure == "doStep"
+                           else (mean, model[1] + transfer))
         name = f"{label}, {'doStep' if figure == 'doStep' else 'set + doStep + get, mean'}"
-        print(f"{name:66s} {goal:6.1f} {measured / base:9.1f} {idle + alone / base:7.1f}")
+        print(f"{name:66s} {goal:6.1f} {measured / base:9.1f} {idle + floor / base:7.1f}")
 
 
 def format_step(h: float) -> str:

@@ -88,17 +88,18 @@ def runs_at_once(stop: float, count: int) -> tuple[float, float]:
     return (max(t["first_step"] for t in times) - launch, max(t["end"] for t in times) - launch)
 
 
-IMPORTS_ONLY = "import numpy, fmpy.fmi2, fmpy.model_description"
+IMPORTS_ONLY = "import time, numpy, fmpy.fmi2, fmpy.model_description; print(time.time())"
 
 
 def imports_only(repeats: int = 3) -> float:
-    """Median wall s of a new process that imports numpy and fmpy and ends: what any
-    run's start-up in a new process costs at the least."""
+    """Median wall s from the launch of a new process to the end of its imports of numpy
+    and fmpy (timed as the start-up is): what any run's start-up costs at the least."""
     spent = []
     for _ in range(repeats):
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-c", IMPORTS_ONLY], check=True)
-        spent.append(time.perf_counter() - start)
+        launch = time.time()
+        out = subprocess.run([sys.executable, "-c", IMPORTS_ONLY], check=True,
+                             capture_output=True, text=True).stdout
+        spent.append(float(out.split()[-1]) - launch)
     return sorted(spent)[repeats // 2]
 
 
@@ -211,8 +212,8 @@ def main() -> None:
     floor = imports_only()
     print(f"start-up (process start to the first macro step) {startup:.2f} s of a "
           f"{whole:.2f} s run in a new process: {startup / whole:.1%} (goal at most 10 %); "
-          f"a new process that only imports numpy and fmpy takes {floor:.2f} s: a start-up "
-          f"of only that before the same run's steps would be "
+          f"a new process imports numpy and fmpy in {floor:.2f} s: a start-up of only that "
+          f"before the rest of the same run would be "
           f"{floor / (floor + whole - startup):.1%}")
     _, both = runs_at_once(args.stop, 2)
     print(f"two such runs at once in two processes: {both:.2f} s, {both / whole:.2f}x one run "
