@@ -11,13 +11,17 @@ block's cost, which only the mean shows. The radiator runs forced at every step 
 active force) and ringing freely (an impact's tail), read at all 513 receivers or at
 3, with its power and energy.
 
-Floors, timed in the same run: the doStep of a pythonfmu FMU that does nothing (built
-here from IDLE_SOURCE: the call's own cost), each model's own step in numpy with no FMI
-(PlateDynamics.step, Radiator.step, fed the FMU's inputs; the "model us" columns: the
-step's median, and the mean of it and the reads of the outputs the FMU is read for),
-and the set and get of the case's values with no step between (the FMI transfer alone).
-The last table sets each per-step goal beside the measured ratio and that floor: the
-idle doStep and the model's step, plus the transfer for a set + doStep + get.
+Floors: the doStep of a pythonfmu FMU that does nothing (built here from IDLE_SOURCE: the
+call's own cost), each model's own step in numpy with no FMI (PlateDynamics.step,
+Radiator.step, fed the FMU's inputs; the "model us" columns: the step's median, and the
+mean of it and the reads of the outputs the FMU is read for), and the set and get of the
+case's values again with no step between (the FMI transfer alone). A case times blocks
+of BLOCK calls of each of these in turn, after a block of the baseline get, so each
+ratio is the median over blocks of ratios of calls made milliseconds apart, each kind
+warm in its block: this machine's call cost switches between about 2.8 and 6 us for
+seconds at a time. The last table sets each per-step goal beside the measured ratio and
+that floor: the idle doStep and the model's step, plus the transfer for a set + doStep
++ get.
 """
 
 from __future__ import annotations
@@ -53,10 +57,43 @@ MODAL = [f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
          for k in range(1, ACOUSTIC + 1)]
 
 
+BLOCK = 50  # calls of one kind timed in a row (warm), before the next kind's
+
+
+@dataclass
+class Timings:
+    """Single calls of one case, in us, in blocks of BLOCK calls of each kind in turn: the
+    base get, the idle FMU's doStep, the FMU's set + doStep + get (and the doStep alone),
+    the set and get again with no step (the transfer), and the model's own step and its
+    reads (zeros without a model)."""
+
+    base: np.ndarray
+    idle: np.ndarray
+    step: np.ndarray
+    trip: np.ndarray
+    transfer: np.ndarray
+    model: np.ndarray
+    model_trip: np.ndarray
+
+    def ratio(self, *names: str, statistic: Callable = np.median) -> float:
+        """The median over the blocks of the ``statistic`` of ``names`` (summed) over the
+        median of the base."""
+        parts = sum(getattr(self, name) for name in names)
+        blocks = [statistic(part) / np.median(base) for part, base in
+                  zip(np.split(parts, self.blocks), np.split(self.base, self.blocks),
+                      strict=True)]
+        return float(np.median(blocks))
+
+    @property
+    def blocks(self) -> int:
+        return self.base.size // BLOCK
+
+
 @dataclass
 class Case:
-    """One FMU in one regime: the inputs written (rows cycled), the outputs read, and
-    optionally a state rolled back to (untimed) every ``span`` steps."""
+    """One FMU in one regime: the inputs written (rows cycled), the outputs read,
+    optionally a state rolled back to (untimed) every ``span`` steps, and optionally the
+    model's own step i of h s in numpy (``model``) and its reads (``model_reads``)."""
 
     label: str
     slave: Slave
@@ -66,51 +103,53 @@ class Case:
     rollback: object | None = None
     span: int = 0
     time: float = 0.0
-    model: Callable[[float, int], None] | None = None  # the model's own step i of h s
-    model_reads: Callable[[], None] | None = None  # and its reads of the outputs read
+    model: Callable[[float, int], None] | None = None
+    model_reads: Callable[[], None] | None = None
 
-    def measure_model(self, h: float, calls: int) -> tuple[float, float] | None:
-        """Median us of the model's own step (numpy, no FMI) and mean us of the step and
-        its reads, if it has a model."""
-        if self.model is None:
-            return None
-        step, trip = np.empty(calls), np.empty(calls)
-        for i in range(calls):
-            t0 = time.perf_counter()
-            self.model(h, i)
-            t1 = time.perf_counter()
-            if self.model_reads is not None:
-                self.model_reads()
-            step[i], trip[i] = t1 - t0, time.perf_counter() - t0
-        return float(np.median(step) * 1e6), float(np.mean(trip) * 1e6)
-
-    def transfer(self, calls: int = 500) -> float:
-        """Median us of the set and the get of the case's values with no step between."""
-        def both() -> None:
-            self.inputs.write()
-            self.outputs.read()
-        return median_us(both, calls)
-
-    def measure(self, h: float, calls: int) -> tuple[float, float, float]:
-        """Median us of do_step alone and of set + do_step + get, and the latter's mean."""
-        step, trip = np.empty(calls), np.empty(calls)
+    def measure(self, h: float, calls: int, base: Handle, idle: Idle) -> Timings:
+        """``calls`` (a multiple of BLOCK) of each kind, a block of each in turn: every
+        ratio compares blocks timed milliseconds apart (the machine's speed drifts over
+        seconds), each kind warm in its block."""
+        t = {name: np.zeros(calls) for name in Timings.__dataclass_fields__}
         start_time = self.time
-        for i in range(calls):
-            if self.rollback is not None and i % self.span == 0:
-                self.slave.set_state(self.rollback)
-                self.time = start_time
-            t0 = time.perf_counter()
-            self.inputs.values[:] = self.rows[i % len(self.rows)]
-            self.inputs.write()
-            t1 = time.perf_counter()
-            self.slave.do_step(self.time, h)
-            t2 = time.perf_counter()
-            self.outputs.read()
-            t3 = time.perf_counter()
-            self.time += h
-            step[i], trip[i] = t2 - t1, t3 - t0
-        return (float(np.median(step) * 1e6), float(np.median(trip) * 1e6),
-                float(np.mean(trip) * 1e6))
+        for first in range(0, calls, BLOCK):
+            block = range(first, first + BLOCK)
+            for i in block:
+                t0 = time.perf_counter()
+                base.read()
+                t["base"][i] = time.perf_counter() - t0
+            for i in block:
+                t0 = time.perf_counter()
+                idle.step()
+                t["idle"][i] = time.perf_counter() - t0
+            for i in block:
+                if self.rollback is not None and i % self.span == 0:
+                    self.slave.set_state(self.rollback)
+                    self.time = start_time
+                t0 = time.perf_counter()
+                self.inputs.values[:] = self.rows[i % len(self.rows)]
+                self.inputs.write()
+                t1 = time.perf_counter()
+                self.slave.do_step(self.time, h)
+                t2 = time.perf_counter()
+                self.outputs.read()
+                t["step"][i], t["trip"][i] = t2 - t1, time.perf_counter() - t0
+                self.time += h
+            for i in block:
+                t0 = time.perf_counter()
+                self.inputs.write()
+                self.outputs.read()
+                t["transfer"][i] = time.perf_counter() - t0
+            if self.model is None:
+                continue
+            for i in block:
+                t0 = time.perf_counter()
+                self.model(h, i)
+                t1 = time.perf_counter()
+                if self.model_reads is not None:
+                    self.model_reads()
+                t["model"][i], t["model_trip"][i] = t1 - t0, time.perf_counter() - t0
+        return Timings(**{name: values * 1e6 for name, values in t.items()})
 
 
 def median_us(call, calls: int = 5000) -> float:
@@ -168,10 +207,10 @@ def radiator_case(h: float, forced: bool, read: str) -> Case:
         plate.step(h if len(rows) > warm else 2e-4, [f])
     radiator = open_slave("AcousticRadiator", f"radiator{h:g}{forced}{read}")
     inputs = radiator.handle(MODAL)
-    warm_up = Case("warm-up", radiator, inputs, np.array(rows[:warm]), inputs)
-    warm_up.measure(2e-4, warm)
     twin = Radiator(modes, hemisphere())
-    for row in rows[:warm]:
+    for n, row in enumerate(rows[:warm]):  # the FMU and its model warmed up alike
+        inputs.set(row)
+        radiator.do_step(n * 2e-4, 2e-4)
         twin.step(2e-4, row[:ACOUSTIC], row[ACOUSTIC:])
     timed = np.array(rows[warm:])
 
@@ -184,7 +223,7 @@ def radiator_case(h: float, forced: bool, read: str) -> Case:
 
     kind = "forced" if forced else "free"
     return Case(f"AcousticRadiator, {kind}, {read}", radiator, inputs, timed,
-                radiator.handle([*RECEIVERS[read], "power", "energy"]), time=warm_up.time,
+                radiator.handle([*RECEIVERS[read], "power", "energy"]), time=warm * 2e-4,
                 model=model, model_reads=reads)
 
 
@@ -205,22 +244,21 @@ class Idle(Fmi2Slave):
 '''
 
 
-def idle_step_us(folder: Path, calls: int = 5000) -> float:
-    """Median us of the doStep of the Idle FMU (built into ``folder`` by pythonfmu's
-    builder), timed as Case.measure times a doStep."""
-    from pythonfmu.builder import FmuBuilder
+class Idle:
+    """The Idle FMU (built into a folder by pythonfmu's builder), stepped by 0.2 ms."""
 
-    source = folder / "idle.py"
-    source.write_text(IDLE_SOURCE)
-    with Slave(FmuBuilder.build_FMU(source, dest=folder), "idle") as idle:
-        idle.initialize(0.0)
-        spent, t, h = np.empty(calls), 0.0, 2e-4
-        for i in range(calls):
-            start = time.perf_counter()
-            idle.do_step(t, h)
-            spent[i] = time.perf_counter() - start
-            t += h
-    return float(np.median(spent) * 1e6)
+    def __init__(self, folder: Path) -> None:
+        from pythonfmu.builder import FmuBuilder
+
+        source = folder / "idle.py"
+        source.write_text(IDLE_SOURCE)
+        self.slave = Slave(FmuBuilder.build_FMU(source, dest=folder), "idle")
+        self.slave.initialize(0.0)
+        self.time = 0.0
+
+    def step(self) -> None:
+        self.slave.do_step(self.time, 2e-4)
+        self.time += 2e-4
 
 
 def plate_model(plate: Slave, forces: np.ndarray) -> tuple[Callable[[float, int], None],
@@ -253,43 +291,45 @@ def main() -> None:
     by_name = median_us(lambda: plate.get("impact_displacement"))
     print(f"baseline: fmi2GetReal of 1 variable through a handle {baseline:.2f} us "
           f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x); timed again "
-          f"right before each case, whose ratios use that figure")
+          f"in blocks between every case's blocks of calls")
     forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
     model, reads = plate_model(plate, forces)
     plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
                       plate.handle(PLATE_PREDICTION + MODAL), model=model, model_reads=reads)
-    with tempfile.TemporaryDirectory() as folder:
-        idle_step = idle_step_us(Path(folder))
-    idle_base = median_us(one.read)
     rows = []
-    for h in STEPS:
-        plate.set("prediction_step", h)
-        radiators = [radiator_case(h, forced, read) for forced in (True, False)
-                     for read in RECEIVERS]
-        for case in [*sphere_cases(plate, h), plate_case, *radiators]:
-            base = median_us(one.read, 2000)  # the machine's speed drifts: the base beside
-            step, trip, mean = case.measure(h, CALLS[h])  # each case
-            rows.append((case.label, h, base, step, trip, mean, len(case.inputs),
-                         len(case.outputs), case.measure_model(h, CALLS[h]), case.transfer()))
-            if case.rollback is not None:
-                case.slave.free_state(case.rollback)
-            if case is not plate_case:
-                case.slave.close()
+    with tempfile.TemporaryDirectory() as folder:
+        idle = Idle(Path(folder))
+        for h in STEPS:
+            plate.set("prediction_step", h)
+            radiators = [radiator_case(h, forced, read) for forced in (True, False)
+                         for read in RECEIVERS]
+            for case in [*sphere_cases(plate, h), plate_case, *radiators]:
+                rows.append((case, h, case.measure(h, CALLS[h], one, idle)))
+                if case.rollback is not None:
+                    case.slave.free_state(case.rollback)
+                if case is not plate_case:
+                    case.slave.close()
+        idle.slave.close()
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
           f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get"
-          f"  {'model us':>9} {'mean':>7} {'transfer us':>12}")
-    for label, h, base, step, trip, mean, n_in, n_out, model, transfer in rows:
-        alone = (f"  {model[0]:9.1f} {model[1]:7.1f}" if model else " " * 19) \
-            + f" {transfer:12.1f}"
-        print(f"{label:42s} {format_step(h):>6} {base:8.2f} {step:10.1f} {step / base:7.1f} "
-              f"{trip:16.1f} {trip / base:7.1f} {mean:8.1f} {mean / base:7.1f}  {n_in}/{n_out}"
-              + alone)
-    print(f"model us: the model's own step in numpy, no FMI (median), and the mean of it and "
-          f"its reads; transfer us: the case's set and get with no step between. An FMU "
-          f"whose doStep does nothing: {idle_step:.2f} us = {idle_step / idle_base:.2f}x a get "
-          f"({idle_base:.2f} us, timed beside it)")
-    print_goals(rows, idle_step / idle_base)
+          f"  {'model us':>9} {'mean':>7} {'transfer us':>12} {'idle us':>8}")
+    for case, h, t in rows:
+        base = np.median(t.base)
+        alone = (f"  {np.median(t.model):9.1f} {np.mean(t.model_trip):7.1f}"
+                 if case.model else " " * 19)
+        print(f"{case.label:42s} {format_step(h):>6} {base:8.2f} {np.median(t.step):10.1f} "
+              f"{t.ratio('step'):7.1f} {np.median(t.trip):16.1f} "
+              f"{t.ratio('trip'):7.1f} {np.mean(t.trip):8.1f} "
+              f"{t.ratio('trip', statistic=np.mean):7.1f}  {len(case.inputs)}/"
+              f"{len(case.outputs)}{alone} {np.median(t.transfer):12.1f} "
+              f"{np.median(t.idle):8.2f}")
+    print(f"x base: the median over blocks of {BLOCK} calls of their median's ratio to the "
+          "gets timed just before them (for the mean: of their mean); model us: the "
+          "model's own step in numpy, no FMI (median), and the mean of it and its reads; "
+          "transfer us: the case's set and get again with no step between; idle us: the "
+          "doStep of an FMU that does nothing")
+    print_goals(rows)
 
 
 GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean, goal)
@@ -299,18 +339,21 @@ GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean
 )
 
 
-def print_goals(rows: list[tuple], idle: float) -> None:
-    """Each goal (x a get) beside the measured ratio and the floor, in gets: the idle
-    doStep and the model's own step (its median for a doStep; for a set + doStep + get,
-    the mean of it and its reads, and the case's transfer)."""
+def print_goals(rows: list[tuple[Case, float, Timings]]) -> None:
+    """Each goal (x a get) beside the measured ratio and the floor, in gets, block by
+    block as the ratios: the idle doStep and the model's own step (medians); for a set +
+    doStep + get, the mean of the idle doStep, the model's step and reads and the case's
+    transfer."""
     print(f"{'goal (x a get, 0.2 ms)':66s} {'goal':>6} {'measured':>9} {'floor':>7}")
     for label, h, figure, goal in GOALS:
-        row = next(r for r in rows if r[0] == label and r[1] == h)
-        base, step, mean, model, transfer = row[2], row[3], row[5], row[8], row[9]
-        measured, floor = ((step, model[0]) if figure == "doStep"
-                           else (mean, model[1] + transfer))
+        case, _, t = next(row for row in rows if row[0].label == label and row[1] == h)
+        if figure == "doStep":
+            measured, floor = t.ratio("step"), t.ratio("idle") + t.ratio("model")
+        else:
+            measured = t.ratio("trip", statistic=np.mean)
+            floor = t.ratio("idle", "model_trip", "transfer", statistic=np.mean)
         name = f"{label}, {'doStep' if figure == 'doStep' else 'set + doStep + get, mean'}"
-        print(f"{name:66s} {goal:6.1f} {measured / base:9.1f} {idle + floor / base:7.1f}")
+        print(f"{name:66s} {goal:6.1f} {measured:9.1f} {floor:7.1f}")
 
 
 def format_step(h: float) -> str:
