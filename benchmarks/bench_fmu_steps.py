@@ -2,26 +2,26 @@
 
 Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.slave
 (fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms steps. The baseline,
-timed in the same run, is the cheapest call into a pythonfmu FMU: fmi2GetReal of one
+timed in the same run, is a cheap call into a pythonfmu FMU: fmi2GetReal of one
 variable through a cached handle (its ``read``: the call itself, whatever the handle's
 cache would skip; the sets and gets below are timed so too). Figures are medians of
-single calls, in microseconds, and the mean of set + doStep + get: the radiator
+single calls, in microseconds, and means of set + doStep + get: the radiator
 evaluates forced intervals in blocks, one step in a block's length carrying the
 block's cost, which only the mean shows. The radiator runs forced at every step (an
 active force) and ringing freely (an impact's tail), read at all 513 receivers or at
 3, with its power and energy.
 
 Floors: the doStep of a pythonfmu FMU that does nothing (built here from IDLE_SOURCE: the
-call's own cost), each model's own step in numpy with no FMI (PlateDynamics.step,
+call's own cost) and each model's own step in numpy with no FMI (PlateDynamics.step,
 Radiator.step, fed the FMU's inputs; the "model us" columns: the step's median, and the
-mean of it and the reads of the outputs the FMU is read for), and the set and get of the
-case's values again with no step between (the FMI transfer alone). A case times blocks
-of BLOCK calls of each of these in turn, after a block of the baseline get, so each
-ratio is the median over blocks of ratios of calls made milliseconds apart, each kind
-warm in its block: this machine's call cost switches between about 2.8 and 6 us for
-seconds at a time. The last table sets each per-step goal beside the measured ratio and
-that floor: the idle doStep and the model's step, plus the transfer for a set + doStep
-+ get.
+mean of it and the reads of the outputs the FMU is read for). Beside them, this FMU's
+own set and get of the case's values again with no step between (its transfer: no
+floor, a leaner FMI layer could cut part of it). A case times a block of BLOCK calls of
+each kind in turn, the first a block of the baseline get, so a ratio is taken block by
+block against the gets of the same round, milliseconds apart, each kind warm in its
+block: this machine's call cost switches between about 2.8 and 6 us for seconds at a
+time. The last table sets each per-step goal beside the measured ratio and the floor:
+the idle doStep and the model's step (for a set + doStep + get, its step and reads).
 """
 
 from __future__ import annotations
@@ -76,13 +76,16 @@ class Timings:
     model_trip: np.ndarray
 
     def ratio(self, *names: str, statistic: Callable = np.median) -> float:
-        """The median over the blocks of the ``statistic`` of ``names`` (summed) over the
-        median of the base."""
+        """Block by block, the ``statistic`` (np.median or np.mean) of ``names`` (summed
+        call by call: only for means) over the median of the round's base; the blocks'
+        ratios then combined by the same statistic (a mean keeps the radiator's block
+        evaluations, one every 16 forced intervals, at their share)."""
+        assert statistic is np.mean or len(names) == 1
         parts = sum(getattr(self, name) for name in names)
         blocks = [statistic(part) / np.median(base) for part, base in
                   zip(np.split(parts, self.blocks), np.split(self.base, self.blocks),
                       strict=True)]
-        return float(np.median(blocks))
+        return float(statistic(blocks))
 
     @property
     def blocks(self) -> int:
@@ -110,8 +113,11 @@ class Case:
         """``calls`` (a multiple of BLOCK) of each kind, a block of each in turn: every
         ratio compares blocks timed milliseconds apart (the machine's speed drifts over
         seconds), each kind warm in its block."""
+        assert calls % BLOCK == 0, f"calls = {calls} must be a multiple of {BLOCK}"
         t = {name: np.zeros(calls) for name in Timings.__dataclass_fields__}
         start_time = self.time
+        self.inputs.write()  # untimed: the FMU's read and write plans made, no step
+        self.outputs.read()
         for first in range(0, calls, BLOCK):
             block = range(first, first + BLOCK)
             for i in block:
@@ -120,8 +126,9 @@ class Case:
                 t["base"][i] = time.perf_counter() - t0
             for i in block:
                 t0 = time.perf_counter()
-                idle.step()
+                idle.slave.do_step(idle.time, idle.step)
                 t["idle"][i] = time.perf_counter() - t0
+                idle.time += idle.step
             for i in block:
                 if self.rollback is not None and i % self.span == 0:
                     self.slave.set_state(self.rollback)
@@ -152,7 +159,9 @@ class Case:
         return Timings(**{name: values * 1e6 for name, values in t.items()})
 
 
-def median_us(call, calls: int = 5000) -> float:
+def median_us(call: Callable[[], object]) -> float:
+    """Median us of 5000 single calls."""
+    calls = 5000
     spent = np.empty(calls)
     for i in range(calls):
         start = time.perf_counter()
@@ -245,7 +254,10 @@ class Idle(Fmi2Slave):
 
 
 class Idle:
-    """The Idle FMU (built into a folder by pythonfmu's builder), stepped by 0.2 ms."""
+    """The Idle FMU (built into a folder by pythonfmu's builder), stepped by ``step`` s
+    from ``time``."""
+
+    step = 2e-4
 
     def __init__(self, folder: Path) -> None:
         from pythonfmu.builder import FmuBuilder
@@ -255,10 +267,6 @@ class Idle:
         self.slave = Slave(FmuBuilder.build_FMU(source, dest=folder), "idle")
         self.slave.initialize(0.0)
         self.time = 0.0
-
-    def step(self) -> None:
-        self.slave.do_step(self.time, 2e-4)
-        self.time += 2e-4
 
 
 def plate_model(plate: Slave, forces: np.ndarray) -> tuple[Callable[[float, int], None],
@@ -291,7 +299,7 @@ def main() -> None:
     by_name = median_us(lambda: plate.get("impact_displacement"))
     print(f"baseline: fmi2GetReal of 1 variable through a handle {baseline:.2f} us "
           f"(Slave.get by name {by_name:.2f} us = {by_name / baseline:.1f} x); timed again "
-          f"in blocks between every case's blocks of calls")
+          f"in blocks that open every round of a case's blocks of calls")
     forces = 1e3 * np.random.default_rng(2).random((CALLS[1e-6], 1))
     model, reads = plate_model(plate, forces)
     plate_case = Case("ModalPlate, 5748 modes", plate, plate.handle(["contact_force"]), forces,
@@ -312,8 +320,8 @@ def main() -> None:
         idle.slave.close()
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
-          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7}  set/get"
-          f"  {'model us':>9} {'mean':>7} {'transfer us':>12} {'idle us':>8}")
+          f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7} {'set/get':>7}"
+          f"  {'model us':>9} {'+reads':>7} {'transfer us':>12} {'idle us':>8}")
     for case, h, t in rows:
         base = np.median(t.base)
         alone = (f"  {np.median(t.model):9.1f} {np.mean(t.model_trip):7.1f}"
@@ -321,14 +329,16 @@ def main() -> None:
         print(f"{case.label:42s} {format_step(h):>6} {base:8.2f} {np.median(t.step):10.1f} "
               f"{t.ratio('step'):7.1f} {np.median(t.trip):16.1f} "
               f"{t.ratio('trip'):7.1f} {np.mean(t.trip):8.1f} "
-              f"{t.ratio('trip', statistic=np.mean):7.1f}  {len(case.inputs)}/"
-              f"{len(case.outputs)}{alone} {np.median(t.transfer):12.1f} "
+              f"{t.ratio('trip', statistic=np.mean):7.1f} "
+              f"{f'{len(case.inputs)}/{len(case.outputs)}':>7}{alone} "
+              f"{np.median(t.transfer):12.1f} "
               f"{np.median(t.idle):8.2f}")
-    print(f"x base: the median over blocks of {BLOCK} calls of their median's ratio to the "
-          "gets timed just before them (for the mean: of their mean); model us: the "
-          "model's own step in numpy, no FMI (median), and the mean of it and its reads; "
-          "transfer us: the case's set and get again with no step between; idle us: the "
-          "doStep of an FMU that does nothing")
+    print(f"x base: over blocks of {BLOCK} calls, the median of a block's median over the "
+          f"median of the {BLOCK} gets that open its round (for the mean: the mean of a "
+          "block's mean over it); model us: the model's own step in numpy, no FMI (median), "
+          "+reads: the mean of it and its reads; transfer us: this FMU's set and get of the "
+          "case's values again with no step between; idle us: the doStep of an FMU that does "
+          "nothing")
     print_goals(rows)
 
 
@@ -342,18 +352,18 @@ GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean
 def print_goals(rows: list[tuple[Case, float, Timings]]) -> None:
     """Each goal (x a get) beside the measured ratio and the floor, in gets, block by
     block as the ratios: the idle doStep and the model's own step (medians); for a set +
-    doStep + get, the mean of the idle doStep, the model's step and reads and the case's
-    transfer."""
-    print(f"{'goal (x a get, 0.2 ms)':66s} {'goal':>6} {'measured':>9} {'floor':>7}")
+    doStep + get, the mean of the idle doStep and the model's step and reads (the FMU's
+    set and get of the values are left out: a leaner FMI layer could cut part of them)."""
+    print(f"{'goal (x a get)':66s} {'step':>6} {'goal':>6} {'measured':>9} {'floor':>7}")
     for label, h, figure, goal in GOALS:
-        case, _, t = next(row for row in rows if row[0].label == label and row[1] == h)
+        t = next(row[2] for row in rows if row[0].label == label and row[1] == h)
         if figure == "doStep":
             measured, floor = t.ratio("step"), t.ratio("idle") + t.ratio("model")
         else:
             measured = t.ratio("trip", statistic=np.mean)
-            floor = t.ratio("idle", "model_trip", "transfer", statistic=np.mean)
+            floor = t.ratio("idle", "model_trip", statistic=np.mean)
         name = f"{label}, {'doStep' if figure == 'doStep' else 'set + doStep + get, mean'}"
-        print(f"{name:66s} {goal:6.1f} {measured:9.1f} {floor:7.1f}")
+        print(f"{name:66s} {format_step(h):>6} {goal:6.1f} {measured:9.1f} {floor:7.1f}")
 
 
 def format_step(h: float) -> str:
