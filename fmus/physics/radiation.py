@@ -231,7 +231,8 @@ class Radiator(ReceiverSound):
         self._amplitude_map = self._interval_amplitude_map()
         self._free_step = np.exp(self._lam * self.sample_period)
         self._free_step.setflags(write=False)
-        self._kept_powers: tuple[int | None, np.ndarray | None] = (None, None)  # _powers
+        # _powers' last call: (count, exp(lambda T count))
+        self._kept_powers: tuple[int | None, np.ndarray | None] = (None, None)
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
         self._inverse_tolerance = phase**3 / (1e4 * np.finfo(float).eps)  # innovations
         # below 1e4 eps / phase^3 of the largest amplitude are round-off
