@@ -22,9 +22,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .run import CONTACT_VARIABLES, RunResult, acoustic_variables, run_scenario
-from .scenario import Scenario, ScenarioError, load_scenario
-from .ssp import System, read_system
+from orchestrator.cosim.ssp import System, read_system
+from orchestrator.impact.result import CONTACT_VARIABLES, RunResult, acoustic_variables
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = ["CONTACT_VARIABLES", "RunResult", "Scenario", "ScenarioError", "System",
            "acoustic_variables", "load", "run"]

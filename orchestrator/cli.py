@@ -15,13 +15,12 @@ from pathlib import Path
 
 from fmpy.validation import validate_fmu
 
-from fmus.build import ensure_fmus
-
-from .errors import CosimError
-from .impact_system import impact_system
-from .run import run_scenario
-from .scenario import load_scenario
-from .ssp import write_ssp
+from orchestrator.cosim.errors import CosimError
+from orchestrator.cosim.ssp import write_ssp
+from orchestrator.impact.fmus import ensure_fmus
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import load_scenario
+from orchestrator.impact.system import impact_system
 
 PROG = "impactnoise"
 STUDIES = ("thesis",)
@@ -186,7 +185,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .replay import replay
+    from orchestrator.impact.replay import replay
 
     def say(lines: list[str]) -> None:
         print("\n".join(lines), flush=True)
@@ -218,7 +217,7 @@ def _summary_lines(summary: dict) -> list[tuple[str, str]]:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from .simulate import describe, simulate
+    from orchestrator.cosim.simulate import describe, simulate
 
     folder = args.output or Path("runs") / args.path.stem
     print(describe(simulate(args.path, args.stop, args.step, args.algorithm, args.input,
@@ -227,7 +226,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _fmi_env(args: argparse.Namespace) -> int:
-    from .fmi_env import fmi_environment, shell_lines
+    from orchestrator.cosim.fmi_env import fmi_environment, shell_lines
 
     print(shell_lines(fmi_environment()), end="")
     return 0
@@ -245,22 +244,22 @@ def _identify_paths(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from .study import thesis
+    from .study import cases, thesis
 
     if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; available: {', '.join(STUDIES)}")
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs} must be >= 1")
-    physics = tuple(thesis.PHYSICS) if args.physics == "both" else (args.physics,)
+    physics = tuple(cases.PHYSICS) if args.physics == "both" else (args.physics,)
     folder = args.output or Path("runs") / f"study-{args.name}"
-    size = thesis.QUICK if args.quick else thesis.FULL
+    size = cases.QUICK if args.quick else cases.FULL
     report = thesis.thesis_study(folder, size, physics, args.jobs)
     print(f"{'report':<18}{report}")
     return 0
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .sweep.driver import run_sweep
+    from orchestrator.sweep.driver import run_sweep
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")

@@ -38,12 +38,12 @@ from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
 from fmus.physics.plate import Plate, PlateModes, plate_modes
 from fmus.physics.radiation import gauss_count
 from fmus.physics.receivers import hemisphere
-
-from ..multirate import ImpactAlgorithm
-from ..observers import MemoryObserver
-from ..run import RunResult, run_scenario
-from ..scenario import Scenario, scenario_from_dict
-from ..slave import Slave
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.cosim.slave import Slave
+from orchestrator.impact.multirate import ImpactAlgorithm
+from orchestrator.impact.result import RunResult
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import Scenario, scenario_from_dict
 
 MODAL_OUTPUTS = tuple(f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
                       for k in range(1, ACOUSTIC_MODE_SLOTS + 1))

@@ -30,8 +30,8 @@ from fmus.physics.materials import Plate
 
 from . import acoustics
 from .acoustics import fixed_layout, save_figure
+from .cases import FULL, TABLE_5_1, Case, Size, Study
 from .identification import reduction_db
-from .thesis import FULL, TABLE_5_1, Case, Size, Study
 
 DIGITS = 1  # decimals of every dB value in the Markdown tables and text (the thesis's 0.1 dB)
 FORCE_DIGITS = 1  # decimals of forces in N

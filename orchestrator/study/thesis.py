@@ -22,179 +22,36 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Hashable, Iterator
+from collections.abc import Callable
 from concurrent.futures import Executor, Future
-from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from fmus.build import ensure_fmus
-from fmus.control.quadratic import PathSpectra, PrimarySpectra
 from fmus.physics.materials import GRAVITY
+from orchestrator.cosim.errors import StudyError
+from orchestrator.cosim.ssp import model_description
+from orchestrator.impact.scenario import Scenario, scenario_from_dict
 
-from ..errors import StudyError
-from ..scenario import Scenario, scenario_from_dict
-from ..ssp import model_description
 from . import paths
-from .identification import Identification, Options, identify, rms
-from .verification import Learning, coupled, learn
-
-IMPACTS = {1: (0.4, 0.35), 2: (0.6, 0.6), 3: (0.3, 0.15)}  # m
-CONTROLS = {**IMPACTS, 4: (0.455, 0.585)}  # m
-TABLE_5_1 = {  # dB, the thesis's reductions (impact, control)
-    (1, 1): -31.1, (1, 2): -12.9, (1, 3): -7.3, (1, 4): -7.6,
-    (2, 1): -6.4, (2, 2): -30.3, (2, 3): -7.2, (2, 4): -8.1,
-    (3, 1): -12.0, (3, 2): -10.3, (3, 3): -27.9, (3, 4): -11.5,
-}
-PHYSICS = {"correct": False, "thesis-literal": True}  # name -> [plate] thesis_literal
-DROP_HEIGHT = 0.05  # m, the thesis's
-
-
-def drop_state_height(lead: float, macro_step: float = 2e-4) -> float:
-    """The height (m) of the sphere dropped from rest at DROP_HEIGHT at the last macro
-    grid point k ``macro_step`` at least ``lead`` s before it touches the plate. Started
-    there at that speed, a run is the drop's shifted by exactly k macro steps: the touch
-    falls at the same place in the 0.2 ms and 1 us grids, which the collocated cases'
-    reductions depend on (by 2 dB for the exact optimum and 6 dB after learning)."""
-    touch = math.sqrt(2.0 * DROP_HEIGHT / GRAVITY)
-    start = math.floor((touch - lead) / macro_step) * macro_step
-    return DROP_HEIGHT - 0.5 * GRAVITY * start**2
-
-
-@dataclass(frozen=True)
-class Size:
-    """How big a study is: record length (s) after the impact, receivers, the sphere's
-    height above the plate at t = 0 (m; it moves at the thesis's impact speed, so the
-    ballistic free fall from the drop height is not stepped through), the plate's loss
-    factor (None: the thesis's 0.02) and the iteration counts.
-
-    The cost is the energy of the whole event, so the sound must die away within the
-    record: it does in the thesis's 1 s (the uncontrolled level falls by about 74 dB);
-    a short record needs a damped plate."""
-
-    record: float = 1.0
-    receivers: int = 513
-    start_height: float = DROP_HEIGHT
-    loss_factor: float | None = None
-    options: Options = Options()
-    learning_iterations: int = 5
-
-
-FULL = Size(start_height=drop_state_height(1e-3))  # the 5 cm drop from 1 ms before the
-# touch: 0.1 s less to step through in every run, the same impact to round-off
-QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
-             learning_iterations=3)
-
+from .cases import (
+    CONTROLS,
+    DROP_HEIGHT,
+    FULL,
+    IMPACTS,
+    PHYSICS,
+    TABLE_5_1,
+    Case,
+    Size,
+    Study,
+)
+from .identification import identify
+from .verification import coupled, learn
 
 IDENTIFICATION_STAGE = "identification (linear model)"
 OUTPUT_INTERVAL = 0.01  # s, of a case run's acoustics series: the study reads only the
 # energy at the end (a radiator read every step costs it the 513 pressures every step)
-LISTENING = 4  # samples per macro step of the records the acoustics are taken from
-
-
-@dataclass
-class Case:
-    """One impact position and control position, and everything found for it."""
-
-    impact: int
-    control: int
-    scenario: Scenario
-    identification: Identification
-    learning: Learning
-    onset_lag: float = 0.0  # s, from the contact's onset to record sample 0 (< T)
-
-    @property
-    def collocated(self) -> bool:
-        return self.impact == self.control
-
-    def row(self) -> dict[str, float | int | str]:
-        """The case's line of the table: reductions in dB, forces in N."""
-        ident, final = self.identification, self.learning.final
-        return {
-            "impact": self.impact, "control": self.control,
-            "thesis_table_5_1_db": TABLE_5_1[(self.impact, self.control)],
-            "thesis_lms_db": ident.lms_db, "accelerated_db": ident.accelerated_db,
-            "exact_optimum_db": ident.optimum_db,
-            "coupled_db": self.learning.runs[0].reduction_db,
-            "learning_db": final.reduction_db, "learning_runs": len(self.learning.runs),
-            "learning_promised_db": self.learning.promised_db,
-            "latency_0.2ms_db": ident.latency.get(2e-4, math.nan),
-            "latency_1ms_db": ident.latency.get(1e-3, math.nan),
-            "effort_penalty_db": ident.effort["reduction_db"],
-            "peak_limited_db": ident.peak["reduction_db"],
-            "force_rms_n": rms(final.record), "force_peak_n": float(np.abs(final.record).max()),
-            "eq246_lms_db": ident.eq246_db, "eq246_step_fraction": ident.eq246_fraction,
-            "lms_alpha_n2_per_pa2": ident.thesis_alpha,
-            "onset_lag_us": 1e6 * self.onset_lag,
-        }
-
-
-@dataclass
-class Study:
-    """The cases of one physics, with what every case shares."""
-
-    physics: str
-    size: Size
-    sample_period: float
-    cases: list[Case] = field(default_factory=list)
-    uncontrolled: dict[int, paths.CoSimulation] = field(default_factory=dict)
-    primary: dict[int, paths.Pressures] = field(default_factory=dict)
-    origin: dict[int, int] = field(default_factory=dict)
-    secondary: dict[int, paths.Pressures] = field(default_factory=dict)  # control point ->
-    timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
-    reused: dict[Hashable, object] = field(default_factory=dict, repr=False, compare=False)
-
-    def once(self, key: Hashable, compute: Callable[[], Any]) -> Any:
-        """``compute()`` made once per ``key`` (kept in ``reused``: shared by copies of this
-        study made with dataclasses.replace), e.g. what the cases of one impact share."""
-        if key not in self.reused:
-            self.reused[key] = compute()
-        return self.reused[key]
-
-    def path_spectra(self, control: int) -> PathSpectra:
-        """The control point's secondary paths transformed once for the record's length,
-        for primaries as long as the run (every impact's, from its origin >= 0)."""
-        secondary = self.secondary[control]
-        return self.once(("path spectra", control), lambda: PathSpectra(
-            paths.channels(None, secondary), round(self.size.record / self.sample_period),
-            horizon=secondary.nodes.shape[1]))
-
-    def primary_spectra(self, impact: int) -> PrimarySpectra:
-        """The impact's primary channel records from its origin (``paths.NodeRecords``)
-        transformed once for every control point's path spectra (they share channels,
-        length, horizon and size: the first control point's makes it)."""
-        return self.once(("primary spectra", impact), lambda: self.path_spectra(
-            min(self.secondary)).transform(paths.NodeRecords(self.primary[impact],
-                                                             self.origin[impact])))
-
-    def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
-        """The uncontrolled (made once per impact) and the controlled (final learned run)
-        pressures (R, n k) in Pa every T / k (k = LISTENING, and the interval dt in s),
-        resampled from the radiator FMU's grid and quadrature-node pressures: fine enough
-        to resolve the radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
-        uncontrolled = self.once(("listening", case.impact), lambda: self.uncontrolled[
-            case.impact].pressures.resampled(LISTENING))
-        return ({"uncontrolled": uncontrolled,
-                 "controlled": case.learning.final.run.pressures.resampled(LISTENING)},
-                self.sample_period / LISTENING)
-
-    def add(self, timings: dict[str, float]) -> None:
-        """Add stage timings (s) measured elsewhere (another process)."""
-        for name, seconds in timings.items():
-            self.timings[name] = self.timings.get(name, 0.0) + seconds
-
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        """Add the wall time of the block to stage ``name``."""
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
-
 
 def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenario:
     """The scenario of one case: the sphere starts ``start_height`` above the impact point

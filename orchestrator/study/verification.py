@@ -27,8 +27,8 @@ import numpy as np
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import PathSpectra, QuadraticForm
 from fmus.lms_controller import PLAYBACK
+from orchestrator.impact.scenario import Scenario, scenario_from_dict
 
-from ..scenario import Scenario, scenario_from_dict
 from . import paths
 from .identification import reduction_db
 

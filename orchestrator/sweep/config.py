@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..scenario import read_toml
+from orchestrator.impact.scenario import read_toml
 
 KIND_TABLES = {"placement": ("placement",), "scenario": ("scenario", "grid", "case")}
 SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet",

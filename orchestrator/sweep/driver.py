@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from fmus.build import ensure_fmus
+from orchestrator.impact.fmus import ensure_fmus
 
 from . import placement, scenarios
 from .config import Sweep, load_sweep

@@ -41,17 +41,17 @@ from distributed import Client, Future
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import QuadraticForm
 from fmus.physics.plate import PlateModes
+from orchestrator.impact.scenario import Scenario
+from orchestrator.study import cases, paths, thesis
+from orchestrator.study.identification import reduction_db, rms
 
-from ..scenario import Scenario
-from ..study import paths, thesis
-from ..study.identification import reduction_db, rms
 from .config import Sweep, SweepError, check_keys
 from .engine import CaseResult, Plan, npy_bytes
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
 RECEIVER_CHUNK = 33  # receivers per correlation task at most, in equal chunks (513: 16)
 RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
-SIZES = {"full": thesis.FULL, "quick": thesis.QUICK}
+SIZES = {"full": cases.FULL, "quick": cases.QUICK}
 SETTINGS = {"physics": "correct", "size": "full", "grid": [20, 20], "impacts": [1, 2, 3],
             "controls": True, "points": []}
 BASIS_FILE = "basis.npz"
@@ -241,7 +241,7 @@ def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -
     return Correlations(cross, scipy.fft.irfft(linear, size, axis=1)[:, :length], e0)
 
 
-def basis(client: Client, size: thesis.Size, physics: str, impacts: list[int]) -> Future:
+def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) -> Future:
     """The basis of the placement map on ``client``'s cluster: one plate run, a radiator
     run per mode and an impact co-simulation per impact at once, then the correlations
     receiver chunk by chunk, summed pairwise."""
@@ -288,8 +288,8 @@ def plan(sweep: Sweep) -> Plan:
     settings = {**SETTINGS, **given}
     where = f"{sweep.path}: [placement]"
     physics = settings["physics"]
-    if physics not in thesis.PHYSICS:
-        raise SweepError(f"{where} physics = {physics!r}; allowed: {sorted(thesis.PHYSICS)}")
+    if physics not in cases.PHYSICS:
+        raise SweepError(f"{where} physics = {physics!r}; allowed: {sorted(cases.PHYSICS)}")
     if settings["size"] not in SIZES:
         raise SweepError(f"{where} size = {settings['size']!r}; allowed: {sorted(SIZES)}")
     grid = settings["grid"]
@@ -298,10 +298,10 @@ def plan(sweep: Sweep) -> Plan:
         raise SweepError(f"{where} grid = {grid!r} must be [nx, ny], whole numbers in 0..200 "
                          f"(0: no grid)")
     impacts = settings["impacts"]
-    if not (isinstance(impacts, list) and impacts and set(impacts) <= set(thesis.IMPACTS)
+    if not (isinstance(impacts, list) and impacts and set(impacts) <= set(cases.IMPACTS)
             and len(set(impacts)) == len(impacts)):
         raise SweepError(f"{where} impacts = {impacts!r} must be distinct impact positions "
-                         f"among {sorted(thesis.IMPACTS)}")
+                         f"among {sorted(cases.IMPACTS)}")
     if not isinstance(settings["controls"], bool):
         raise SweepError(f"{where} controls = {settings['controls']!r} must be true or false")
     size = SIZES[settings["size"]]
@@ -317,8 +317,8 @@ def plan(sweep: Sweep) -> Plan:
     sites = placement_sites(grid, (lx, ly), settings["controls"], points)
     if not sites:
         raise SweepError(f"{where}: no point to evaluate (grid [0, 0], no controls, no points)")
-    cases = {f"impact-{i}-{name}": {"impact": i, **site}
-             for i in sorted(impacts) for name, site in sites.items()}
+    planned = {f"impact-{i}-{name}": {"impact": i, **site}
+               for i in sorted(impacts) for name, site in sites.items()}
 
     def prepare(client: Client, shared: Path) -> Future:
         path = shared / BASIS_FILE
@@ -329,8 +329,8 @@ def plan(sweep: Sweep) -> Plan:
         computed.save(path)
         return client.scatter(computed, broadcast=True, hash=False)
 
-    return Plan("placement", cases, evaluate, prepare, describe,
-                {"settings": settings, "cases": cases},
+    return Plan("placement", planned, evaluate, prepare, describe,
+                {"settings": settings, "cases": planned},
                 lambda folder, rows: placement_maps(folder, rows, (lx, ly), grid))
 
 
@@ -345,7 +345,7 @@ def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,
     if controls:
         sites.update({f"control-{c}": {"site": f"control {c}", "x_m": x, "y_m": y,
                                        "grid_x": None, "grid_y": None}
-                      for c, (x, y) in thesis.CONTROLS.items()})
+                      for c, (x, y) in cases.CONTROLS.items()})
     sites.update({f"point-{n}": {"site": f"point {n}", "x_m": float(x), "y_m": float(y),
                                  "grid_x": None, "grid_y": None}
                   for n, (x, y) in enumerate(points, start=1)})
@@ -390,11 +390,11 @@ def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, floa
                               textcoords="offset points", color="white", fontsize=8)
         axes.plot(top["x_m"], top["y_m"], "*", color="orange", markersize=14,
                   label=f"best: {top['reduction_db']:.1f} dB")
-        axes.plot(*thesis.IMPACTS[impact], "x", color="red", markersize=10, mew=2,
+        axes.plot(*cases.IMPACTS[impact], "x", color="red", markersize=10, mew=2,
                   label=f"impact position {impact}")
         axes.set(xlabel="x (m)", ylabel="y (m)", aspect="equal",
                  title=f"Control force placement, impact position {impact} "
-                       f"{thesis.IMPACTS[impact]} m")
+                       f"{cases.IMPACTS[impact]} m")
         axes.legend(loc="upper right", fontsize=8)
         path = folder / f"placement-impact-{impact}.png"
         figure.savefig(path, dpi=120)

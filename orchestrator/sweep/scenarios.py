@@ -16,8 +16,9 @@ from pathlib import Path
 
 from distributed import Client
 
-from ..run import run_scenario
-from ..scenario import ScenarioError, load_scenario, scenario_from_dict
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import ScenarioError, load_scenario, scenario_from_dict
+
 from .config import Sweep, SweepError, check_keys
 from .engine import CaseResult, Plan
 

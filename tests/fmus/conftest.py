@@ -2,8 +2,8 @@
 
 import pytest
 
-from fmus.build import ensure_fmu
-from orchestrator.slave import Slave
+from orchestrator.cosim.slave import Slave
+from orchestrator.impact.fmus import ensure_fmu
 
 
 @pytest.fixture(scope="session")

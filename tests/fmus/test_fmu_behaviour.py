@@ -7,7 +7,7 @@ import pytest
 
 from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
 from fmus.physics.materials import impact_speed
-from orchestrator.errors import SimulationError
+from orchestrator.cosim.errors import SimulationError
 
 COUPLING = ("contact_free_displacement", "contact_free_velocity", "contact_compliance",
             "contact_velocity_compliance")
@@ -193,7 +193,7 @@ def test_caught_sphere_rises_to_its_apex(open_slave):
 def test_error_shim_finds_its_flag_in_a_path_with_spaces(fmu, tmp_path, monkeypatch):
     import tempfile
 
-    from orchestrator.slave import Slave
+    from orchestrator.cosim.slave import Slave
 
     folder = tmp_path / "with space"
     folder.mkdir()

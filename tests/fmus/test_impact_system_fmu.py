@@ -4,10 +4,10 @@ co-simulation's results to 1e-9 when an importer steps it at 0.2 ms."""
 import numpy as np
 from fmpy.validation import validate_fmu
 
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import run_scenario
-from orchestrator.scenario import scenario_from_dict
-from orchestrator.slave import Slave
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.cosim.slave import Slave
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
 
 OUTPUTS = {"contact_force": "contact.contact_force", "energy": "radiator.energy",
            "power": "radiator.power", "impact_displacement": "plate.impact_displacement",

@@ -23,11 +23,11 @@ from fmus.control.pathfile import PLATE_KEYS, PathModel
 from fmus.control.quadratic import Channels
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
 from fmus.physics.materials import Plate
-from orchestrator.algorithms import FixedStepAlgorithm, SystemInstance
-from orchestrator.errors import SimulationError
-from orchestrator.observers import MemoryObserver
-from orchestrator.slave import Slave
-from orchestrator.ssp import Component, Connection, System
+from orchestrator.cosim.algorithms import FixedStepAlgorithm, SystemInstance
+from orchestrator.cosim.errors import SimulationError
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.cosim.slave import Slave
+from orchestrator.cosim.ssp import Component, Connection, System
 from tests.fmus.test_self_contained import carried_code
 
 MODEL = "LmsController"

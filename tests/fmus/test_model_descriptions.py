@@ -7,15 +7,15 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from fmus.build import SLAVES
+from orchestrator.impact.fmus import SPECS
 
 
-@pytest.mark.parametrize("model", sorted(SLAVES))
+@pytest.mark.parametrize("model", sorted(SPECS))
 def test_fmpy_validate_is_clean(fmu, model):
     assert validate_fmu(str(fmu(model))) == []
 
 
-@pytest.mark.parametrize("model", sorted(SLAVES))
+@pytest.mark.parametrize("model", sorted(SPECS))
 def test_capabilities_units_and_descriptions(fmu, model):
     md = read_model_description(str(fmu(model)))
     cs = md.coSimulation
@@ -36,7 +36,7 @@ def test_a_compact_instance_reads_as_its_model_description(fmu, model):
     """Inside an FMU the array outputs are read through their arrays, without a variable
     per element: every Real of the built model description reads the same value there
     as in an instance that declares them all, and the description it writes is the same."""
-    module = importlib.import_module(f"fmus.{SLAVES[model].stem}")
+    module = importlib.import_module(SPECS[model].module)
     compact, full = (getattr(module, model)(instance_name="i", resources=None, compact=c)
                      for c in (True, False))
     assert len(compact.vars) == len(full.vars)

@@ -5,12 +5,13 @@ import pytest
 
 from fmus.physics.impact import summarize_contact
 from fmus.physics.materials import GRAVITY, impact_speed
-from orchestrator.errors import SimulationError
-from orchestrator.impact_system import impact_system
-from orchestrator.multirate import ImpactAlgorithm
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import CONTACT_VARIABLES, run_scenario
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.cosim.errors import SimulationError
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.impact.multirate import ImpactAlgorithm
+from orchestrator.impact.result import CONTACT_VARIABLES
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
+from orchestrator.impact.system import impact_system
 
 PERIOD = 0.25  # s
 FINE_STEP = 1e-6  # s

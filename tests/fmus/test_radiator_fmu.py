@@ -10,8 +10,8 @@ import pytest
 from fmus.acoustic_radiator import read_pressure_record
 from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateModes, plate_modes
-from orchestrator.errors import SimulationError
-from orchestrator.slave import Slave
+from orchestrator.cosim.errors import SimulationError
+from orchestrator.cosim.slave import Slave
 from tests.physics.test_radiation import (
     MACRO,
     WALLACE_11,

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.build import _on_path, bundle
+from fmus.build.bundle import _on_path, bundle
 from fmus.physics import radiation
 
 MODELS = ("SphereContact", "ModalPlate", "AcousticRadiator")

@@ -27,7 +27,7 @@ from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 from pythonfmu.builder import FmuBuilder
 
-from fmus.shim import INNER_LIBRARY_NAME, compile_shim, install_error_shim
+from fmus.build.shim import INNER_LIBRARY_NAME, compile_shim, install_error_shim
 
 SLAVE = Path(__file__).resolve().parent / "shim_slave" / "shim_slave.py"
 GAIN, FAIL_MODE, Y = 0, 1, 2  # value references in ShimSlave

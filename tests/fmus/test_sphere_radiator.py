@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.run import run_scenario
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
 from tests.physics.test_acceleration_noise import closed_form
 
 # thrown at 1 m/s from 1 mm: contact at 1 ms, heard at the 10 m receivers by 31 ms

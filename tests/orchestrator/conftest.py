@@ -9,8 +9,8 @@ import pytest
 from pythonfmu.builder import FmuBuilder
 
 from fmus.build import build_dir
-from fmus.shim import install_error_shim
-from orchestrator.ssp import Component, Connection, System
+from fmus.build.shim import install_error_shim
+from orchestrator.cosim.ssp import Component, Connection, System
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 SOURCES = {"Mass": "mass.py", "SpringDamper": "spring_damper.py", "Faulty": "faulty.py",

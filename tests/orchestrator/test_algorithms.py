@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import scipy.io
 
-from orchestrator.algorithms import FixedStepAlgorithm, SystemInstance
-from orchestrator.errors import SimulationError
-from orchestrator.interop import run_in_libcosim
-from orchestrator.observers import CsvObserver, MatObserver, MemoryObserver
-from orchestrator.ssp import Component, System, write_ssp
+from orchestrator.cosim.algorithms import FixedStepAlgorithm, SystemInstance
+from orchestrator.cosim.errors import SimulationError
+from orchestrator.cosim.interop import run_in_libcosim
+from orchestrator.cosim.observers import CsvObserver, MatObserver, MemoryObserver
+from orchestrator.cosim.ssp import Component, System, write_ssp
 
 STEPS = (4e-3, 2e-3, 1e-3)
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.figures import FIGURES
-from orchestrator.ssp import read_system
+from orchestrator.cosim.ssp import read_system
+from orchestrator.impact.figures import FIGURES
 
 # A 1 mm drop: contact at 14.3 ms, its sound at the 10 m receivers by 50 ms.
 SHORT = """\

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from orchestrator.figures import FIGURES, force_spectrum, plot_run
+from orchestrator.impact.figures import FIGURES, force_spectrum, plot_run
 
 F0, TC, T0 = 1716.0, 464.5e-6, 0.1013  # N, s, s: a half-sine pulse of the Zener figures
 PNG = b"\x89PNG\r\n\x1a\n"

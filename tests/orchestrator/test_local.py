@@ -3,9 +3,9 @@ co-simulation through the FMUs to the last bit: same physics, same algorithm."""
 
 import numpy as np
 
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import run_scenario
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
 
 OBSERVED = ["radiator.pressure[1]", "radiator.pressure[7]", "radiator.energy",
             "plate.impact_displacement", "plate.modal_velocity[3]"]

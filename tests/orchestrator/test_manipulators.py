@@ -13,10 +13,11 @@ from fmus.physics.impact import summarize_contact
 from fmus.physics.materials import GRAVITY, Plate, Sphere
 from fmus.physics.plate import plate_modes
 from fmus.physics.radiation import ENERGY_REFERENCE, level
-from orchestrator.multirate import ImpactAlgorithm
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import CONTACT_VARIABLES, run_scenario
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.impact.multirate import ImpactAlgorithm
+from orchestrator.impact.result import CONTACT_VARIABLES
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
 
 H = 2e-4  # s, the macro step
 QUIET = {"figures": False}

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from orchestrator.algorithms import FixedStepAlgorithm
-from orchestrator.observers import CsvObserver, MatObserver, MemoryObserver
-from orchestrator.slave import Handle
+from orchestrator.cosim.algorithms import FixedStepAlgorithm
+from orchestrator.cosim.observers import CsvObserver, MatObserver, MemoryObserver
+from orchestrator.cosim.slave import Handle
 
 VARIABLES = ["mass.x", "mass.v", "spring.F", "mass.m", "spring.k"]
 

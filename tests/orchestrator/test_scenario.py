@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.impact_system import impact_system, scenario_manipulators
-from orchestrator.scenario import ScenarioError, load_scenario, scenario_from_dict
+from orchestrator.impact.scenario import ScenarioError, load_scenario, scenario_from_dict
+from orchestrator.impact.system import impact_system, scenario_manipulators
 
 FORCE = '"time","plate.active_force"\n0.0,0.0\n0.01,5.0\n'
 SHIPPED = sorted(path for path in (Path(__file__).parents[2] / "scenarios").glob("*.toml")

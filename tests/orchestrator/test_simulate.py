@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.simulate import simulate
-from orchestrator.ssp import write_ssp
+from orchestrator.cosim.simulate import simulate
+from orchestrator.cosim.ssp import write_ssp
 
 
 def read_csv(path):
@@ -103,9 +103,9 @@ def test_an_fmu_that_asks_to_terminate_ends_the_run_cleanly(fmus, tmp_path, caps
 
 
 def test_libcosim_bridge_refuses_a_non_real_variable_without_aborting(fmus, tmp_path):
-    from orchestrator.errors import ModelError
-    from orchestrator.interop import run_in_libcosim
-    from orchestrator.ssp import Component, System
+    from orchestrator.cosim.errors import ModelError
+    from orchestrator.cosim.interop import run_in_libcosim
+    from orchestrator.cosim.ssp import Component, System
 
     ssp = write_ssp(System("counter", [Component("counter", fmus["Counter"])],
                            base_step_size=0.1), tmp_path / "counter.ssp")

@@ -10,9 +10,9 @@ import pytest
 from fmpy import read_model_description
 
 from fmus.build import ensure_fmu
-from orchestrator import slave as slave_module
-from orchestrator.errors import FmuFileError, ModelError, SimulationError
-from orchestrator.slave import Slave, input_free_outputs
+from orchestrator.cosim import slave as slave_module
+from orchestrator.cosim.errors import FmuFileError, ModelError, SimulationError
+from orchestrator.cosim.slave import Slave, input_free_outputs
 
 
 def test_typed_get_set_and_handles(fmus):

@@ -9,8 +9,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from orchestrator.errors import FmuFileError, SystemStructureError
-from orchestrator.ssp import Component, Connection, System, read_system, write_ssd, write_ssp
+from orchestrator.cosim.errors import FmuFileError, SystemStructureError
+from orchestrator.cosim.ssp import Component, Connection, System, read_system, write_ssd, write_ssp
 
 
 def _by_file_name(system: System) -> System:
@@ -121,11 +121,11 @@ def test_fmpy_simulate_ssp_runs_the_exported_impact_system_as_written(tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
 
-    from orchestrator.algorithms import FixedStepAlgorithm
     from orchestrator.cli import main
-    from orchestrator.observers import MemoryObserver
-    from orchestrator.scenario import scenario_from_dict
-    from orchestrator.ssp import PARAMETERS_NAME, read_system
+    from orchestrator.cosim.algorithms import FixedStepAlgorithm
+    from orchestrator.cosim.observers import MemoryObserver
+    from orchestrator.cosim.ssp import PARAMETERS_NAME, read_system
+    from orchestrator.impact.scenario import scenario_from_dict
 
     scenario = scenario_from_dict({  # the sphere touches at 0.1 ms and leaves at 0.56 ms
         "run": {"stop_time": 1e-3, "figures": False},

@@ -96,7 +96,7 @@ def test_study_jobs_must_be_positive(capsys, jobs):
 
 def test_exported_ssp_carries_the_controller(tmp_path, capsys):
     """The controller in the exported system: its connections and String bindings."""
-    from orchestrator.ssp import read_system
+    from orchestrator.cosim.ssp import read_system
 
     scenario = tmp_path / "controlled.toml"
     scenario.write_text(SCENARIO + f'[controller]\nmode = 1\npath_file = "{path_file(tmp_path)}"\n')

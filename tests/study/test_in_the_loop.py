@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import run_scenario
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import scenario_from_dict
 from orchestrator.study import paths
 
 PERIOD = 0.03  # s, 150 samples

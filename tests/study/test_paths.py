@@ -11,7 +11,7 @@ from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateDynamics, plate_modes
 from fmus.physics.radiation import Radiator, plate_elements
 from fmus.physics.receivers import hemisphere
-from orchestrator.scenario import scenario_from_dict
+from orchestrator.impact.scenario import scenario_from_dict
 from orchestrator.study import paths
 
 CONTROL = (0.3, 0.15)  # m
@@ -159,7 +159,7 @@ def test_played_record_sounds_as_its_secondary_path_response(tmp_path, always_fi
     each macro step), leaves no sound once the secondary paths' response to it is
     subtracted: the controller's timing, the ramp, the paths and the learning's
     verification.contact_form agree; the form gives the run's own energy for the record."""
-    from orchestrator.multirate import ImpactAlgorithm
+    from orchestrator.impact.multirate import ImpactAlgorithm
     from orchestrator.study import verification
 
     case = scenario_from_dict({"run": {"stop_time": 0.1, "figures": False},  # the sound

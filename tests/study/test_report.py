@@ -11,7 +11,8 @@ import pytest
 import scipy.io.wavfile
 
 from orchestrator.study import report
-from orchestrator.study.thesis import QUICK, TABLE_5_1, run_study
+from orchestrator.study.cases import QUICK, TABLE_5_1
+from orchestrator.study.thesis import run_study
 
 CASES = [(1, 1), (1, 4)]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.study.thesis import FULL, TABLE_5_1, run_study
+from orchestrator.study.cases import FULL, TABLE_5_1
+from orchestrator.study.thesis import run_study
 
 
 def read_rows(path: Path) -> dict[tuple[int, int], dict[str, float]]:

@@ -12,8 +12,8 @@ import pytest
 
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import QuadraticForm
-from orchestrator.scenario import scenario_from_dict
-from orchestrator.study import paths, thesis, verification
+from orchestrator.impact.scenario import scenario_from_dict
+from orchestrator.study import cases, paths, thesis, verification
 from orchestrator.study.identification import reduction_db
 from orchestrator.sweep.placement import BASIS_FILE, REFERENCE, Basis, ModePath, modal_responses
 
@@ -27,12 +27,12 @@ def rows(folder) -> dict[str, dict]:
 
 @pytest.fixture(scope="module")
 def study():
-    return thesis.prepare("correct", thesis.QUICK, CASES, say=lambda _: None)
+    return thesis.prepare("correct", cases.QUICK, CASES, say=lambda _: None)
 
 
 def at_point(impact: int, x: float, y: float):
     """The thesis case scenario of ``impact`` with the control force at (x, y) m."""
-    given = thesis.case_scenario(thesis.QUICK, "correct", impact, impact).given
+    given = thesis.case_scenario(cases.QUICK, "correct", impact, impact).given
     given = {table: dict(values) for table, values in given.items()}
     given["plate"].update(control_x=x, control_y=y)
     return scenario_from_dict(given)
@@ -47,7 +47,7 @@ def test_sweep_writes_every_case_its_table_and_a_map_per_impact(placement_sweep)
         assert json.loads((out / "cases" / case / "case.json").read_text()) == {
             k: v for k, v in row.items() if k != "case"}
         record = np.load(out / "cases" / case / "record.npy")
-        assert record.size == round(thesis.QUICK.record / 2e-4)
+        assert record.size == round(cases.QUICK.record / 2e-4)
         assert math.isclose(float(np.abs(record).max()), row["force_peak_n"])
         assert row["reduction_db"] <= 0.0  # x = 0 is a candidate: never louder
     for impact in (1, 2, 3):
@@ -60,7 +60,7 @@ def test_best_point_is_where_the_force_meets_the_impact(placement_sweep):
     _, out, _ = placement_sweep
     best = {int(k): v for k, v in json.loads((out / "best.json").read_text()).items()}
     table = rows(out)
-    for impact, (x, y) in thesis.IMPACTS.items():
+    for impact, (x, y) in cases.IMPACTS.items():
         assert (best[impact]["x_m"], best[impact]["y_m"]) == pytest.approx((x, y))
         others = [r["reduction_db"] for r in table.values() if r["impact"] == impact
                   and math.dist((r["x_m"], r["y_m"]), (x, y)) > 0.1]
@@ -100,7 +100,7 @@ def test_modal_sum_is_the_fmu_identified_path_at_a_grid_point(placement_sweep, s
 def test_a_mode_alone_is_two_node_components_of_the_radiator_pressures():
     """A mode's radiated pressures at the G quadrature nodes: two components rebuild them
     to round-off; the pressures of every mode at once need more, and keep them."""
-    reference = thesis.case_scenario(thesis.QUICK, "correct", 1, REFERENCE)
+    reference = thesis.case_scenario(cases.QUICK, "correct", 1, REFERENCE)
     responses = modal_responses(reference)
     count = responses.q.shape[1]
 
@@ -147,7 +147,7 @@ def test_full_size_map_holds_against_the_study_and_the_cosimulation(tmp_path):
     done = impactnoise("sweep", sweep, "-o", tmp_path / "out")
     assert done.returncode == 0, done.stderr
     table = rows(tmp_path / "out")
-    study = thesis.prepare("correct", thesis.FULL, [(1, 4)], say=lambda _: None)
+    study = thesis.prepare("correct", cases.FULL, [(1, 4)], say=lambda _: None)
     case = thesis.run_case(study, 1, 4, tmp_path / "study")
     assert abs(table["impact-1-control-4"]["reduction_db"]
                - case.row()["exact_optimum_db"]) < 0.01

@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING
 
 import tomli_w
 
-from .manipulators import read_series
+from orchestrator.cosim.manipulators import read_series
 
 if TYPE_CHECKING:
     from fmus.fmi_slave import PhysicsSlave

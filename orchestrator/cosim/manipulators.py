@@ -1,16 +1,14 @@
 """Manipulators: changes applied to a running system between its steps (libcosim's word).
 
-Every algorithm calls the one interface, :class:`Manipulator`: ``start`` before the
+Every algorithm calls the one interface, ``protocols.Manipulator``: ``start`` before the
 system is initialised (start values), ``step_commencing`` before each step (after the
 connected inputs are written: a manipulated input is never a connected one) and ``stop``
-after each step (a reason given ends the run there, its results kept). Three kinds:
+after each step (a reason given ends the run there, its results kept). Two kinds:
 
 - :class:`InputSeries`: inputs replayed from a CSV time series in FMPy's layout (a
   "time" column, then one column per input), held (``step``) or interpolated
   (``linear``, Real inputs only) between its rows;
-- :class:`TimeEvents`: inputs and tunable parameters set at given times;
-- :class:`StopConditions`: the run ends after a number of impacts, or once the sphere's
-  energy has fallen below a level.
+- :class:`TimeEvents`: inputs and tunable parameters set at given times.
 
 A manipulated variable is a signal u(t) [s]. Before the step from t to t' it is given
 u(t), or u(t') if its FMU reads it as its value at the step's end (``ahead``: the
@@ -23,34 +21,11 @@ from __future__ import annotations
 import csv
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fmus.physics.radiation import ENERGY_REFERENCE, level
-
+from .protocols import Manipulator, RunningSystem
 from .ssp import System, Value, split_name
-
-if TYPE_CHECKING:
-    from .algorithms import SystemInstance
-
-
-class Manipulator:
-    """Changes a running system; each method does nothing unless overridden.
-
-    ``targets``: the variables ('component.variable') it sets."""
-
-    targets: tuple[str, ...] = ()
-
-    def start(self, system: SystemInstance, time: float) -> None:
-        """Before initialisation, at the start time [s]."""
-
-    def step_commencing(self, system: SystemInstance, time: float, end: float) -> None:
-        """Before the step from ``time`` to ``end`` [s]."""
-
-    def stop(self, system: SystemInstance, time: float) -> str | None:
-        """After the step that ended at ``time`` [s]: why the run ends there, or None."""
-        return None
 
 
 def qualified_name(system: System, name: str) -> str:
@@ -94,7 +69,7 @@ def read_series(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     return names, data[:, 0], data[:, 1:]
 
 
-def _set(system: SystemInstance, values: Mapping[str, Value]) -> None:
+def _set(system: RunningSystem, values: Mapping[str, Value]) -> None:
     """Set 'component.variable' values, one call per component."""
     by_component: dict[str, dict[str, Value]] = {}
     for name, value in values.items():
@@ -142,17 +117,17 @@ class InputSeries(Manipulator):
                     held[i] = np.interp(t, self.time, self.data[:, i])
         return held
 
-    def apply(self, system: SystemInstance, values: np.ndarray) -> None:
+    def apply(self, system: RunningSystem, values: np.ndarray) -> None:
         """Set every input to its entry in ``values``, converted to its type."""
         typed = {name: float(value) if kind == "Real" else bool(value) if kind == "Boolean"
                  else int(round(value))
                  for name, kind, value in zip(self.names, self.types, values, strict=True)}
         _set(system, typed)
 
-    def start(self, system: SystemInstance, time: float) -> None:
+    def start(self, system: RunningSystem, time: float) -> None:
         self.apply(system, self.values(time))
 
-    def step_commencing(self, system: SystemInstance, time: float, end: float) -> None:
+    def step_commencing(self, system: RunningSystem, time: float, end: float) -> None:
         values = self.values(time)
         if self.ahead.any():
             values[self.ahead] = self.values(end)[self.ahead]
@@ -172,57 +147,13 @@ class TimeEvents(Manipulator):
         self.ahead = frozenset(ahead)
         self._pending = list(self.events)
 
-    def start(self, system: SystemInstance, time: float) -> None:
+    def start(self, system: RunningSystem, time: float) -> None:
         self._pending = list(self.events)
 
-    def step_commencing(self, system: SystemInstance, time: float, end: float) -> None:
+    def step_commencing(self, system: RunningSystem, time: float, end: float) -> None:
         slack = 1e-9 * (end - time)
         due = [event for event in self._pending
                if event[0] <= (end if event[1] in self.ahead else time) + slack]
         if due:
             _set(system, {name: value for _, name, value in due})
             self._pending = [event for event in self._pending if event not in due]
-
-
-class StopConditions(Manipulator):
-    """The run ends at the first communication point out of contact at which ``impacts``
-    contacts have ended, at which the sphere's energy (SphereContact.sphere_energy) is
-    below ``sphere_energy_level`` dB re 1 pJ, or at which the radiated power
-    (AcousticRadiator.power_level) has fallen below ``power_level`` dB re 1 pW after
-    rising above it (the sound of the impacts so far has died away)."""
-
-    def __init__(self, impacts: int | None = None, sphere_energy_level: float | None = None,
-                 power_level: float | None = None, contact: str = "contact",
-                 radiator: str = "radiator") -> None:
-        self.impacts = impacts
-        self.sphere_energy_level = sphere_energy_level
-        self.power_level = power_level
-        self.contact = contact
-        self.radiator = radiator
-
-    def start(self, system: SystemInstance, time: float) -> None:
-        slave = system.slaves[self.contact]
-        self._count = slave.handle(["impact_count"])
-        self._touching = slave.handle(["in_contact"])
-        self._energy = slave.handle(["sphere_energy"])
-        if self.power_level is not None:
-            self._power = system.slaves[self.radiator].handle(["power_level"])
-            self._heard = False  # the power has been at or above power_level
-
-    def stop(self, system: SystemInstance, time: float) -> str | None:
-        if self.power_level is not None:
-            power = float(self._power.get()[0])  # dB re 1 pW
-            self._heard = self._heard or power >= self.power_level
-        if self._touching.get()[0]:
-            return None
-        if self.impacts is not None and self._count.get()[0] >= self.impacts:
-            return f"impacts = {self.impacts}: {self.impacts} contact(s) have ended"
-        if self.sphere_energy_level is not None:
-            energy = level(float(self._energy.get()[0]), ENERGY_REFERENCE)
-            if energy < self.sphere_energy_level:
-                return (f"sphere_energy_level = {self.sphere_energy_level!r} dB re 1 pJ: the "
-                        f"sphere's energy is down to {energy:.1f} dB re 1 pJ")
-        if self.power_level is not None and self._heard and power < self.power_level:
-            return (f"power_level = {self.power_level!r} dB re 1 pW: the radiated power has "
-                    f"fallen to {power:.1f} dB re 1 pW")
-        return None

@@ -18,11 +18,13 @@ from pathlib import Path
 
 from fmus.build import ensure_fmus
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, FORCE_INPUTS
+from orchestrator.cosim.manipulators import InputSeries, TimeEvents
+from orchestrator.cosim.protocols import Manipulator
+from orchestrator.cosim.ssp import Component, Connection, System
 
-from .manipulators import InputSeries, Manipulator, StopConditions, TimeEvents
 from .multirate import PLATE_INPUTS, PREDICTION
 from .scenario import MODELS, Scenario, ScenarioError, input_file_error
-from .ssp import Component, Connection, System
+from .stops import StopConditions
 
 
 def impact_connections(receivers: int = 0) -> list[Connection]:

@@ -23,12 +23,13 @@ from pathlib import Path
 import numpy as np
 from fmpy.util import read_csv
 
-from .impact_system import impact_system
+from orchestrator.cosim.observers import read_dymola_mat
+
 from .manifest import MANIFEST, ManifestError, changes, read_manifest
 from .multirate import ImpactAlgorithm
-from .observers import read_dymola_mat
 from .run import run_scenario
 from .scenario import scenario_from_dict
+from .system import impact_system
 
 DEFAULT_TOLERANCE = 1e-6
 

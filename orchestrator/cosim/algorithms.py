@@ -24,9 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SystemStructureError, Terminated
-from .manipulators import Manipulator
-from .observers import Observer
-from .slave import Handle, Slave
+from .protocols import Handle, Manipulator, Observer, Slave
+from .slave import Slave as FmuSlave
 from .ssp import Component, Connection, System, split_name
 
 
@@ -45,13 +44,13 @@ class SystemInstance:
     def __init__(self, system: System,
                  make_slave: Callable[[Component], Slave] | None = None) -> None:
         """``make_slave`` makes each component's slave (default: its FMU, through FMI;
-        ``orchestrator.local.local_slave`` runs the project's models in process)."""
+        ``orchestrator.impact.in_process.local_slave`` runs the project's models in process)."""
         system.validate()
         self.system = system
         self.slaves: dict[str, Slave] = {}
         try:
             for comp in system.components:
-                slave = make_slave(comp) if make_slave else Slave(comp.source, comp.name)
+                slave = make_slave(comp) if make_slave else FmuSlave(comp.source, comp.name)
                 self.slaves[comp.name] = slave
                 slave.set_values(comp.parameters)
             self._read_also: dict[tuple[str, str], list[str]] = {}

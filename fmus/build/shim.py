@@ -1,4 +1,4 @@
-"""Install the fmi2Error shim (fmus/native/fmi2_error_shim.c) into pythonfmu FMUs.
+"""Install the fmi2Error shim (fmus/build/native/fmi2_error_shim.c) into pythonfmu FMUs.
 
 pythonfmu's export library reports every Python exception as fmi2Fatal.  The shim takes
 the place of that library, forwards every FMI 2.0 call to it and turns fmi2Fatal into

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .algorithms import Algorithm, SystemInstance, end_of_step, step_between
-from .errors import SystemStructureError
-from .ssp import split_name
+from orchestrator.cosim.algorithms import Algorithm, SystemInstance, end_of_step, step_between
+from orchestrator.cosim.errors import SystemStructureError
+from orchestrator.cosim.ssp import split_name
 
 PREDICTION = ("contact_free_displacement", "contact_free_velocity", "contact_compliance",
               "contact_velocity_compliance")
@@ -117,17 +117,8 @@ class ImpactAlgorithm(Algorithm):
         held = sorted(name for name in slow | manipulated
                       if self.plate.variable(name).type == "Real")
         self._held = self.plate.handle(held) if held else None
-        self._held_start = self._held.get().copy() if held else None
-        exchanged = [system.input_handle(self.plate_name, name) for name in held]
-        self._held_sent = None  # where the exchange holds the slow inputs it just set, if
-        if held and not manipulated & set(held) and all(exchanged) and len(  # it sets them
-                {id(handle) for handle, _ in exchanged}) == 1:  # all, and nothing else does
-            self._held_sent = (exchanged[0][0], np.array([i for _, i in exchanged], np.intp))
-        force_in = system.input_handle(self.plate_name, "contact_force")
-        alone = force_in is not None and (  # the exchange's handle, when nothing else sets
-            not set(force_in[0].names) & set(held)  # its other inputs within a step
-            or self._held_sent is not None and self._held_sent[0] is force_in[0])
-        self._force_in = force_in if alone else (self.plate.handle(["contact_force"]), 0)
+        self._held_start = self._held.get().copy() if self._held is not None else None
+        self._force_in = self.plate.handle(["contact_force"])
         self._start = start_time
         self._stop = stop_time
         self._n = 0
@@ -140,10 +131,7 @@ class ImpactAlgorithm(Algorithm):
         h = step_between(time, end, self.macro_step)
         system.write_inputs()  # every input from the outputs at the start of the step
         self.manipulate(system, time, end)
-        if self._held_sent is not None:  # the values just set: no read
-            held_end = self._held_sent[0].values[self._held_sent[1]]
-        else:
-            held_end = self._held.get().copy() if self._held is not None else None
+        held_end = self._held.get().copy() if self._held is not None else None
         if self.always_fine or self._contact_ahead(h):
             self._fine(time, end, held_end)
         elif not self._coarse(time, h):
@@ -168,9 +156,7 @@ class ImpactAlgorithm(Algorithm):
             self._prediction_step = h
         self._plate_inputs.set(self._prediction.get())
         self.contact.do_step(time, h, may_roll_back)
-        handle, position = self._force_in
-        handle.values[position] = self._force_out.get()[0]
-        handle.set()
+        self._force_in.set(self._force_out.get())
         self.plate.do_step(time, h, may_roll_back)
 
     def _follow_step(self, time: float, h: float) -> None:
@@ -190,12 +176,7 @@ class ImpactAlgorithm(Algorithm):
             if held_end is not None:  # the slow inputs' first-order hold over the macro step
                 fraction = (t_next - time) / (end - time)
                 ramp = self._held_start + fraction * (held_end - self._held_start)
-                if self._held_sent is not None:  # through the handle that sets the force
-                    handle, where = self._held_sent
-                    handle.values[where] = ramp
-                    handle.set()
-                else:
-                    self._held.set(ramp)
+                self._held.set(ramp)
             h = step_between(t, t_next, self.fine_step)
             self._pair_step(t, h)
             self._follow_step(t, h)

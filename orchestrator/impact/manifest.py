@@ -20,18 +20,18 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from fmus.build import PACKAGE, source_digest, source_files
+from fmus.build import source_digest
+from orchestrator.cosim.ssp import System, model_description
 
 from .multirate import ImpactAlgorithm
 from .scenario import Scenario
-from .ssp import System, model_description
 
 MANIFEST = "manifest.json"
 FORMAT = 1  # manifest layout version
 UNKNOWN = "unknown"
 PACKAGES = ("numpy", "scipy", "fmpy", "pythonfmu")
 ALGORITHM_SETTINGS = ("macro_step", "fine_step", "always_fine", "lookahead", "predict")
-ROOT = PACKAGE.parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository or the installed tree
 
 
 class ManifestError(ValueError):
@@ -101,11 +101,18 @@ def project() -> dict:
 
 
 def code_digest() -> str:
-    """SHA-256 of the project's code (``fmus.build.source_files``: names and contents)."""
+    """SHA-256 of the project's code (its .py and .c files under fmus/ and orchestrator/:
+    names and contents)."""
     digest = hashlib.sha256()
-    for path in source_files():
+    for path in project_sources():
         digest.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
+
+
+def project_sources() -> list[Path]:
+    """The .py and .c files of the packages fmus and orchestrator, sorted."""
+    return sorted(f for folder in (ROOT / "fmus", ROOT / "orchestrator") for f in folder.rglob("*")
+                  if f.suffix in {".py", ".c"} and "__pycache__" not in f.parts)
 
 
 def fmu_record(fmu: Path) -> dict:

@@ -13,18 +13,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from fmus.physics.radiation import POWER_REFERENCE
+from orchestrator.cosim.observers import MemoryObserver
 
-from .observers import MemoryObserver
-
-if TYPE_CHECKING:
-    from .run import RunResult
+from .result import RunResult
 
 SPECTRUM_STEP = 1e-6  # s, uniform grid the contact force is resampled onto
 SPECTRUM_RESOLUTION = 10.0  # Hz, reached by zero padding

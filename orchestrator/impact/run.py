@@ -6,9 +6,9 @@ point and fine sub-step (1 us through a contact, the macro step otherwise).
 ``output_interval``. With an output folder, each goes to CSV and Dymola MAT, and the
 folder also gets summary.json (the headline figures, each impact, and the stop
 condition that ended the run early, if one did), scenario.toml (every setting:
-replays the run exactly), manifest.json (what produced it: orchestrator/manifest.py)
+replays the run exactly), manifest.json (what produced it: ``manifest``)
 and the figures. The scenario's events, input files and stop conditions act through
-manipulators (``orchestrator.manipulators``).
+manipulators (``orchestrator.cosim.manipulators``, ``orchestrator.impact.stops``).
 """
 
 from __future__ import annotations
@@ -17,47 +17,28 @@ import json
 import math
 import time as wallclock
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from fmus.physics.impact import summarize_contacts
 from fmus.physics.radiation import ENERGY_REFERENCE, level
+from orchestrator.cosim.algorithms import SystemInstance
+from orchestrator.cosim.observers import (
+    CsvObserver,
+    MatObserver,
+    MemoryObserver,
+    Observer,
+    ProgressObserver,
+)
 
-from .algorithms import SystemInstance
-from .impact_system import impact_system, scenario_manipulators
-from .local import local_slave
+from .in_process import local_slave
 from .manifest import run_manifest, write_manifest
 from .multirate import ImpactAlgorithm, StepCounts
-from .observers import CsvObserver, MatObserver, MemoryObserver, Observer, ProgressObserver
+from .result import CONTACT_VARIABLES, SERIES_FILES, RunResult, acoustic_variables
 from .scenario import Scenario
-
-CONTACT_VARIABLES = ("contact.contact_force", "contact.hertz_force", "contact.viscous_force",
-                     "contact.indentation", "contact.sphere_position", "contact.sphere_velocity",
-                     "plate.impact_displacement", "plate.impact_velocity")
-SERIES_FILES = ("contact.csv", "contact.mat", "acoustics.csv", "acoustics.mat")
-
-
-@dataclass
-class RunResult:
-    """What a run produced: the two recorded series and the headline figures."""
-
-    scenario: Scenario
-    contact: MemoryObserver
-    acoustics: MemoryObserver
-    summary: dict
-    folder: Path | None = None
-    files: list[Path] = field(default_factory=list)
-
-
-def acoustic_variables(scenario: Scenario) -> tuple[str, ...]:
-    pressures = tuple(f"radiator.pressure[{r}]" for r in scenario.run["receivers"])
-    sphere = ("sphere_radiator.power", "sphere_radiator.energy",
-              *(f"sphere_radiator.pressure[{r}]" for r in scenario.run["receivers"])
-              ) if "sphere_radiator" in scenario.components else ()
-    return ("radiator.power", "radiator.energy", "radiator.power_level",
-            "radiator.energy_level", *pressures, *sphere)
+from .system import impact_system, scenario_manipulators
 
 
 def run_scenario(scenario: Scenario, folder: str | Path | None = None,
@@ -65,7 +46,7 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
                  observers: Sequence[Observer] = (), in_process: bool = False) -> RunResult:
     """Run ``scenario``; with ``folder`` write its results there (created). Extra
     ``observers`` record what else a caller needs. ``in_process`` runs the same models
-    and algorithm without FMI (``orchestrator.local``)."""
+    and algorithm without FMI (``in_process``)."""
     run = scenario.run
     algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
     description = impact_system(scenario)

@@ -10,18 +10,14 @@ round-off (``tests/orchestrator/test_local.py``).
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
-from fmus.fmi_slave import PhysicsSlave
-
 from .errors import ModelError, SimulationError
 from .slave import CachedHandle, ChangeCount, VariableLookup
-from .ssp import Component, model_description
 
 _GET = {"Real": "get_real", "Integer": "get_integer", "Boolean": "get_boolean",
         "String": "get_string"}
@@ -68,10 +64,39 @@ class LocalHandle(CachedHandle):
         self.slave.guarded("set", lambda: self._set(self._refs, data))
 
 
-class LocalSlave(VariableLookup, ChangeCount):
-    """One model instance of ``model_class`` (a PhysicsSlave) behind ``Slave``'s methods."""
+class Model(Protocol):
+    """What a local slave needs of a pythonfmu slave (``fmus.fmi_slave.PhysicsSlave``):
+    pythonfmu's ``Fmi2Slave`` methods, a latched failure flag, the log and whether an
+    output depends on inputs."""
 
-    def __init__(self, model_class: type[PhysicsSlave], instance_name: str) -> None:
+    vars: dict[int, Any]
+    failed: bool
+    started: bool
+    log_queue: list
+
+    def depends_on(self, name: str) -> bool: ...
+
+    def setup_experiment(self, start_time: float, stop_time: float | None,
+                         tolerance: float | None) -> None: ...
+
+    def enter_initialization_mode(self) -> None: ...
+
+    def exit_initialization_mode(self) -> bool: ...
+
+    def do_step(self, current_time: float, step_size: float) -> bool: ...
+
+    def terminate(self) -> bool: ...
+
+    def _get_fmu_state(self) -> dict: ...
+
+    def _set_fmu_state(self, state: dict) -> None: ...
+
+
+class LocalSlave(VariableLookup, ChangeCount):
+    """One model instance of ``model_class`` (a pythonfmu slave class) behind the
+    ``protocols.Slave`` methods."""
+
+    def __init__(self, model_class: Callable[..., Model], instance_name: str) -> None:
         self.instance_name = instance_name
         self.model = model_class(instance_name=instance_name, resources=None)
         self.time: float | None = None
@@ -164,15 +189,3 @@ class LocalSlave(VariableLookup, ChangeCount):
         if self.model.started and not self._terminated:
             self._terminated = True
             self.guarded("fmi2Terminate", self.model.terminate)
-
-
-def local_slave(component: Component) -> LocalSlave:
-    """The local model of a component whose source is one of the project's FMUs."""
-    from fmus.build import SLAVES  # the build tools, only when FMU files are at hand
-
-    identifier = model_description(component.source).coSimulation.modelIdentifier
-    if identifier not in SLAVES:
-        raise ModelError(f"{component.name}: {Path(component.source).name} is not one of the "
-                         f"project's FMUs ({', '.join(SLAVES)}); it cannot run in process")
-    module = importlib.import_module(f"fmus.{SLAVES[identifier].stem}")
-    return LocalSlave(getattr(module, identifier), component.name)

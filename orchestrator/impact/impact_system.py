@@ -21,11 +21,11 @@ from pythonfmu import DefaultExperiment
 from fmus import acoustic_radiator, modal_plate, sphere_contact  # modules: one slave
 from fmus.acoustic_radiator import RECEIVER_SLOTS  # class in this module's namespace
 from fmus.fmi_slave import POSITIVE, PhysicsSlave, Range
-from orchestrator.algorithms import SystemInstance
-from orchestrator.impact_system import impact_connections
-from orchestrator.local import LocalSlave
-from orchestrator.multirate import ImpactAlgorithm
-from orchestrator.scenario import SHARED
+from orchestrator.cosim.algorithms import SystemInstance
+from orchestrator.cosim.local import LocalSlave
+from orchestrator.impact.multirate import ImpactAlgorithm
+from orchestrator.impact.scenario import SHARED
+from orchestrator.impact.system import impact_connections
 
 MODELS = {"contact": sphere_contact.SphereContact, "plate": modal_plate.ModalPlate,
           "radiator": acoustic_radiator.AcousticRadiator}

@@ -1,0 +1,1 @@
+"""C sources of native FMU binaries (see fmus.build.shim)."""

@@ -1,1 +1,0 @@
-"""C sources of native FMU binaries (see fmus.shim)."""
