@@ -13,8 +13,8 @@ import statistics
 import time
 from pathlib import Path
 
-from orchestrator.run import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import load_scenario
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "impact_position_1.toml"
 

@@ -1,15 +1,15 @@
 """Cost of one doStep, and of a set + doStep + get of the coupling variables, per FMU.
 
-Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through orchestrator.slave
-(fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms steps. The baseline,
-timed in the same run, is a cheap call into a pythonfmu FMU: fmi2GetReal of one
-variable through a cached handle (its ``read``: the call itself, whatever the handle's
-cache would skip; the sets and gets below are timed so too). Figures are medians of
-single calls, in microseconds, and means of set + doStep + get: the radiator
-evaluates forced intervals in blocks, one step in a block's length carrying the
-block's cost, which only the mean shows. The radiator runs forced at every step (an
-active force) and ringing freely (an impact's tail), read at all 513 receivers or at
-3, with its power and energy.
+Run: python benchmarks/bench_fmu_steps.py. Each FMU runs through
+orchestrator.cosim.slave (fmpy's ctypes binding, pythonfmu inside) at 1 us and at 0.2 ms
+steps. The baseline, timed in the same run, is a cheap call into a pythonfmu FMU:
+fmi2GetReal of one variable through a cached handle (its ``read``: the call itself,
+whatever the handle's cache would skip; the sets and gets below are timed so too).
+Figures are medians of single calls, in microseconds, and means of set + doStep + get:
+the radiator evaluates forced intervals in blocks, one step in a block's length
+carrying the block's cost, which only the mean shows. The radiator runs forced at every
+step (an active force) and ringing freely (an impact's tail), read at all 513 receivers
+or at 3, with its power and energy.
 
 Floors: the doStep of a pythonfmu FMU that does nothing (built here from IDLE_SOURCE: the
 call's own cost) and each model's own step in numpy with no FMI (PlateDynamics.step,
@@ -22,10 +22,13 @@ block against the gets of the same round, milliseconds apart, each kind warm in 
 block: this machine's call cost switches between about 2.8 and 6 us for seconds at a
 time. The last table sets each per-step goal beside the measured ratio and the floor:
 the idle doStep and the model's step (for a set + doStep + get, its step and reads).
+The first table's last column is the CPU time over the wall time of the case's whole
+measurement (below 1: the process waited for the CPU, and the case's figures with it).
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import tempfile
@@ -38,12 +41,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from results import add_save_option, saved  # noqa: E402
+
 from fmus.build import ensure_fmu  # noqa: E402
 from fmus.physics.materials import Plate  # noqa: E402
 from fmus.physics.plate import PlateDynamics, plate_modes  # noqa: E402
 from fmus.physics.radiation import Radiator  # noqa: E402
 from fmus.physics.receivers import hemisphere  # noqa: E402
-from orchestrator.slave import Handle, Slave  # noqa: E402
+from orchestrator.cosim.slave import Handle, Slave  # noqa: E402
 
 STEPS = (1e-6, 2e-4)  # s
 CALLS = {1e-6: 2000, 2e-4: 1000}  # timed calls per case and step size
@@ -292,6 +297,14 @@ def plate_model(plate: Slave, forces: np.ndarray) -> tuple[Callable[[float, int]
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args = add_save_option(parser).parse_args()
+    with saved(__file__, save=not args.no_save):
+        benchmark()
+
+
+def benchmark() -> None:
+    """Every case at both step sizes, timed and printed, then the goals."""
     plate = open_slave("ModalPlate", "plate")
     assert plate.get("mode_count") == 5748
     one = plate.handle(["impact_displacement"])
@@ -312,7 +325,10 @@ def main() -> None:
             radiators = [radiator_case(h, forced, read) for forced in (True, False)
                          for read in RECEIVERS]
             for case in [*sphere_cases(plate, h), plate_case, *radiators]:
-                rows.append((case, h, case.measure(h, CALLS[h], one, idle)))
+                wall, cpu = time.perf_counter(), time.process_time()
+                timings = case.measure(h, CALLS[h], one, idle)
+                share = (time.process_time() - cpu) / (time.perf_counter() - wall)
+                rows.append((case, h, timings, share))
                 if case.rollback is not None:
                     case.slave.free_state(case.rollback)
                 if case is not plate_case:
@@ -321,8 +337,8 @@ def main() -> None:
     plate.close()
     print(f"{'FMU':42s} {'step':>6} {'base us':>8} {'doStep us':>10} {'x base':>7} "
           f"{'set+step+get us':>16} {'x base':>7} {'mean us':>8} {'x base':>7} {'set/get':>7}"
-          f"  {'model us':>9} {'+reads':>7} {'transfer us':>12} {'idle us':>8}")
-    for case, h, t in rows:
+          f"  {'model us':>9} {'+reads':>7} {'transfer us':>12} {'idle us':>8} {'cpu/wall':>8}")
+    for case, h, t, share in rows:
         base = np.median(t.base)
         alone = (f"  {np.median(t.model):9.1f} {np.mean(t.model_trip):7.1f}"
                  if case.model else " " * 19)
@@ -332,13 +348,13 @@ def main() -> None:
               f"{t.ratio('trip', statistic=np.mean):7.1f} "
               f"{f'{len(case.inputs)}/{len(case.outputs)}':>7}{alone} "
               f"{np.median(t.transfer):12.1f} "
-              f"{np.median(t.idle):8.2f}")
+              f"{np.median(t.idle):8.2f} {share:8.2f}")
     print(f"x base: over blocks of {BLOCK} calls, the median of a block's median over the "
           f"median of the {BLOCK} gets that open its round (for the mean: the mean of a "
           "block's mean over it); model us: the model's own step in numpy, no FMI (median), "
           "+reads: the mean of it and its reads; transfer us: this FMU's set and get of the "
           "case's values again with no step between; idle us: the doStep of an FMU that does "
-          "nothing")
+          "nothing; cpu/wall: the CPU time over the wall time of the case's whole measurement")
     print_goals(rows)
 
 
@@ -349,7 +365,7 @@ GOALS = (  # (label, step size, which figure: doStep median or set+step+get mean
 )
 
 
-def print_goals(rows: list[tuple[Case, float, Timings]]) -> None:
+def print_goals(rows: list[tuple[Case, float, Timings, float]]) -> None:
     """Each goal (x a get) beside the measured ratio and the floor, in gets, block by
     block as the ratios: the idle doStep and the model's own step (medians); for a set +
     doStep + get, the mean of the idle doStep and the model's step and reads (the FMU's

@@ -14,8 +14,9 @@ radiated energy to the fixed-1-us one.)
     python benchmarks/bench_impact_run.py [--stop 1.0] [--fixed-stop 1.0]
 
 ``--fixed-stop`` shortens the two fixed-1-us runs (here libcosim takes about 5.5 minutes
-of wall time per simulated second, our Jacobi master 1.5); their wall times are then
-scaled to 1 s, said so.
+of wall time per simulated second, our Jacobi master 1.5); their wall and CPU times are
+then scaled to 1 s, said so. Every run's CPU time (of this process, libcosim's threads
+included) is printed beside its wall time.
 """
 
 from __future__ import annotations
@@ -28,15 +29,17 @@ import tempfile
 import time
 from pathlib import Path
 
+from results import add_save_option, saved
+
 from fmus.build import ensure_fmus
 from fmus.physics.impact import ImpactSetup, simulate_contact, summarize_contact
-from orchestrator.algorithms import FixedStepAlgorithm
-from orchestrator.impact_system import impact_system
-from orchestrator.interop import run_in_libcosim
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import run_scenario
-from orchestrator.scenario import load_scenario
-from orchestrator.ssp import write_ssp
+from orchestrator.cosim.algorithms import FixedStepAlgorithm
+from orchestrator.cosim.interop import run_in_libcosim
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.cosim.ssp import write_ssp
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import load_scenario
+from orchestrator.impact.system import impact_system
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "impact_position_1.toml"
 FINE = 1e-6
@@ -50,9 +53,9 @@ def contact_figures(time_s, force, indentation, velocity) -> tuple[float, float,
 
 STARTUP = """
 import json, sys, time
-from orchestrator.observers import MemoryObserver
-from orchestrator.run import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.cosim.observers import MemoryObserver
+from orchestrator.impact.run import run_scenario
+from orchestrator.impact.scenario import load_scenario
 
 class FirstStep(MemoryObserver):
     def _open(self):  # called as the run reaches its first macro step
@@ -107,9 +110,9 @@ PARTS = (  # (part, what the profiled functions' files contain), first match win
     ("contact (physics)", ("physics/contact.py", "sphere_contact.py")),
     ("plate (physics)", ("physics/plate.py", "modal_plate.py")),
     ("radiator (physics)", ("physics/radiation.py", "acoustic_radiator.py")),
-    ("observers", ("orchestrator/observers.py",)),
+    ("observers", ("orchestrator/cosim/observers.py",)),
     ("FMI layer (FMU side, importer side)", ("fmi_slave.py", "pythonfmu", "fmpy",
-                                            "orchestrator/slave.py")),
+                                            "orchestrator/cosim/slave.py")),
     ("master (algorithm, system)", ("orchestrator/",)),
 )
 
@@ -136,7 +139,13 @@ def main() -> None:
     parser.add_argument("--stop", type=float, default=1.0, help="simulated time, s")
     parser.add_argument("--fixed-stop", type=float, default=None,
                         help="simulated time of the fixed 1 us runs, s (default --stop)")
-    args = parser.parse_args()
+    args = add_save_option(parser).parse_args()
+    with saved(__file__, save=not args.no_save):
+        benchmark(args)
+
+
+def benchmark(args: argparse.Namespace) -> None:
+    """Every run, timed and printed, then the profile and the start-up."""
     fixed_stop = args.fixed_stop or args.stop
     ensure_fmus()
     scenario = load_scenario(SCENARIO)
@@ -170,36 +179,38 @@ def main() -> None:
     names = ["contact.contact_force", "contact.indentation", "contact.sphere_velocity"]
     with tempfile.TemporaryDirectory() as temp:
         ssp = write_ssp(system, Path(temp) / "impact.ssp")
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         theirs = run_in_libcosim(ssp, fixed_stop, FINE, names)
-        libcosim_wall = time.perf_counter() - start
+        libcosim_wall, libcosim_cpu = time.perf_counter() - start, time.process_time() - cpu
     libcosim_contact = contact_figures(theirs[names[0]][0], theirs[names[0]][1],
                                        theirs[names[1]][1], theirs[names[2]][1])
 
     memory = MemoryObserver(names)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     FixedStepAlgorithm(scheme="jacobi").run(system, fixed_stop, [memory])
-    fixed_wall = time.perf_counter() - start
+    fixed_wall, fixed_cpu = time.perf_counter() - start, time.process_time() - cpu
     fixed_contact = contact_figures(memory.time, memory["contact.contact_force"],
                                     memory["contact.indentation"],
                                     memory["contact.sphere_velocity"])
 
     scale = args.stop / fixed_stop
     print(f"1 s impact run at (0.4, 0.35), dropped from 5 cm; simulated {args.stop:g} s"
-          + (f" (fixed-1-us runs: {fixed_stop:g} s, wall times scaled x{scale:g})"
+          + (f" (fixed-1-us runs: {fixed_stop:g} s, wall and cpu times scaled x{scale:g})"
              if scale != 1 else ""))
-    print(f"{'run':<44}{'wall s':>9}{'vs libcosim':>13}{'peak N':>10}{'err':>9}"
+    print(f"{'run':<44}{'wall s':>9}{'vs libcosim':>13}{'cpu s':>9}{'peak N':>10}{'err':>9}"
           f"{'t_c us':>9}{'err':>9}{'rebound':>9}{'err':>9}")
     rows = [
-        ("monolithic reference (numpy, from touch)", None, reference),
+        ("monolithic reference (numpy, from touch)", None, None, reference),
         ("libcosim, contact+plate fixed 1 us (baseline)", libcosim_wall * scale,
-         libcosim_contact),
-        ("our Jacobi master, fixed 1 us", fixed_wall * scale, fixed_contact),
-        ("our multi-rate master, 1 us / 0.2 ms", ours_wall, ours_contact),
-        ("the same, in process (no FMI)", local_wall, local_contact),
+         libcosim_cpu * scale, libcosim_contact),
+        ("our Jacobi master, fixed 1 us", fixed_wall * scale, fixed_cpu * scale,
+         fixed_contact),
+        ("our multi-rate master, 1 us / 0.2 ms", ours_wall, ours_cpu, ours_contact),
+        ("the same, in process (no FMI)", local_wall, local_cpu, local_contact),
     ]
-    for label, wall, (peak, duration, rebound) in rows:
-        wall_text = f"{wall:9.2f}{libcosim_wall * scale / wall:12.1f}x" if wall else " " * 22
+    for label, wall, cpu, (peak, duration, rebound) in rows:
+        wall_text = (f"{wall:9.2f}{libcosim_wall * scale / wall:12.1f}x{cpu:9.2f}" if wall
+                     else " " * 31)
         print(f"{label:<44}{wall_text}{peak:10.2f}{peak / reference[0] - 1:+9.2%}"
               f"{duration * 1e6:9.2f}{duration / reference[1] - 1:+9.2%}"
               f"{rebound:9.4f}{rebound / reference[2] - 1:+9.2%}")

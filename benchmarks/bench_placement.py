@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from baseline import baseline_run, cpu_seconds
+from results import add_save_option, saved
 
 from orchestrator.sweep import placement
 from orchestrator.sweep.driver import run_sweep
@@ -50,7 +51,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", choices=("full", "quick"), default="full",
                         help="the map at the study's full or reduced size")
-    args = parser.parse_args()
+    args = add_save_option(parser).parse_args()
+    with saved(__file__, save=not args.no_save):
+        benchmark(args)
+
+
+def benchmark(args: argparse.Namespace) -> None:
+    """The baseline, the sweep on 1 and 2 workers, one case in process, printed."""
     base_wall, base_cpu = baseline_run()
     with tempfile.TemporaryDirectory(prefix="bench_placement_") as tmp:
         path = Path(tmp) / "placement.toml"

@@ -11,6 +11,7 @@ step in a block's length carries the block's cost, which only the mean shows.
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import time
@@ -20,6 +21,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from results import add_save_option, saved  # noqa: E402
 
 from fmus.physics.materials import Plate  # noqa: E402
 from fmus.physics.plate import PlateDynamics, plate_modes  # noqa: E402
@@ -42,6 +45,14 @@ def time_steps(radiator: Radiator, plate: PlateDynamics, h: float, steps: int,
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args = add_save_option(parser).parse_args()
+    with saved(__file__, save=not args.no_save):
+        benchmark()
+
+
+def benchmark() -> None:
+    """Every case's steps, timed and printed."""
     threadpool_limits(limits=1, user_api="blas")
     modes = plate_modes(Plate(), 2.0 * math.pi * 2500.0)
     start = time.perf_counter()

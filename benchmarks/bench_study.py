@@ -19,8 +19,9 @@ import time
 from pathlib import Path
 
 from baseline import baseline_runs, cpu_seconds, median_run
+from results import add_save_option, saved
 
-from orchestrator.study import thesis
+from orchestrator.study import cases, thesis
 
 
 def main() -> None:
@@ -28,10 +29,16 @@ def main() -> None:
     parser.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
                         default="correct")
     parser.add_argument("--quick", action="store_true", help="the reduced-size study")
-    args = parser.parse_args()
+    args = add_save_option(parser).parse_args()
+    with saved(__file__, save=not args.no_save):
+        benchmark(args)
+
+
+def benchmark(args: argparse.Namespace) -> None:
+    """The baseline runs before, the study, the baseline runs after, printed."""
     before = baseline_runs(when=" before the study")
-    physics = tuple(thesis.PHYSICS) if args.physics == "both" else (args.physics,)
-    size = thesis.QUICK if args.quick else thesis.FULL
+    physics = tuple(cases.PHYSICS) if args.physics == "both" else (args.physics,)
+    size = cases.QUICK if args.quick else cases.FULL
     with tempfile.TemporaryDirectory(prefix="bench_study_") as folder:
         wall, cpu = time.perf_counter(), cpu_seconds()
         report = thesis.thesis_study(Path(folder), size, physics, jobs=2)
