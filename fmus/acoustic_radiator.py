@@ -5,7 +5,7 @@ Inputs are the modal displacements and velocities of the plate's acoustic modes
 step; the outputs at its end depend only on inputs at least ~28 ms older (the
 sound's travel time to 10 m), so a parallel (Jacobi) coupling loses nothing. The
 radiator rebuilds the plate's mode set from the same plate parameters, so give it
-the plate's values (an orchestrator does: see orchestrator/scenario.py).
+the plate's values (an orchestrator does: see orchestrator/impact/scenario.py).
 Pressure is positive for compression; receivers lie on a hemisphere of radius
 ``receiver_radius`` above the plate centre (fmus/physics/receivers.py).
 """
@@ -18,6 +18,7 @@ import struct
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pythonfmu import DefaultExperiment
@@ -43,15 +44,27 @@ def declare_sound_outputs(slave: PhysicsSlave, sound: Callable[[], ReceiverSound
             ("energy", "J", "Radiated energy since the start", 0.0),
             ("power_level", "dB", "Radiated power level re 1 pW", LEVEL_FLOOR),
             ("energy_level", "dB", "Radiated energy level re 1 pJ", LEVEL_FLOOR)):
-        o(name, unit, text, lambda name=name, rest=rest: getattr(sound(), name)
-          if sound() is not None else rest)
+        o(name, unit, text, _sound_output(sound, name, rest))
+
+
+def _sound_output(sound: Callable[[], ReceiverSound | None], name: str, rest: float
+                  ) -> Callable[[], float]:
+    """A getter of the attribute ``name`` of ``sound()``, ``rest`` before it is built."""
+    def get() -> float:
+        return getattr(sound(), name) if sound() is not None else rest
+    return get
+
+
+def _row(values: Callable[[], np.ndarray], row: int) -> Callable[[], np.ndarray]:
+    """A getter of row ``row`` of the array ``values()``."""
+    return lambda: values()[row]
 
 
 class AcousticRadiator(PhysicsSlave):
     description = ("Sound radiated by the modes of a baffled plate: Rayleigh integral with "
                    "retarded time, to receivers on a hemisphere (SI units)")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
         air = Air()
@@ -103,7 +116,7 @@ class AcousticRadiator(PhysicsSlave):
                                               "start of its sample interval"),
                                              ("quadrature_weight", "Weight of node g"))):
             self.output_block(name, QUADRATURE_SLOTS, "s", text,
-                              lambda row=row: self._rule[row], causality="calculatedParameter")
+                              _row(lambda: self._rule, row), causality="calculatedParameter")
         declare_sound_outputs(self, lambda: self.radiator)
         self.output_block("acoustic_mode_frequency", n, "Hz",
                           "Undamped frequency of radiating mode k (0 for an unused slot)",
@@ -111,7 +124,7 @@ class AcousticRadiator(PhysicsSlave):
         for axis, row in zip("xyz", range(3), strict=True):
             self.output_block(f"receiver_{axis}", RECEIVER_SLOTS, "m",
                               f"Receiver {axis} coordinate in the plate frame",
-                              lambda row=row: self._positions[row],
+                              _row(lambda: self._positions, row),
                               causality="calculatedParameter")
 
     def check(self) -> list[str]:
@@ -175,18 +188,24 @@ class AcousticRadiator(PhysicsSlave):
             self._interval_of = radiator.completed_interval
         return self._interval.reshape(-1)
 
+    def _model(self) -> Radiator:
+        """The radiator, built by ``start``: the FMU steps and saves states only after it."""
+        assert self.radiator is not None, "the radiator is built at initialisation"
+        return self.radiator
+
     def advance(self, time: float, step: float) -> None:
-        k = self.radiator.modes.count
-        self.radiator.step(step, self._q[:k], self._v[:k])
+        radiator = self._model()
+        k = radiator.modes.count
+        radiator.step(step, self._q[:k], self._v[:k])
         if self.record is not None:
             self.record.add()
 
     def model_state(self) -> dict:
-        return {"radiator": self.radiator.get_state(),
+        return {"radiator": self._model().get_state(),
                 "recorded": None if self.record is None else self.record.intervals}
 
     def restore_model_state(self, state: dict) -> None:
-        self.radiator.set_state(state["radiator"])
+        self._model().set_state(state["radiator"])
         self._interval_of = -2  # evaluated again from the restored state when read
         if self.record is not None:
             self.record.truncate(state["recorded"])

@@ -9,16 +9,17 @@ Errors never leave the slave as Python exceptions (pythonfmu turns those into
 fmi2Fatal and leaks references on that path). A failure is logged with status
 fmi2Error and latched in the Boolean variable ``failed`` (value reference 0); a
 failed do_step returns False. The error shim installed at build time
-(fmus/shim.py) turns both into fmi2Error for the importer.
+(fmus/build/shim.py) turns both into fmi2Error for the importer.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -81,7 +82,7 @@ class Range:
         return f"{left}{self.low:g}, {self.high:g}{right}"
 
 
-_PLANS_KEPT = 256  # ways to read or write a list of value references kept, each
+_PLANS_KEPT = 256  # ways to read lists of value references kept, and as many to write them
 FAILED_FLAG = 0  # value reference of the Boolean "failed", read by the error shim
 POSITIVE = Range(0.0)
 NONNEGATIVE = Range(0.0, math.inf, closed=True)
@@ -111,7 +112,14 @@ def _slice_setter(block: _Block, low: int, high: int) -> Callable[[list[float]],
     return set_slice
 
 
-def _runs(vrs: list[int], blocks: dict[int, _Block]):
+def _element(values: Callable[[], np.ndarray], i: int) -> Callable[[], float]:
+    """A getter of element i of the array output ``values()``."""
+    def get() -> float:
+        return values()[i]
+    return get
+
+
+def _runs(vrs: list[int], blocks: dict[int, _Block]) -> Iterator[tuple[int, int, _Block | None]]:
     """Split ``vrs`` into (i, j, block): vrs[i:j] consecutive inside one block, or a
     single reference outside any block (block None)."""
     i, n = 0, len(vrs)
@@ -141,8 +149,9 @@ class PhysicsSlave(Fmi2Slave):
 
     author = "impactnoise developers"
     license = "MIT"
+    log_queue: list[Any]  # pythonfmu's messages not yet passed to the importer
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         # compact (in an FMU, given its resources): array outputs hold their value
         # references without a variable per element; to_xml declares them all
@@ -156,10 +165,11 @@ class PhysicsSlave(Fmi2Slave):
         self._feedthrough: dict[str, tuple[str, ...]] = {}  # output -> inputs it reads
         self._calculated: list[int] = []  # value references of initial="calculated" variables
         self._fixed: set[int] = set()  # value references of fixed parameters
-        self._readers: dict[tuple[int, ...], Callable[[], list[float]]] = {}  # by get_real's
-        self._writers: dict[tuple[int, ...], Callable[[list[float]], None]] = {}  # references
-        self._set_ranges: dict[int, tuple[str, Range, bool]] = {}  # checked when set: (what,
-        # range, also before initialisation: a parameter's range is checked at its end)
+        # how to read and write a list of references, by the list get_real or set_real is given
+        self._readers: dict[tuple[int, ...], Callable[[], list[float]]] = {}
+        self._writers: dict[tuple[int, ...], Callable[[list[float]], None]] = {}
+        # checked when set: (what, range, also before initialisation; else at its end)
+        self._set_ranges: dict[int, tuple[str, Range, bool]] = {}
         self._start_time = 0.0
         self._stop_time: float | None = None  # s, if the importer gives it
         self._clock = 0.0  # where the next communication step must begin, s
@@ -286,8 +296,7 @@ class PhysicsSlave(Fmi2Slave):
         declare = self.output if causality == "output" else self.calculated_parameter
         for i in range(size):
             index = f"{i // width + 1},{i % width + 1}" if width else f"{i + 1}"
-            declare(f"{name}[{index}]", unit, f"{description} [{index}]",
-                    lambda i=i: values()[i])
+            declare(f"{name}[{index}]", unit, f"{description} [{index}]", _element(values, i))
 
     def _declare(self, var: Real | Boolean | Integer | String, unit: str | None,
                  tunable: bool = False) -> None:
@@ -332,7 +341,7 @@ class PhysicsSlave(Fmi2Slave):
         self._start_time = float(start_time)
         self._stop_time = None if stop_time is None else float(stop_time)
 
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         try:
             problems = [
                 f"parameter {name} = {getattr(self, name)!r} is outside the allowed range "
@@ -346,7 +355,7 @@ class PhysicsSlave(Fmi2Slave):
             self.start()
             self.started = True
             self._clock = self._start_time
-        except Exception as error:  # noqa: BLE001 - every failure must reach the importer
+        except Exception as error:  # every failure must reach the importer
             self.report(error)
 
     def terminate(self) -> None:
@@ -376,7 +385,7 @@ class PhysicsSlave(Fmi2Slave):
                                f"number > 0")
             self.advance(current_time, step_size)
             self._clock = current_time + step_size
-        except Exception as error:  # noqa: BLE001
+        except Exception as error:
             self.report(error, f"doStep at t = {current_time!r} s: ")
             return False
         return True
@@ -437,12 +446,13 @@ class PhysicsSlave(Fmi2Slave):
                 parts.append(self.vars[vrs[i]].getter)
             else:
                 parts.append((block.values, vrs[i] - block.first, vrs[i] - block.first + j - i))
-        if not any(isinstance(part, tuple) for part in parts):
-            if len(parts) == 1:
-                getter = parts[0]
+        getters = [part for part in parts if not isinstance(part, tuple)]
+        if len(getters) == len(parts):
+            if len(getters) == 1:
+                getter = getters[0]
                 return lambda: [float(getter())]
-            return lambda: [float(getter()) for getter in parts]
-        if len(parts) == 1:
+            return lambda: [float(getter()) for getter in getters]
+        if len(parts) == 1 and isinstance(parts[0], tuple):
             values, low, high = parts[0]
             return lambda: values()[low:high].tolist()
 
@@ -496,10 +506,11 @@ class PhysicsSlave(Fmi2Slave):
         }
 
     def _set_fmu_state(self, state: dict) -> None:
-        if state["model"] is None and self.started:  # saved before initialisation: the
-            log = self.log_queue  # model built since is dropped, as if just instantiated
-            self.__init__(instance_name=self.instance_name, resources=self.resources,
-                          visible=self.visible)
+        if state["model"] is None and self.started:
+            # saved before initialisation: the model built since is dropped, as if just instantiated
+            log = self.log_queue
+            self.__init__(  # type: ignore[misc]  # re-instantiated in place
+                instance_name=self.instance_name, resources=self.resources, visible=self.visible)
             self.log_queue = log
         for name, value in state["variables"].items():
             setattr(self, name, value)

@@ -2,60 +2,16 @@
 
 A thin slave over fmus/control: the update is ``PeriodicLms.update`` (the thesis's
 eqs. 2.43 to 2.46, periodic form), the secondary paths and their weights come from a
-path file (``PathModel``); this module only keeps time, buffers and files.
-
-Grid and records. The master steps the controller at ``sample_period`` T (any other
-step is an error); its communication points are t_n = t0 + n T from the experiment
-start t0. A record holds N = period / T samples; sample i of period k is the force at
-grid point t = s_k + i T, and the force is linear between grid points (the plate's
-first-order hold). Period k starts at s_k = t0 + record_start + k period, or, with
-``align_to_impact``, at the communication point at which the Integer input
-``impact_count`` is first seen to have grown while no record is playing, or at a
-record's last sample (an impact that comes earlier while a record is being played
-belongs to its period, as a rebound does);
-no record is played before the first period or, impact-aligned, between the end of a
-record and the next impact (the output is 0).
-
-Timing. The plate reads its ``active_force`` input as the force at the END of the
-step it takes, and a Jacobi master sets that input from the outputs read at the start
-of the step. So the output ``active_force`` read at communication point t is the force
-at t + T, the record sample of grid point t + T:
-
-- after exit_initialization_mode at t0 it is the sample of t0 + T (the force at t0
-  itself, the plate's initial input, is the output of initialisation mode: 0);
-- after do_step(t, T) it is the sample of t + 2T.
-
-The pressure inputs set before do_step(t, T) are the pressures at t: error sample
-e(n) of the current period, n the index of t in it. At the period's last
-communication point (n = N - 1) its errors are complete and, in adapt mode, the
-update is made in that do_step, so the next output (sample 1 of the next period)
-comes from the new record. Sample 0 of the next period was output one step before
-(read at the end of the second-to-last step), too early for the update: so in adapt
-mode samples before ``first_sample`` >= 1 are held at zero in every record. Impact-
-aligned, the forces of the impact's grid point and the next were committed before
-the impact was seen: ``first_sample`` >= 2 there. A record played on schedule from
-``record_start`` > 0 may use sample 0 (``first_sample`` = 0).
-
-Modes (``mode``): 0 playback, the record of ``record_file`` (zeros if empty; samples
-before ``first_sample`` set to zero, with a warning) played every period, for
-``periods`` periods (0: for ever), then 0; 1 adapt, the record played and updated at
-the end of every period, ``periods`` updates (0: no limit), after which the last
-record is held. ``path_file`` (required to adapt) gives the
-receivers whose pressures are the errors (1-based numbers of the pressure inputs),
-their paths and weights; with it the slave also reports each complete period's
-energy sum_r w_r sum_n e_r(n)^2 (J). Its system (sample period, control point,
-plate, receiver radius, sound speed) must be the controller's own parameters: bind
-them to the values of the plate and the radiator. Relative file names are resolved
-against the importer's working directory at initialisation.
-
-Outputs besides the force: ``iteration`` (updates made), ``period_energy`` (of the
-last complete period, from its last communication point on) and ``period_index``
-(the period of the force sample being output, -1 before the first; impact-aligned,
-the last period started). The FMU state holds the record, the error buffer, the
-current communication point, the period start, the counts and the last impact count.
+path file (``PathModel``); this module only keeps time, buffers and files. It steps at
+exactly ``sample_period`` T from the experiment start t0: the output ``active_force``
+read at communication point t is the force (N, downward on the plate) at t + T, and the
+``pressure`` inputs (Pa) set before do_step(t, T) are the errors at t. Timing, periods
+and modes: docs/fmus/LmsController.md; the method: docs/physics/control.md.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from pythonfmu import DefaultExperiment
@@ -82,7 +38,7 @@ class LmsController(PhysicsSlave):
     description = ("Active-force controller: plays a force record at the sample period and "
                    "learns it by the periodic LMS of the thesis (eqs. 2.43 to 2.46)")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
         p = self.parameter
@@ -149,7 +105,8 @@ class LmsController(PhysicsSlave):
         self._output_period = -1
 
     # -- parameters ---------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         self._t0 = float(start_time)
 
     def _length(self) -> int | None:
@@ -199,7 +156,7 @@ class LmsController(PhysicsSlave):
             raise FmuError(f"{where}: no such file")
         try:
             record = np.load(file, allow_pickle=False)
-        except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
+        except Exception as error:  # any unreadable file gets the same message
             raise FmuError(f"{where}: not a readable .npy file ({type(error).__name__}: "
                            f"{error})") from None
         if not isinstance(record, np.ndarray):
@@ -248,6 +205,7 @@ class LmsController(PhysicsSlave):
     # -- the model ----------------------------------------------------------------
     def start(self) -> None:
         length = self._length()
+        assert length is not None, "check refuses a period of no whole number of samples"
         paths = self._load_paths()
         self._record = self._load_record(length)
         if paths is not None:
@@ -260,7 +218,9 @@ class LmsController(PhysicsSlave):
                 except ValueError as error:
                     raise FmuError(f"path_file {self.path_file!r}: {error}") from None
         self._errors = np.zeros((self._receivers.size, length))
-        self._first_period = _whole(self.record_start / self.sample_period)
+        first_period = _whole(self.record_start / self.sample_period)
+        assert first_period is not None, "check refuses a record_start off the sample grid"
+        self._first_period = first_period
         self._n = 0
         self._start, self._started_periods = None, 0
         self._iteration, self._energy = 0, 0.0

@@ -14,6 +14,7 @@ reach with no contact force at the step's end, and their compliances.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from pythonfmu import DefaultExperiment
@@ -53,7 +54,7 @@ def declared_plate(slave: PhysicsSlave) -> Plate:
 class ModalPlate(PhysicsSlave):
     description = "Simply supported Kirchhoff plate by exact modal superposition (SI units)"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 0.01, 1e-6)
         declare_plate(self, "Use the thesis's bending stiffness E h^3/(12 (1 - nu)) instead "
@@ -149,17 +150,24 @@ class ModalPlate(PhysicsSlave):
         self.dynamics = PlateDynamics(
             modes, [(self.impact_x, self.impact_y), (self.control_x, self.control_y)])
         self.dynamics.forces = np.array([self.contact_force, self.active_force])
-        self._last_start = (self.dynamics.forces.copy(), None)  # (forces, step) read last
+        # (forces, step) read last
+        self._last_start: tuple[np.ndarray, float | None] = (self.dynamics.forces.copy(), None)
+
+    def _model(self) -> PlateDynamics:
+        """The plate, built by ``start``: the FMU steps and saves states only after it."""
+        assert self.dynamics is not None, "the plate is built at initialisation"
+        return self.dynamics
 
     def advance(self, time: float, step: float) -> None:
+        dynamics = self._model()
         given = np.array([self.contact_force, self.active_force])
         if self.forces_at_step_start:  # F(t) given at t: linear through F(t - h') and F(t)
             previous, previous_step = self._last_start
             slope = (given - previous) / previous_step if previous_step else 0.0 * given
-            self.dynamics.forces = given
+            dynamics.forces = given
             self._last_start = (given, step)
             given = given + slope * step
-        self.dynamics.step(step, given)
+        dynamics.step(step, given)
         self._prediction_key = None
 
     def prediction(self) -> tuple[float, float, float, float]:
@@ -201,10 +209,11 @@ class ModalPlate(PhysicsSlave):
         return out
 
     def model_state(self) -> dict:
-        d = self.dynamics  # z and forces are replaced, never changed in place, by a step
+        d = self._model()  # z and forces are replaced, never changed in place, by a step
         return {"z": d.z, "forces": d.forces, "last_start": self._last_start}
 
     def restore_model_state(self, state: dict) -> None:
-        self.dynamics.z, self.dynamics.forces = state["z"], state["forces"]
+        d = self._model()
+        d.z, d.forces = state["z"], state["forces"]
         self._last_start = state["last_start"]
         self._prediction_key = None

@@ -1,32 +1,18 @@
 """SphereContact FMU: a dropped sphere, its Hertz + viscous contact with the plate.
 
-Positions, velocities and the plate's deflection are positive downward; the
-sphere's position is that of its lowest point from the undeformed plate surface,
--drop_height at t = 0, moving at initial_velocity (0: dropped from rest). Each step
-is solved implicitly against the plate's end-of-step deflection w_free + compliance * F
-(inputs from the ModalPlate FMU for a step of the same length), by HHT-alpha and
-Newton-Raphson (fmus/physics/contact.py). After ``max_impacts`` contacts have ended
-the sphere is caught at the top of its rebound: it rises in free flight, stops at
-its apex and stays there, never touching the plate again; with ``max_impacts`` = 0 it
-is never caught and bounces on, impact after impact, for as long as the run lasts.
-
-Periodic drops: with ``drop_period`` T > 0 (s) the sphere is released again at every
-t = k T, k = 1, 2, ...: at the start of the step that begins then (to 1e-9 T) it is
-put back in its state at t = 0 (position -drop_height, velocity initial_velocity),
-no longer caught, and ``max_impacts`` counts afresh; ``impact_count`` keeps counting
-every impact since t = 0. A release while the sphere touches the plate, or a step
-that passes a release time, is an error: the importer must put a communication point
-at every k T. ``time_to_contact`` counts the coming release.
-
-Releases on request: each time the Integer input ``release`` grows, the sphere is released
-in the same way at the start of the step that follows (a second drop at a time an
-importer chooses). ``drop_height`` and ``initial_velocity`` are tunable: a change applies
-from the next release on.
+Positions, velocities and the plate's deflection are positive downward; the sphere's
+position is that of its lowest point from the undeformed plate surface, -drop_height at
+t = 0. Each step is one HHT-alpha step, solved by Newton-Raphson against the plate's
+end-of-step deflection w_free + compliance * F (the ModalPlate FMU's prediction for a step
+of the same length; fmus/physics/contact.py). The sphere is caught after ``max_impacts``
+contacts, and released again every ``drop_period`` or when the input ``release`` grows:
+docs/fmus/SphereContact.md, docs/physics/contact.md.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from pythonfmu import DefaultExperiment
 
@@ -40,7 +26,7 @@ NEVER = 1e30  # s, time_to_contact when no contact lies ahead (every output stay
 class SphereContact(PhysicsSlave):
     description = "Steel sphere dropped on a plate: free flight and Hertz + viscous contact"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 0.2, 1e-6)
         s, pl = Sphere(), Plate()
@@ -127,8 +113,8 @@ class SphereContact(PhysicsSlave):
         return Plate(youngs_modulus=self.plate_youngs_modulus,
                      poisson_ratio=self.plate_poisson_ratio)
 
-    def setup_experiment(self, start_time: float, stop_time: float | None,
-                         tolerance: float | None) -> None:
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         """Record the start time (s): releases are at multiples of drop_period from t = 0."""
         self.time = start_time
 
@@ -140,9 +126,14 @@ class SphereContact(PhysicsSlave):
         self.indentation = -self.drop_height
         self.requested = self.release
 
+    def _model(self) -> ContactIntegrator:
+        """The integrator, built by ``start``: the FMU steps only after it."""
+        assert self.integrator is not None, "the integrator is built at initialisation"
+        return self.integrator
+
     def _dropped(self) -> SphereState:
         """The sphere's state at t = 0 and at every release."""
-        return self.integrator.initial_state(-self.drop_height, self.initial_velocity)
+        return self._model().initial_state(-self.drop_height, self.initial_velocity)
 
     def advance(self, time: float, step: float) -> None:
         self._release_if_due(time, step)
@@ -185,7 +176,7 @@ class SphereContact(PhysicsSlave):
     def _step_sphere(self, step: float) -> None:
         """One HHT step against the plate; caught when the max_impacts-th contact ends."""
         was_touching = self.force.total > 0.0
-        self.state, self.force = self.integrator.step(
+        self.state, self.force = self._model().step(
             self.state, step, self.plate_free_displacement, self.plate_free_velocity,
             self.plate_compliance, self.plate_velocity_compliance)
         self.indentation = self.state.position - (

@@ -2,18 +2,19 @@
 
 The sphere (radius, density) touches the baffled plate at the impact point; the
 contact force decelerates it and it radiates as a rigid sphere with its image in the
-baffle (fmus/physics/acceleration_noise.py has the physics and its assumptions). The
+baffle (docs/physics/acceleration-noise.md has the physics and its assumptions). The
 input is the contact force at the END of each communication step, linear over it
 (what the plate reads too), so the importer steps this FMU with the contact: at every
-fine sub-step through a contact (orchestrator/multirate.py does). Receivers are the
+fine sub-step through a contact (orchestrator/impact/multirate.py does). Receivers are the
 AcousticRadiator's hemisphere (same count, radius and centre: give both the same
-values, as orchestrator/scenario.py does), and the pressures add to its own.
+values, as orchestrator/impact/scenario.py does), and the pressures add to its own.
 Pressure is positive for compression.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from pythonfmu import DefaultExperiment
@@ -29,7 +30,7 @@ class SphereRadiator(PhysicsSlave):
     description = ("Acceleration noise of a rigid sphere decelerated by a contact force, with "
                    "its image in the baffle, to receivers on a hemisphere (SI units)")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 0.05, 1e-6)
         sphere, plate, air = Sphere(), Plate(), Air()
@@ -85,11 +86,16 @@ class SphereRadiator(PhysicsSlave):
             self._pressure[:self.sound.receivers.count] = self.sound.pressure
         return self._pressure
 
+    def _model(self) -> SphereSound:
+        """The source, built by ``start``: the FMU steps and saves states only after it."""
+        assert self.sound is not None, "the source is built at initialisation"
+        return self.sound
+
     def advance(self, time: float, step: float) -> None:
-        self.sound.step(step, self.contact_force)
+        self._model().step(step, self.contact_force)
 
     def model_state(self) -> dict:
-        return {"sound": self.sound.get_state()}
+        return {"sound": self._model().get_state()}
 
     def restore_model_state(self, state: dict) -> None:
-        self.sound.set_state(state["sound"])
+        self._model().set_state(state["sound"])

@@ -1,30 +1,13 @@
 """The thesis's LMS force identification (its eqs. 2.43 to 2.46), in two forms.
 
-The update of one iteration (one period of the periodic excitation) is steepest
-descent on the radiated energy,
-
-    x <- x - alpha g,   g_j = sum_c w_c sum_n e_c(n) h_c(n - j) = (T x + b)_j = dE/dx_j / 2,
-
-the gradient summed over receivers with their area weights (the thesis averages over
-its equal-area receivers: the same direction, and alpha g is the same). The step is
-a fraction of the stability bound 2 / lambda_max(T) (N^2/J). The thesis's eq. 2.46,
-alpha < 1 / (N sum_c w_c sum_i h_c(i)^2) = 1 / trace(T), is a sufficient bound
-below it, by the factor lambda_max / (2 trace(T)) (1/50 to 1/430 for a 1 s record):
-100 iterations at a fraction of eq. 2.46 barely move. ``thesis_alpha`` converts a
-step to the thesis's units (N^2/Pa^2: unweighted sampled sums averaged over
-receivers, its alpha of about 1e2). Samples before ``first`` are held at zero (the
-force starts at the impact, or a detection latency later).
-
-Two settings:
-- ``PeriodicLms`` and ``periodic_lms``: the record repeats every N samples, as
-  played by the LMS controller FMU over periodic impacts; the errors of each period
-  are what the receivers hear then (the tails of earlier periods included), the
-  gradient is the circular one of the periodic steady state (paths folded to one
-  period). ``periodic_lms(..., explicit=True)`` is the thesis's own time-domain form
-  (explicit convolution and correlation sums), the default the fast (FFT) form with
-  the same iterates.
-- ``steepest_descent``: the same update on the quadratic form of one whole event
-  (the sound dies away within the record), fast for full-size studies.
+One iteration (one period of the periodic excitation) is steepest descent on the radiated
+energy, x <- x - alpha g, g = T x + b (J/N) summed over the receivers with their area
+weights; the step alpha (N^2/J) is a fraction of the stability bound 2 / lambda_max(T),
+and samples before ``first`` are held at zero. ``PeriodicLms`` and ``periodic_lms`` play
+the record every N samples, as the LmsController FMU does (``explicit=True``: the
+thesis's own time-domain sums); ``steepest_descent`` makes the same update on the
+quadratic form of one whole event. Derivation, bounds and the thesis's units:
+docs/physics/control.md ("The thesis's LMS").
 """
 
 from __future__ import annotations
@@ -177,6 +160,6 @@ def steepest_descent(form: QuadraticForm, iterations: int, step_fraction: float,
         x = x - alpha * (form.matvec(x) + b)
         x[:first] = 0.0
         records.append(x)
-    records = np.array(records)
-    per_receiver = form.receiver_energies(records)
-    return Iterates(records, per_receiver.sum(axis=1), per_receiver, alpha, form.e0)
+    stacked = np.array(records)
+    per_receiver = form.receiver_energies(stacked)
+    return Iterates(stacked, per_receiver.sum(axis=1), per_receiver, alpha, form.e0)

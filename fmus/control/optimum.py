@@ -69,9 +69,9 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
         rr_next = residual @ residual
         direction = residual + (rr_next / rr) * direction
         rr = rr_next
-    records = np.array(records)
-    per_receiver = form.receiver_energies(records)
-    return Iterates(records, per_receiver.sum(axis=1), per_receiver, float("nan"), form.e0)
+    stacked = np.array(records)
+    per_receiver = form.receiver_energies(stacked)
+    return Iterates(stacked, per_receiver.sum(axis=1), per_receiver, float("nan"), form.e0)
 
 
 def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
@@ -98,7 +98,9 @@ def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
             columns[j] = inverse(np.eye(1, n, j)[0], product)
         return columns[j]
 
-    active, sign, u = [], [], []  # held samples, their bound's sign, multipliers
+    active: list[int] = []  # held samples
+    sign: list[float] = []  # their bound's sign
+    u: list[float] = []  # their multipliers
     y = y_free
     for _ in range(_PASSES):
         beyond = np.abs(y) - peak

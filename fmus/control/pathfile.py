@@ -61,7 +61,7 @@ class PathModel:
         names = [f.name for f in fields(cls)]
         try:
             data = np.load(file, allow_pickle=False)
-        except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
+        except Exception as error:  # any unreadable file gets the same message
             raise ValueError(f"path file {file}: not a readable .npz file "
                              f"({type(error).__name__}: {error})") from None
         if not isinstance(data, np.lib.npyio.NpzFile):
@@ -84,7 +84,7 @@ class PathModel:
             raise ValueError(f"path file {file}: plate has shape {plate.shape}, expected "
                              f"({len(PLATE_KEYS)},)")
         return cls(path, receivers, weights, float(raw["sample_period"]),
-                   tuple(float(v) for v in raw["control_point"]),
+                   tuple(float(v) for v in raw["control_point"]),  # type: ignore[arg-type]  # as stored
                    dict(zip(PLATE_KEYS, plate.tolist(), strict=True)),
                    float(raw["receiver_radius"]), float(raw["sound_speed"]),
                    int(raw["receiver_count"]), float(raw["air_density"]),

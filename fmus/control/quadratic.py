@@ -1,27 +1,11 @@
 """The radiated energy as a function of the active-force record: channels and quadratic form.
 
-On a uniform grid t_n = t_0 + n T the active force is a record x_j, j = 0..N-1 (N),
-linear between grid points: a sum of hat functions centred at t_j (the plate's
-first-order hold). A *channel* c is one pressure signal sampled once per grid
-interval: receiver r(c) at time t_n + u_c, with u_c a Gauss node of the interval
-(the radiator's own quadrature) or the grid point itself (the thesis's sampled sum,
-its eq. 2.31). With a weight w_c per channel the radiated energy is
-
-    E(x) = sum_c w_c sum_n e_c(n)^2,   e_c(n) = d_c(n) + sum_j h_c(n - j) x_j,
-
-d_c the primary (uncontrolled) pressure in Pa, h_c(m) the secondary path in Pa/N:
-channel c at interval m after a unit hat force centred at grid point 0 (zero for
-m < 0). w_c = dA_r w_g / (rho0 c0) with Gauss weights w_g (s) gives the energy in J
-of the continuous-time integral; w_c = dA_r T / (rho0 c0) the sampled sum.
-
-Horizon. The sums over n run over every sample the records hold (``Channels``): the
-energy of the whole event, so the records must be long enough for the sound to
-have died away. Then E(x) = e0 + 2 b.x + x'Tx with T symmetric Toeplitz (the
-channels' weighted path autocorrelation) and b their path-primary correlation; the
-form is kept per receiver, so each receiver's energy is cheap for every iterate.
-``periodic=True`` folds primary and paths to one period of N samples (the record
-repeats, the thesis's periodic trick): the convolutions become circular and T is
-circulant.
+The record x_j (N), j = 0..N-1, is linear between the grid points t_n = t_0 + n T. A
+channel c is one pressure signal sampled once per grid interval, e_c(n) = d_c(n) +
+sum_j h_c(n - j) x_j in Pa (primary d_c, secondary path h_c in Pa/N); with weights w_c
+(J/Pa^2) the energy of the whole event is E(x) = sum_c w_c sum_n e_c(n)^2 = e0 + 2 b.x +
+x'Tx in J, T symmetric Toeplitz (circulant with ``periodic``: the record repeats every N
+samples), kept per receiver. Derivation: docs/physics/control.md ("The cost").
 """
 
 from __future__ import annotations
@@ -191,9 +175,10 @@ class PathSpectra:
         self.horizon = channels.primary.shape[1] if horizon is None else int(horizon)  # M
         self.size = length if periodic else _fft_size(max(self.horizon, h.shape[1] + length - 1))
         self.receivers = channels.receivers
-        self._order = np.argsort(channels.receiver, kind="stable")  # each receiver's
-        self._receiver = channels.receiver  # channels together: their weighted spectra
-        self._weights = channels.weights  # are summed, then transformed back once
+        # receiver order: each receiver's weighted spectra are summed, then transformed back once
+        self._order = np.argsort(channels.receiver, kind="stable")
+        self._receiver = channels.receiver
+        self._weights = channels.weights
         self._spectra = [scipy.fft.rfft(h[rows], self.size)  # (chunk, S/2+1) each
                          for rows in self._chunks()]
         self.r = self._correlate(lambda k, rows, w, hf: w * (hf * hf.conj()).real)
@@ -219,7 +204,8 @@ class PathSpectra:
     def _records(self, primary: np.ndarray | ChannelRecords) -> np.ndarray | ChannelRecords:
         """Primary pressures (C, M') checked against the horizon (folded if ``periodic``)."""
         if isinstance(primary, np.ndarray) or not hasattr(primary, "rows"):
-            primary = fold(primary, self.length) if self.periodic else np.asarray(primary)
+            primary = (fold(primary, self.length)  # type: ignore[arg-type]  # any array-like
+                       if self.periodic else np.asarray(primary))
         elif self.periodic:
             raise ValueError("a periodic form needs the primary records whole (to fold them)")
         if not self.periodic and primary.shape[1] > self.horizon:
@@ -252,7 +238,7 @@ class PathSpectra:
             per_channel = transformed.energy
             b = self._correlate(lambda k, rows, w, hf: w * transformed.chunks[k] * hf.conj())
         else:
-            d = self._records(primary)
+            d = self._records(primary)  # type: ignore[arg-type]  # records, with played
             xf = scipy.fft.rfft(np.asarray(played, dtype=float), self.size)
             half = np.full(xf.size, 2.0)  # each rfft bin's share of the full spectrum
             half[0] = 1.0

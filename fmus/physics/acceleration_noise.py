@@ -1,56 +1,12 @@
 """Acceleration noise: the sound of the sphere's own deceleration in contact, by the baffle.
 
-Derivation. A rigid sphere of radius a moves along the unit vector e with speed U(t)
-in air (rho0, c0), linear acoustics. Its field is a dipole, phi = -(e . grad)[F(t -
-R/c0) / R], R the distance from its centre. The surface's normal velocity U cos(theta)
-fixes F: with Y(t) = F'(t - a/c0) and tau = a/c0,
-
-    tau^2 Y'' + 2 tau Y' + 2 Y = -a^3 A(t),   A = U' the acceleration,            (1)
-
-and the pressure p = -rho0 d(phi)/dt is, at any distance R,
-
-    p = -rho0 (e . R_hat) [Y'(t_r) / (c0 R) + Y(t_r) / R^2],  t_r = t - (R - a)/c0.  (2)
-
-This is the exact rigid-sphere solution (Morse & Ingard, Theoretical Acoustics 7.2;
-the one Koss & Alfredson 1973 use for colliding spheres). For k a << 1, Y = -a^3 A / 2
-and the far field is the compact dipole rho0 a^3 cos(theta) A'(t_r) / (2 c0 R); for
-k a >> 1 it tends to rho0 c0 a cos(theta) U / R. By Parseval (A(w) = int A e^(i w t) dt)
-the energy radiated into all space is
-
-    E_free = 4 rho0 a^6 / (3 c0^3) int_0^inf w^2 |A(w)|^2 / (4 + (w tau)^4) dw.      (3)
-
-Source. A = F_c / m, the acceleration the contact force F_c gives the sphere of mass m
-(upward, away from the plate); gravity's constant acceleration radiates nothing in
-steady state and is left out.
-
-Baffle. The plate and its baffle are the plane z = 0, rigid for this source (the
-plate's own vibration is the AcousticRadiator's source; the two fields add). The
-sphere touches the plane: its centre is at height a above the impact point (the
-indentation, below 1e-3 a, is neglected) and it moves along +z. Its image in a rigid
-plane is the mirror sphere at -a moving along -z (the field is even in z). A dipole
-normal to the plane and its image point opposite ways, so the pair does not double
-(as a monopole or a tangential dipole would): their far fields cancel to first order
-and what remains is a longitudinal quadrupole for k a << 1. The two fields (2) are
-superposed, each sphere's scattering of the other's field neglected (the
-approximation of Koss & Alfredson for two colliding spheres). In the far field the
-pair radiates into the half space z > 0
-
-    E = 8 rho0 a^6 / c0^3 int_0^inf w^2 |A(w)|^2 / (4 + (w tau)^4) g(w a / c0) dw,   (4)
-    g(b) = int_0^1 mu^2 sin^2(b mu) dmu = 1/6 - sin 2b / (4b) - cos 2b / (4b^2) + sin 2b / (8b^3),
-
-So the pair gives 12 g(ka) of the free sphere's half-space energy E_free / 2: (12/5)(ka)^2
-for small ka, 0.32 at 1 kHz, 1 at 1.85 kHz, 2 (sphere and image heard apart) for ka >> 1;
-0.95 over the spectrum of the default impact's 0.46 ms contact.
-
-Numerics. (1) is an underdamped oscillator (delta = 1/tau, omega = sqrt 2 / tau) driven
-by the force, linear over each step (first-order hold, as the plate takes it), and
-stepped exactly onto a uniform grid of period T = ``sample_period``; Y, Y', Y'' are
-kept there for the longest delay. Pressures at any time use cubic Hermite
-interpolation of Y (from Y, Y') and Y' (from Y', Y'') at each receiver's retarded time.
-The energy sum_r dA_r int p_r^2 dt / (rho0 c0) is the trapezoidal rule over the same
-grid in receiver time, computed only where the sound of a contact is passing. After a
-contact the source state decays as exp(-t / tau); below 1e-13 of its peak it is set to
-zero.
+``SphereSound`` takes the contact force on the sphere (N, pushing it away from the plate,
+linear over each step) and gives the pressure (Pa, positive for compression), power (W)
+and energy (J) at the receivers, of a rigid sphere of radius a touching the rigid baffle
+z = 0, with its mirror image. The source Y (m^4/s^2) of its exact dipole field obeys
+tau^2 Y'' + 2 tau Y' + 2 Y = -a^3 F_c / m, tau = a / c0 (eq. (1) of
+docs/physics/acceleration-noise.md, which has the derivation): stepped exactly on the grid
+of ``sample_period`` and interpolated (cubic Hermite) at each receiver's retarded time.
 """
 
 from __future__ import annotations
@@ -80,6 +36,17 @@ class SphereSound(ReceiverSound):
     checks). Outputs at ``time``: ``pressure`` (R,) Pa, ``power`` W, ``energy`` J
     (since ``start_time``), ``power_level`` dB re 1 pW, ``energy_level`` dB re 1 pJ.
     """
+
+    # state that _reset sets (with units) and set_state restores
+    time: float  # s
+    exposure: np.ndarray  # int p^2 dt (R,), Pa^2 s
+    _y: float
+    _yd: float
+    _sample: int
+    _peak: float
+    _ring: np.ndarray
+    _active: np.ndarray
+    _pressure_time: float
 
     def __init__(self, radius: float, mass: float, point: tuple[float, float],
                  receivers: Receivers, air: Air | None = None, *,

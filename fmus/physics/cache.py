@@ -55,14 +55,14 @@ def cached(name: str, parts: Sequence, build: Callable[[], dict[str, np.ndarray]
         with np.load(path, allow_pickle=False) as stored:
             if str(stored["key"]) == key:
                 return {k: stored[k] for k in stored.files if k != "key"}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # missing,
-        pass  # corrupt or foreign: rebuilt below
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        pass  # missing, corrupt or foreign: rebuilt below
     arrays = build()
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, temporary = tempfile.mkstemp(prefix=path.stem, suffix=".npz", dir=folder)
         with os.fdopen(fd, "wb") as file:
-            np.savez(file, key=np.array(key), **arrays)
+            np.savez(file, key=np.array(key), **arrays)  # type: ignore[arg-type]  # no allow_pickle
         os.replace(temporary, path)
     except OSError:
         pass

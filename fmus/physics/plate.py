@@ -168,10 +168,10 @@ class PlateDynamics:
     def __init__(self, modes: PlateModes, points: list[tuple[float, float]]):
         self.modes = modes
         self.point_shapes = np.array([modes.shapes(x, y) for x, y in points])  # (P, K)
-        self.z = np.zeros(modes.count, dtype=complex)  # the modal state (m/s): replaced,
-        # never changed in place, as are the forces (outputs are kept per state)
+        # z and forces are replaced, never changed in place: outputs are kept per state
+        self.z = np.zeros(modes.count, dtype=complex)  # the modal state (m/s)
         self.forces = np.zeros(len(points))  # forces at the end of the last step, N
-        self._steps: dict[float, tuple[np.ndarray, ...]] = {}
+        self._steps: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._predictors: dict[tuple[float, int], tuple[np.ndarray, ...]] = {}
         self._work = np.empty(modes.count, dtype=complex)  # scratch of a step
         # deflection and velocity at each point as rows over z viewed as floats: (2P, 2K)
@@ -259,7 +259,8 @@ class PlateDynamics:
         """Deflection velocity (m/s, downward) at the ``point``-th force point."""
         return float(self._point(point)[1])
 
-    def prediction(self, h: float, point: int, forces_end: np.ndarray) -> tuple[float, ...]:
+    def prediction(self, h: float, point: int,
+                   forces_end: np.ndarray) -> tuple[float, float, float, float]:
         """What a contact at ``point`` needs to solve the coming step of ``h`` s implicitly.
 
         Returns (w_free, v_free, compliance, velocity_compliance): the deflection (m)

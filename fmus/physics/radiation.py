@@ -1,97 +1,14 @@
 """Sound radiation of the baffled plate: the Rayleigh integral with retarded time, modal form.
 
-Physics. The deflection w = sum_k phi_k q_k is positive downward (see
-fmus/physics/__init__.py), so the normal acceleration toward the receivers (z > 0)
-is -w'' and the pressure at receiver r is
-
-    p_r(t) = -rho0 / (2 pi) sum_i dS_i sum_k phi_k(x_i) q_k''(t - d_ri / c0) / d_ri,
-
-a midpoint rule over a grid of plate elements i (centres x_i, area dS_i, at most
-``element_size`` on a side), d_ri the distance from element i to receiver r.
-Radiated power W(t) = sum_r dA_r p_r(t)^2 / (rho0 c0) in W, energy
-E(t) = sum_r dA_r int_start^t p_r^2 dt / (rho0 c0) in J.
-
-Acceleration history. The radiator keeps the acoustic modes on its own uniform
-sample grid t_n = start_time + n T (T = ``sample_period``). Over each grid interval
-[t_n, t_n+1] every mode is taken to move as it would under a modal force linear in
-time (the plate's first-order hold), the force being the one that carries the mode
-from its state (q, q') at t_n to its state at t_n+1. A linear force adds only a
-linear term to q, so the acceleration over the interval is exactly one damped
-exponential, q_k''(s) = Re(A_k(n) exp(lambda_k (s - t_n))), lambda_k = -delta_k +
-i Theta_k. This is exact for any T while the mode vibrates freely or is stepped by
-the plate with linear forces at the grid points; a force that changes shape within
-an interval (the ~0.46 ms contact) is replaced by its equivalent linear one, and an
-interval's exponential is also used for the up to T of retarded time before it (see
-below), so force changes are smeared over about T.
-
-Fractional delays. Write d_ri / c0 = (D + j + f) T with D the common bulk delay
-(whole samples, the smallest over all receivers and elements), j >= 0 the delay bin
-and 0 <= f < 1. For t = t_N + u, 0 <= u <= T, element i reads mode k at
-t_(N-D-j) + (u - f T), inside interval N-D-j or up to f T before it:
-
-    p_r(t_N + u) = Re sum_k exp(lambda_k u) P_rk(N),  P_rk(N) = sum_j C_rkj A_k(N-D-j),
-    C_rkj = -rho0 / (2 pi) sum_(i in bin j) dS_i phi_k(x_i) exp(-lambda_k f_ri T) / d_ri,
-
-exact fractional delays with no interpolation kernel. The bulk delay is removed by
-a delay line of modal amplitudes (K complex numbers per sample, not R pressures).
-Where the modes vibrate freely A_k(n) = A_k(n-1) exp(lambda_k T), so the line holds
-the innovations I_k(n) = A_k(n) - A_k(n-1) exp(lambda_k T) and
-
-    P_rk(N) = P_rk(N-1) exp(lambda_k T) + sum_j C_rkj I_k(N-D-j),
-
-a product only on a forced interval N (one with an innovation within the last J
-samples). P is kept as a reference P(N_f) of the last forced interval N_f, so P(N) =
-P(N_f) exp(lambda_k T (N - N_f)) costs nothing to carry and is formed only where it
-is read. The innovations interval N needs are known D - 1 intervals ahead, so forced
-intervals are evaluated in blocks: a forced interval N_0 past the last block starts
-one of up to ``_BLOCK`` intervals (as far as the ingested innovations reach), whose
-forced intervals N all get, from the reference P(N_b) at its start,
-
-    P_k(N) = exp(lambda_k T (N - N_b)) P_k(N_b) + sum_j C_kj Y_kj(N),
-    Y_kj(N) = sum_(N_0 <= N' <= N) exp(lambda_k T (N - N')) I_k(N' - D - j),
-
-one matrix product per mode (over the J + 1 columns of [C_k | P_k(N_b)]), and their
-pressures at the Gauss nodes below and at the interval's end by one more (about a
-third less work than a product per interval). A block is derived data: recomputed
-after a restore from its start, end and base reference (part of the state), it
-repeats the same bits.
-Innovations below the round-off of the plate's step and the interval fit (1e4 eps /
-min(1, Theta T)^3 of the largest |A| of all modes, about 5e-10 for the lowest mode at
-T = 0.2 ms) are set to zero: a mode that is not excited (a nodal line through the
-impact point), or one ringing freely after the impact, only carries round-off (the
-ModalPlate's free modes depart from exact free decay by up to about 7e3 eps a step)
-and must not count as forced.
-
-Energy. Within a grid interval p_r is a sum of damped exponentials; its square is
-integrated by Gauss-Legendre with enough nodes (u_g, w_g) for a relative error below
-1e-12. On the forced interval N_f and the few after it the pressures at the nodes are
-summed. On a later interval, m = N - N_f samples on, the same Gauss sum is the modal
-quadratic form
-
-    sum_r dA_r sum_g w_g p_r(u_g)^2 = 1/2 Re sum_kl F_k (F_l S_kl Q_kl + conj(F_l) H_kl Q'_kl),
-
-S = sum_r dA_r P_r P_r^T and H = sum_r dA_r P_r P_r^H of the reference (K x K, once
-per reference), F_k = exp(lambda_k m T), Q_kl = sum_g w_g e_k e_l and Q'_kl =
-sum_g w_g e_k conj(e_l), e_k = exp(lambda_k u_g) (once per node rule): K^2 numbers a
-step instead of R pressures at every node. The same moments, summed over those
-intervals, give each receiver's exposure when it is read or the reference changes.
-Pressures, power and exposure are computed when read, from the state alone, so a
-read never changes a later value.
-
-Coupling (FMU semantics). ``step(h, q, v)`` is given the modal displacement q_k (m)
-and velocity q_k' (m/s) at the current time t (the start of the step, as in a
-Jacobi/parallel master) and advances the outputs to t + h. Input states between
-communication points are joined by the same equivalent linear force, so any mix
-of step sizes (1 us, 0.2 ms, ...) and steps that miss the sample grid are handled;
-for modes with Theta_k h > 1.5 pi (steps longer than about 3/4 of a period, where
-the linear force is not defined) the mode is propagated freely from the earlier
-state. The outputs at t + h depend only on inputs up to t + h - D T, so h <=
-``max_step`` = (D - 1) T (about 28 ms at 10 m) keeps the coupling exact. Before
-``start_time`` the plate is taken to be at rest.
-
-``retarded_time=False`` is the thesis's form (eq. 2.27): every element of receiver r
-is heard with the one delay |x_r - plate centre| / c0 (kept so the output stays
-causal; it only shifts each receiver's signal in time).
+``Radiator.step(h, q, v)`` takes the acoustic modes' displacements q_k (m) and velocities
+(m/s) at the start of the step and advances to its end the pressure at each receiver (Pa,
+positive for compression), the radiated power (W) and energy (J). The deflection is
+positive downward (fmus/physics/__init__.py), so the normal acceleration toward the
+receivers (z > 0) is -w''. Within each interval of the sample grid (``sample_period`` T) a
+mode's acceleration is one damped exponential, heard through the modal kernel C with exact
+fractional delays; outputs at t + h read inputs up to t + h - D T only (D the bulk delay,
+in samples), so any step up to ``max_step`` = (D - 1) T is exact. The derivation and the
+symbols of the code (A, I, P, C, Y, N_f, N_b, S, H, Q): docs/physics/radiation.md.
 """
 
 from __future__ import annotations
@@ -99,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import math
 from functools import cache, lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -114,12 +32,12 @@ _SNAP = 1e-5  # times closer than this (in sample periods) to a grid point are o
 _FREE_PHASE = 1.5 * math.pi  # Theta h above which a step is propagated freely
 _QUADRATURE_TOLERANCE = 1e-12
 _RECEIVER_CHUNK = 32
-_MODAL_AFTER = 4  # intervals after a forced one from which the energy takes the modal form
-# (its Gram matrix and the exposure it settles cost about three node evaluations)
+# the energy takes its modal form this many intervals after a forced one (setup: ~3 node sums)
+_MODAL_AFTER = 4
 _BLOCK = 16  # intervals evaluated together (16 to 32 cost the same; 16 holds less memory)
-_SOURCE = hashlib.sha256(__loader__.get_source(__name__).encode()).hexdigest()  # the
-# kernel's code (this module's source, from a file or an FMU's bundle, which imports its
-# bytecode) in its cache key: a changed module never reads a kernel an older one built
+# this module's source (also in an FMU's bundle) keys the kernel cache: never an older kernel
+_SOURCE = hashlib.sha256(__loader__.get_source(  # type: ignore[name-defined]  # set on import
+    __name__).encode()).hexdigest()
 
 
 def level(value: float, reference: float) -> float:
@@ -150,9 +68,14 @@ class ReceiverSound:
     gives ``pressure`` (R,) in Pa at the present time."""
 
     receivers: Receivers
-    exposure: np.ndarray
-    pressure: np.ndarray
     _impedance: float
+
+    if TYPE_CHECKING:  # a subclass's attributes or properties
+        @property
+        def exposure(self) -> np.ndarray: ...
+
+        @property
+        def pressure(self) -> np.ndarray: ...
 
     @property
     def receiver_energy(self) -> np.ndarray:
@@ -194,6 +117,26 @@ class Radiator(ReceiverSound):
     levels ``power_level`` dB re 1 pW and ``energy_level`` dB re 1 pJ.
     """
 
+    # state that _reset sets (with units) and set_state restores
+    time: float  # s
+    _coefficient_interval: int
+    _offset: float
+    _reference_interval: int
+    _reference: np.ndarray
+    _settled_exposure: np.ndarray
+    _completed_nodes: np.ndarray | None
+    # outputs, computed when read (None until then)
+    _pressure: np.ndarray | None
+    _exposure: np.ndarray | None
+    _power: float | None
+    _carried: np.ndarray | None
+    # a block's derived arrays (None while cleared)
+    _block_p: np.ndarray | None
+    _block_nodes: np.ndarray | None
+    _block_ends: np.ndarray | None
+    _block_exposure: np.ndarray | None
+    _block_energy: np.ndarray | None
+
     def __init__(self, modes: PlateModes, receivers: Receivers, air: Air | None = None, *,
                  element_size: float = 0.02, sample_period: float = 2e-4,
                  start_time: float = 0.0, retarded_time: bool = True):
@@ -234,8 +177,8 @@ class Radiator(ReceiverSound):
         # _powers' last call: (count, exp(lambda T count))
         self._kept_powers: tuple[int | None, np.ndarray | None] = (None, None)
         phase = np.minimum(modes.damped_omega * self.sample_period, 1.0)
-        self._inverse_tolerance = phase**3 / (1e4 * np.finfo(float).eps)  # innovations
-        # below 1e4 eps / phase^3 of the largest amplitude are round-off
+        # innovations below 1e4 eps / phase^3 of the largest amplitude are round-off
+        self._inverse_tolerance = phase**3 / (1e4 * np.finfo(float).eps)
         self._quadrature_frequency = 2.0 * float(np.max(np.abs(self._lam)))
         self._history_window = np.arange(self._bins)
         lag = np.subtract.outer(np.arange(_BLOCK), np.arange(_BLOCK))  # b - b'
@@ -260,6 +203,7 @@ class Radiator(ReceiverSound):
         if self._pressure is None:
             samples = self._coefficient_interval - self._reference_interval
             if samples == 0 and self._offset == self.sample_period:  # a forced interval's end
+                assert self._block_ends is not None, "a forced interval's block is evaluated"
                 self._pressure = self._block_ends[self._block_columns[self._reference_interval]]
             else:
                 self._pressure = (self._factor() @ self._reference).real
@@ -270,7 +214,7 @@ class Radiator(ReceiverSound):
     def power(self) -> float:
         """Instantaneous radiated power sum_r dA_r p_r^2 / (rho0 c0) in W (once per step)."""
         if self._power is None:
-            self._power = ReceiverSound.power.fget(self)
+            self._power = super().power
         return self._power
 
     @property
@@ -437,29 +381,32 @@ class Radiator(ReceiverSound):
         self._last_forced = -self._history_length  # the last interval n with I(n) != 0
         self._coefficient_interval = -1  # N of P(N): the interval of the present time
         self._offset = 0.0  # s, the present time t_N + offset
-        self._reference_interval = -1  # N_f, and P(N_f) as (K, R); P is zero before
-        self._reference = np.zeros((k, r), dtype=complex)  # the first sample
+        # N_f and P(N_f) as (K, R): P is zero before the first sample
+        self._reference_interval = -1
+        self._reference = np.zeros((k, r), dtype=complex)
         self._gram = None  # [S | H] (K, 2K) of the reference, once a moment is taken
         self._moments = np.zeros((k, 2 * k), dtype=complex)  # sum F (F, F*) [Q | Q']
         self._energy = 0.0  # J, settled: up to the reference interval
         self._pending_energy = 0.0  # J, from the moments
         self._settled_exposure = np.zeros(r)  # Pa^2 s, up to the reference interval
-        self._completed = -1  # the last grid interval passed whole: P there is the
-        self._completed_samples = 0  # reference it had, carried this many samples
+        # the last grid interval passed whole: P there is its reference carried this many samples
+        self._completed = -1
+        self._completed_samples = 0
         self._completed_reference = self._reference
-        self._completed_nodes: np.ndarray | None = None  # its node pressures, if summed
-        self._block_start, self._block_end = 0, -1  # the block of intervals evaluated
-        self._block_base_interval = self._reference_interval  # together, from this
-        self._block_base = self._reference  # reference; the rest derives from them
+        self._completed_nodes = None  # its node pressures, if summed
+        # the block evaluated together and its base reference (the rest derives from them)
+        self._block_start, self._block_end = 0, -1
+        self._block_base_interval = self._reference_interval
+        self._block_base = self._reference
         self._clear_block()
         # outputs, computed when read
         self._pressure = self._exposure = self._power = self._carried = None
 
     def _clear_block(self) -> None:
         """Drop the block's derived arrays (its start, end and base are kept)."""
-        self._block_columns: dict[int, int] = {}  # its forced intervals N: column, and their
-        self._block_p = self._block_nodes = None  # P (K, s, R), node pressures (G, s, R),
-        self._block_ends = None  # pressures at the intervals' ends (s, R),
+        self._block_columns: dict[int, int] = {}  # its forced intervals N: their column
+        self._block_p = self._block_nodes = None  # P (K, s, R), node pressures (G, s, R)
+        self._block_ends = None  # pressures at the intervals' ends (s, R)
         self._block_exposure = self._block_energy = None  # exposures (s, R), energies (s,)
 
     def _modal_input(self, name: str, value: np.ndarray) -> np.ndarray:
@@ -548,12 +495,12 @@ class Radiator(ReceiverSound):
         periods (the last count's is kept: a step's energy and pressures ask for it)."""
         if samples == 1:
             return self._free_step
-        kept = self._kept_powers
-        if kept[0] != samples:
+        count, powers = self._kept_powers
+        if count != samples or powers is None:  # powers is None only while count is
             powers = np.exp(self._lam * (samples * self.sample_period))
             powers.setflags(write=False)
-            kept = self._kept_powers = (samples, powers)
-        return kept[1]
+            self._kept_powers = (samples, powers)
+        return powers
 
     def _advance_to(self, n: int) -> None:
         """Carry P to interval n; a forced interval becomes the reference, the moments
@@ -576,11 +523,12 @@ class Radiator(ReceiverSound):
             if column is None:
                 continue
             self._settle()
+            assert self._block_p is not None, "a forced interval's block is evaluated"
             self._reference, self._reference_interval = self._block_p[:, column], interval
 
     def _evaluate_block(self) -> None:
-        """P (K, s, R) of the block's s forced intervals (module docstring: Y by one small
-        product per mode, then P by one with [C^T; P(N_b)^T]), their pressures at the
+        """P (K, s, R) of the block's s forced intervals (docs/physics/radiation.md: Y by one
+        small product per mode, then P by one with [C^T; P(N_b)^T]), their pressures at the
         nodes (G, s, R) and ends (s, R) in Pa, and the whole intervals' exposures (s, R)
         Pa^2 s and energies (s,) J."""
         start, count = self._block_start, self._block_end - self._block_start + 1
@@ -637,6 +585,8 @@ class Radiator(ReceiverSound):
         if samples < _MODAL_AFTER:
             if samples == 0 and u0 == 0.0 and u1 == self.sample_period:  # whole and forced
                 column = self._block_columns[self._reference_interval]  # evaluated with its block
+                assert self._block_nodes is not None and self._block_exposure is not None \
+                    and self._block_energy is not None, "a forced interval's block is evaluated"
                 p, exposure = self._block_nodes[:, column], self._block_exposure[column]
                 energy = float(self._block_energy[column])
             else:
