@@ -1,6 +1,6 @@
 """Algorithms: who steps when. A running system and the generic fixed-step master.
 
-:class:`SystemInstance` instantiates the slaves of a :class:`~orchestrator.ssp.System`,
+:class:`SystemInstance` instantiates the slaves of a :class:`~orchestrator.cosim.ssp.System`,
 applies the parameter bindings and caches one value handle per slave and type for its
 connected outputs and inputs, so a data exchange is at most one fmi2Get*/fmi2Set* call
 per slave and type (none for values the slave cannot have changed, or already has).
@@ -17,7 +17,7 @@ sub-step slaves, roll them back with ``Slave.get_state``/``set_state`` and call
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 
@@ -60,7 +60,7 @@ class SystemInstance:
             raise
 
     @classmethod
-    def of(cls, slaves: dict[str, Slave], connections: Sequence[Connection],
+    def of(cls, slaves: Mapping[str, Slave], connections: Sequence[Connection],
            name: str = "system") -> SystemInstance:
         """A running system of slaves made elsewhere (in process, say), with no FMU files
         to validate against: the connections are taken as given."""
@@ -97,8 +97,9 @@ class SystemInstance:
             names = out_names.setdefault((c.start_component, var_type), [])
             if c.start_variable not in names:
                 names.append(c.start_variable)
-        for key, extra in self._read_also.items():  # after the connected ones: the feeds'
-            names = out_names.setdefault(key, [])  # positions stay
+        # the extra names after the connected ones: the feeds' positions stay
+        for key, extra in self._read_also.items():
+            names = out_names.setdefault(key, [])
             names += [name for name in extra if name not in names]
         out_handles = {key: self.slaves[key[0]].handle(names) for key, names in out_names.items()}
         self._handles = {(key[0], handle.names): handle for key, handle in out_handles.items()}

@@ -31,7 +31,7 @@ class Variable:
     """What the master reads of a model variable (fmpy's ScalarVariable's names)."""
 
     name: str
-    valueReference: int  # noqa: N815 - fmpy's spelling, read by the master
+    valueReference: int  # fmpy's spelling, read by the master
     type: str
     causality: str
     variability: str
@@ -40,6 +40,8 @@ class Variable:
 
 class LocalHandle(CachedHandle):
     """A fixed list of variables of one type, read and written as one call."""
+
+    slave: LocalSlave
 
     def __init__(self, slave: LocalSlave, names: Sequence[str]) -> None:
         super().__init__(slave, names)
@@ -114,11 +116,11 @@ class LocalSlave(VariableLookup, ChangeCount):
     def handle(self, names: Sequence[str]) -> LocalHandle:
         return LocalHandle(self, names)
 
-    def guarded(self, call: str, thunk):  # noqa: ANN001, ANN201 - any model call
+    def guarded(self, call: str, thunk: Callable[..., Any]) -> Any:
         """Run a model call; a raised error or a latched failure becomes SimulationError."""
         try:
             result = thunk()
-        except Exception as error:  # noqa: BLE001 - reported as an FMU would
+        except Exception as error:  # reported as an FMU would
             raise SimulationError(self.instance_name, call, self.time, 3,
                                   self._messages() + [str(error)]) from error
         if self.model.failed:

@@ -18,12 +18,16 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ModelError
-from .slave import CachedHandle, Slave
-from .ssp import split_name
+from .protocols import Handle, Slave
+from .ssp import Value, split_name
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 _TIME_TOL = 1e-9  # relative to the interval: a sample counts as due this much early
 
@@ -36,7 +40,7 @@ class Observer(ABC):
             raise ValueError(f"observer interval must be positive, got {interval!r}")
         self.names = tuple(variables)
         self.interval = interval
-        self._reads: list[tuple[Callable[[], Sequence], np.ndarray]] = []
+        self._reads: list[tuple[Callable[[], Sequence | np.ndarray], np.ndarray]] = []
         self._row = np.zeros(len(self.names))
         self._start = 0.0
         self._next = -math.inf
@@ -44,7 +48,7 @@ class Observer(ABC):
         self._slaves: Mapping[str, Slave] = {}
 
     def start(self, slaves: Mapping[str, Slave], time: float,
-              handle: Callable[[str, Sequence[str]], CachedHandle] | None = None) -> None:
+              handle: Callable[[str, Sequence[str]], Handle] | None = None) -> None:
         """Resolve the variables to cached handles (``handle(component, names)``, the
         running system's, shares its reads; a new handle of each slave by default), open
         the sink, sample time [s]."""
@@ -59,6 +63,7 @@ class Observer(ABC):
         self._reads = []  # (read() -> the values, their columns), one per slave and type
         for (comp, var_type), columns in groups.items():
             names = [split_name(self.names[c])[1] for c in columns]
+            read: Callable[[], Sequence | np.ndarray]
             if var_type == "String":  # read by name, kept as text
                 self._row = self._row.astype(object)
                 read = partial(_text, slaves[comp], names)
@@ -112,7 +117,7 @@ class Observer(ABC):
         """Flush and close the sink; safe to call more than once."""
 
 
-def _text(slave: Slave, names: Sequence[str]) -> list[str]:
+def _text(slave: Slave, names: Sequence[str]) -> list[Value]:
     """String variables of a slave, in ``names`` order."""
     values = slave.get_values(names)
     return [values[name] for name in names]
@@ -157,7 +162,7 @@ class ProgressObserver(Observer):
     def __init__(self, stop_time: float, steps: int = 200) -> None:
         super().__init__((), stop_time / steps)
         self.stop_time = stop_time
-        self._bar = None
+        self._bar: tqdm | None = None
 
     def _open(self) -> None:
         from tqdm import tqdm
@@ -167,6 +172,7 @@ class ProgressObserver(Observer):
                          "[{elapsed}<{remaining}, {rate_fmt}]")
 
     def _record(self, time: float, row: np.ndarray) -> None:
+        assert self._bar is not None, "recorded between _open and close"
         self._bar.update(time - self._bar.n)
 
     def close(self) -> None:
@@ -183,13 +189,14 @@ class CsvObserver(Observer):
     ) -> None:
         super().__init__(variables, interval)
         self.path = Path(path)
-        self._file = None
+        self._file: IO[str] | None = None
 
     def _open(self) -> None:
         self._file = self.path.open("w", newline="")
         self._file.write(",".join(f'"{n}"' for n in ("time", *self.names)) + "\n")
 
     def _record(self, time: float, row: np.ndarray) -> None:
+        assert self._file is not None, "recorded between _open and close"
         self._file.write(",".join(map(repr, (float(time), *row.tolist()))) + "\n")
 
     def close(self) -> None:
@@ -239,7 +246,7 @@ def write_dymola_mat(
     parameters: Sequence[bool],
 ) -> Path:
     """Write a Dymola 'binTrans' MAT v4 file: time (n,) [s], values (n, m)."""
-    import scipy.io  # here: its import takes a fifth of a second of every run's start-up
+    import scipy.io  # here: its import would slow every run's start-up
     time = np.asarray(time, dtype=float)
     values = np.asarray(values, dtype=float).reshape(len(time), len(names))
     span = time[[0, -1]] if len(time) else np.zeros(2)

@@ -10,7 +10,7 @@ the in-process one (``local.LocalSlave``) are ``Slave``s.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 
@@ -22,6 +22,7 @@ class Handle(Protocol):
 
     names: tuple[str, ...]
     values: np.ndarray
+    type: str  # the variables' FMI type ("Real", "Integer", "Boolean")
 
     def get(self) -> np.ndarray:
         """The variables' values (the ``values`` buffer, not copied)."""
@@ -31,7 +32,7 @@ class Handle(Protocol):
         """Set the variables to ``values`` (to the ``values`` buffer when None)."""
         ...
 
-    def within(self, other: Handle) -> None:
+    def within(self, other: Self) -> None:
         """Take the values from ``other``, a handle of the same slave holding them all."""
         ...
 
@@ -46,6 +47,7 @@ class Slave(Protocol):
     """
 
     instance_name: str
+    variables: Mapping[str, Any]  # the variables' descriptions by name
 
     def variable(self, name: str, type_: str | None = None) -> Any:
         """The variable's description (fmpy's ScalarVariable names)."""
@@ -127,9 +129,11 @@ class Manipulator(Protocol):
 
     def start(self, system: RunningSystem, time: float) -> None:
         """Before initialisation, at the start time [s]."""
+        return None
 
     def step_commencing(self, system: RunningSystem, time: float, end: float) -> None:
         """Before the step from ``time`` to ``end`` [s]."""
+        return None
 
     def stop(self, system: RunningSystem, time: float) -> str | None:
         """After the step that ended at ``time`` [s]: why the run ends there, or None."""

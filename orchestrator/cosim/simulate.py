@@ -6,7 +6,7 @@ its base step), else the FMU's DefaultExperiment, else DEFAULT_STOP and DEFAULT_
 steps. Inputs can be replayed from a CSV time series in FMPy's layout (a "time" column,
 then one column per input), held (``step``) or interpolated (``linear``, Real inputs
 only) between its rows, each set to its value at the start of every step
-(``orchestrator.manipulators.InputSeries``). Outputs of every type are recorded,
+(``orchestrator.cosim.manipulators.InputSeries``). Outputs of every type are recorded,
 Integers, Booleans and Enumerations as integers, Strings as text; the results go to
 ``results.csv`` (FMPy's layout) and ``results.mat`` (Dymola's, numbers only).
 """

@@ -5,7 +5,7 @@ description, instantiates with a logger that keeps the FMU's messages, and offer
 get/set by name (type-checked), fast bulk access to variable vectors through cached
 value-reference arrays (:class:`Handle`, which skips a read or a write that could not
 change anything), stepping and FMU-state rollback.
-Every failed FMI call raises :class:`~orchestrator.errors.SimulationError` naming the
+Every failed FMI call raises :class:`~orchestrator.cosim.errors.SimulationError` naming the
 instance, the call, the time and the FMU's last log messages.
 """
 
@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path, PurePosixPath
 from types import TracebackType
+from typing import Any, Protocol
 
 import numpy as np
 from fmpy import calloc, free, read_model_description
@@ -132,6 +133,20 @@ class ChangeCount:
 _FEW = 16  # values a read may fetch beyond those asked for: fewer than a call costs
 
 
+class Counted(Protocol):
+    """What a handle needs of its slave: both ``VariableLookup`` and ``ChangeCount``."""
+
+    instance_name: str
+    input_free: frozenset[str]
+    changes: int
+    input_changes: int
+    steps: int
+
+    def variable(self, name: str, type_: str | None = None) -> Any: ...
+
+    def changed(self, inputs: bool = True, state: bool = True) -> None: ...
+
+
 class CachedHandle(ABC):
     """A fixed list of variables of one slave read and written in one call each.
 
@@ -143,21 +158,22 @@ class CachedHandle(ABC):
 
     names: tuple[str, ...]
     values: np.ndarray
-    slave: ChangeCount | VariableLookup
+    type: str
+    slave: Counted
 
-    def __init__(self, slave: ChangeCount, names: Sequence[str]) -> None:
+    def __init__(self, slave: Counted, names: Sequence[str]) -> None:
         if not names:
             raise ModelError(f"{slave.instance_name}: a handle needs at least one variable")
         self.slave = slave
         self.names = tuple(names)
         self._input_free = slave.input_free.issuperset(self.names)  # unchanged by a set
         self._inputs_only = all(slave.variable(n).causality == "input" for n in self.names)
-        self._read_changes = self._read_steps = -1  # slave.changes and slave.steps when
-        # values last matched the slave
+        # slave.changes and slave.steps when values last matched the slave
+        self._read_changes = self._read_steps = -1
         self._sent_at = -1  # slave.input_changes after this handle's last write
         self._sent = b""  # the values of that write
-        self._within: tuple[CachedHandle, np.ndarray, bool] | None = None  # holder,
-        # positions in it, read through it
+        # the holder, the positions in it, whether to read through it
+        self._within: tuple[CachedHandle, np.ndarray, bool] | None = None
 
     def _current(self, state_only: bool) -> bool:
         """Whether ``values`` still match the slave (for input-free variables only, with
@@ -217,6 +233,8 @@ class Handle(CachedHandle):
     ctypes array.
     """
 
+    slave: Slave
+
     def __init__(self, slave: Slave, names: Sequence[str]) -> None:
         super().__init__(slave, names)
         self.type = slave.variable(self.names[0]).type
@@ -257,8 +275,8 @@ def described(source: str | Path, text: bytes, validate: bool = True
               ) -> tuple[ModelDescription, dict[str, ScalarVariable]]:
     """The parsed model description of an FMU (``source``: the .fmu file or its extracted
     folder) whose modelDescription.xml is ``text``, and its variables by name: parsed
-    once per process for each distinct content (a large FMU's takes 0.2 s), whether the
-    system's check or the slave asks first."""
+    once per process for each distinct content (a large FMU's is slow to parse), whether
+    the system's check or the slave asks first."""
     key = (hashlib.sha256(text).digest(), validate)
     if key not in _DESCRIPTIONS:
         md = read_model_description(str(source), validate=validate)
@@ -404,6 +422,12 @@ class Slave(VariableLookup, ChangeCount):
 
     # -- life cycle ---------------------------------------------------------------------
 
+    @property
+    def _live(self) -> FMU2Slave:
+        """fmpy's instance, there from instantiation until ``close``."""
+        assert self._fmu is not None, f"{self.instance_name}: the slave is closed"
+        return self._fmu
+
     def setup_experiment(
         self,
         start_time: float = 0.0,
@@ -414,19 +438,19 @@ class Slave(VariableLookup, ChangeCount):
         self.time = start_time
         self.changed()
         self._call(
-            lambda: self._fmu.setupExperiment(tolerance, start_time, stop_time),
+            lambda: self._live.setupExperiment(tolerance, start_time, stop_time),
             "fmi2SetupExperiment",
         )
 
     def enter_initialization_mode(self) -> None:
         """fmi2EnterInitializationMode."""
         self.changed()
-        self._call(self._fmu.enterInitializationMode, "fmi2EnterInitializationMode")
+        self._call(self._live.enterInitializationMode, "fmi2EnterInitializationMode")
 
     def exit_initialization_mode(self) -> None:
         """fmi2ExitInitializationMode."""
         self.changed()
-        self._call(self._fmu.exitInitializationMode, "fmi2ExitInitializationMode")
+        self._call(self._live.exitInitializationMode, "fmi2ExitInitializationMode")
         self._initialized = True
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
@@ -590,7 +614,7 @@ class Slave(VariableLookup, ChangeCount):
             self._fail("fmi2FreeFMUstate", status)
 
 
-def _checked(instance: str, var: ScalarVariable, value: object) -> float | int | bool | str:
+def _checked(instance: str, var: ScalarVariable, value: Any) -> float | int | bool | str:
     """value converted for var's type, or ModelError if it has the wrong type."""
     is_bool = isinstance(value, bool | np.bool_)
     is_int = isinstance(value, int | np.integer) and not is_bool

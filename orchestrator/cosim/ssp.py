@@ -210,7 +210,7 @@ def read_system(path: str | Path, extract_dir: str | Path | None = None) -> Syst
         raise FmuFileError(f"system file not found: {path}")
     if path.suffix.lower() == ".ssp":
         temporary = extract_dir is None
-        folder = Path(tempfile.mkdtemp(prefix="ssp_")) if temporary else Path(extract_dir)
+        folder = Path(tempfile.mkdtemp(prefix="ssp_") if extract_dir is None else extract_dir)
         safe_extract(path, folder, required=SSD_NAME)
         system = _parse_ssd(folder / SSD_NAME)
         if temporary:
@@ -230,7 +230,7 @@ def _parse_ssd(path: Path) -> System:
         raise SystemStructureError(f"{path}: root is not ssd:SystemStructureDescription")
     sys_el = _require(root, "ssd:System", path)
     system = System(name=sys_el.get("name", root.get("name", "system")))
-    declared: dict[str, set[str] | None] = {}
+    declared: dict[str, set[str | None] | None] = {}
     for el in _require(sys_el, "ssd:Elements", path).findall("ssd:Component", _NS):
         comp = Component(
             name=el.get("name", ""),
@@ -290,8 +290,8 @@ def _osp_value(parent: ET.Element, tag: str, attribute: str) -> float | None:
     for annotation in parent.findall("ssd:Annotations/ssc:Annotation", _NS):
         if annotation.get("type") == OSP_ANNOTATION_TYPE:
             el = annotation.find(tag, _NS)
-            if el is not None and el.get(attribute) is not None:
-                return float(el.get(attribute))
+            if el is not None and (value := el.get(attribute)) is not None:
+                return float(value)
     return None
 
 

@@ -11,11 +11,9 @@ no display is needed.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from fmus.physics.radiation import POWER_REFERENCE
@@ -91,7 +89,8 @@ def plot_run(result: RunResult, folder: Path) -> list[Path]:
     return written
 
 
-def _axes(title: str, rows: int = 1) -> tuple[Figure, Sequence[Axes]]:
+def _axes(title: str, rows: int = 1) -> tuple[Figure, np.ndarray]:
+    """A figure of ``rows`` axes one above the other, sharing x (an array of Axes)."""
     figure = Figure(figsize=(7.0, 4.0 + 2.0 * (rows - 1)), layout="constrained")
     axes = figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     axes[0].set_title(title)

@@ -1,7 +1,7 @@
 """ImpactSystem FMU: the whole impact (sphere contact, modal plate, acoustic radiator) as
 one block, for a tool that wants it so (Dymola, OpenModelica, Simulink).
 
-Inside, the project's impact algorithm (orchestrator/multirate.py) steps the three
+Inside, the project's impact algorithm (orchestrator/impact/multirate.py) steps the three
 models the other FMUs carry, in process: 1 us through a contact, exact macro steps
 otherwise, so the importer may step the block at 0.2 ms or at any step. Parameters are
 those of the three FMUs, prefixed with ``contact_``, ``plate_`` or ``radiator_``; the
@@ -14,12 +14,14 @@ and threadpoolctl; loading the master pins the process's BLAS pool to one thread
 from __future__ import annotations
 
 import math
+from typing import Any, cast
 
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus import acoustic_radiator, modal_plate, sphere_contact  # modules: one slave
-from fmus.acoustic_radiator import RECEIVER_SLOTS  # class in this module's namespace
+# the models' modules, not their classes: one slave class in this module's namespace
+from fmus import acoustic_radiator, modal_plate, sphere_contact
+from fmus.acoustic_radiator import RECEIVER_SLOTS
 from fmus.fmi_slave import POSITIVE, PhysicsSlave, Range
 from orchestrator.cosim.algorithms import SystemInstance
 from orchestrator.cosim.local import LocalSlave
@@ -38,7 +40,7 @@ class ImpactSystem(PhysicsSlave):
                    "contact, modal plate and radiator stepped by the multi-rate impact "
                    "algorithm inside (SI units)")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(0.0, 1.0, 2e-4)
         self._mirrored: dict[str, tuple[str, str]] = {}  # own name -> (component, name)
@@ -113,30 +115,35 @@ class ImpactSystem(PhysicsSlave):
         self._algorithm = ImpactAlgorithm(self.macro_step, self.fine_step)
         self._algorithm.setup(self._instance, self._start_time, math.inf)
 
+    def _running(self) -> tuple[SystemInstance, ImpactAlgorithm]:
+        """The system and its algorithm, made by ``start``."""
+        assert self._instance is not None and self._algorithm is not None, "not started"
+        return self._instance, self._algorithm
+
     def advance(self, time: float, step: float) -> None:
-        self._instance.slaves["plate"].set("active_force", self.active_force)
-        algorithm, end = self._algorithm, time + step
+        instance, algorithm = self._running()
+        instance.slaves["plate"].set("active_force", self.active_force)
+        end = time + step
         algorithm._stop = end  # the last macro step ends at the communication point
         while not algorithm.finished(time, end):
-            time = algorithm.step(self._instance, time)
+            time = algorithm.step(instance, time)
 
     def _read(self, component: str, name: str) -> float:
         return float(self._instance.slaves[component].get(name)) if self._instance else 0.0
 
     def _pressures(self) -> np.ndarray:
         if self._instance is not None:
-            radiator = self._instance.slaves["radiator"].model
-            self._pressure[:] = radiator.pressures()
+            model = cast(LocalSlave, self._instance.slaves["radiator"]).model  # made by start
+            self._pressure[:] = cast(acoustic_radiator.AcousticRadiator, model).pressures()
         return self._pressure
 
     def model_state(self) -> dict:
-        a = self._algorithm
-        return {"slaves": {name: slave.get_state()
-                           for name, slave in self._instance.slaves.items()},
+        instance, a = self._running()
+        return {"slaves": {name: slave.get_state() for name, slave in instance.slaves.items()},
                 "algorithm": (a._n, a._held_start, a._prediction_step, a.counts)}
 
     def restore_model_state(self, state: dict) -> None:
-        for name, slave in self._instance.slaves.items():
+        instance, a = self._running()
+        for name, slave in instance.slaves.items():
             slave.set_state(state["slaves"][name])
-        a = self._algorithm
         a._n, a._held_start, a._prediction_step, a.counts = state["algorithm"]

@@ -1,28 +1,11 @@
 """The impact algorithm: fine sub-steps through a contact, macro steps otherwise.
 
-A system holds a *contact* slave (SphereContact) and a *plate* slave (ModalPlate)
-coupled both ways, and any number of slow slaves (radiator, controller) stepped at
-the macro step H. While the sphere is in contact, or its free flight reaches the
-plate within the coming macro step, the contact and the plate are sub-stepped
-together at the fine step h (Gauss-Seidel: the contact solves its step implicitly
-through the plate's prediction for that step, then the plate takes the contact
-force at the step's end). Otherwise they take one exact step of H. A coarse step
-that ends in contact all the same is rolled back (FMU state) and redone finely, so
-a contact that begins anywhere inside a macro step is never stepped over.
-
-A *follower* (the SphereRadiator, named ``sphere_radiator``), fed by the contact alone
-and feeding nothing back, steps right after the pair, at every fine sub-step and every
-coarse step that stands, with the contact's outputs at the step's end.
-
-The slow slaves take the macro step as in a Jacobi scheme: their inputs are the
-values at the start of the step (the radiator's output at t + H depends only on
-its inputs up to t + H - 28 ms, so nothing is lost), and so are the pair's inputs
-from them. The plate reads its forces as end-of-step values, linear over the step;
-through fine sub-steps its inputs from slow slaves (the active force) are ramped
-linearly from their last macro step's values to the new ones, so a force is the
-same first-order hold whether its macro step is taken coarse or fine. The plate's
-Real inputs set by a manipulator (a force replayed or set by an event) are ramped
-in the same way; manipulators act at the macro steps only.
+The *contact* (SphereContact) and the *plate* (ModalPlate), coupled both ways, are
+sub-stepped together at the fine step h [s] while the sphere is in contact or reaches the
+plate within the coming macro step H [s], and take one exact step of H otherwise (rolled
+back and redone finely if it ends in contact). A *follower* (SphereRadiator) steps right
+after them; the slow slaves (radiator, controller) take H from their inputs at its start.
+The scheme and why it loses nothing: docs/architecture.md, "The impact algorithm".
 """
 
 from __future__ import annotations
@@ -89,8 +72,9 @@ class ImpactAlgorithm(Algorithm):
                                            f"{name!r} (components: {sorted(system.slaves)})")
         self.contact = system.slaves[self.contact_name]
         self.plate = system.slaves[self.plate_name]
-        shared = system.handle  # the exchange's own handles where they match: the calls
-        self._prediction = shared(self.plate_name, PREDICTION)  # that change nothing skipped
+        # the exchange's own handles where they match: the calls that change nothing skipped
+        shared = system.handle
+        self._prediction = shared(self.plate_name, PREDICTION)
         self._plate_inputs = shared(self.contact_name, PLATE_INPUTS)
         self._force_out = shared(self.contact_name, ["contact_force"])
         self._state = self.contact.handle(["time_to_contact"])
@@ -176,6 +160,7 @@ class ImpactAlgorithm(Algorithm):
             if held_end is not None:  # the slow inputs' first-order hold over the macro step
                 fraction = (t_next - time) / (end - time)
                 ramp = self._held_start + fraction * (held_end - self._held_start)
+                assert self._held is not None, "held_end is read from it"
                 self._held.set(ramp)
             h = step_between(t, t_next, self.fine_step)
             self._pair_step(t, h)

@@ -59,8 +59,9 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
         (folder / "scenario.toml").write_text(scenario.resolved())
         write_manifest(folder, run_manifest(scenario, description, algorithm, in_process,
                                             list(SERIES_FILES)))
-        contact = MatObserver(folder / "contact.mat", CONTACT_VARIABLES)
-        acoustics = MatObserver(folder / "acoustics.mat", acoustic, run["output_interval"])
+        contact: MemoryObserver = MatObserver(folder / "contact.mat", CONTACT_VARIABLES)
+        acoustics: MemoryObserver = MatObserver(folder / "acoustics.mat", acoustic,
+                                                run["output_interval"])
         recorders: list[Observer] = [
             contact, acoustics, CsvObserver(folder / "contact.csv", CONTACT_VARIABLES),
             CsvObserver(folder / "acoustics.csv", acoustic, run["output_interval"])]
@@ -82,7 +83,7 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
         if folder is not None:
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
             if run["figures"]:
-                from .figures import plot_run  # matplotlib: 0.3 s, only when drawing
+                from .figures import plot_run  # matplotlib is slow to import: only when drawing
 
                 plot_run(result, folder)
             result.files = sorted(folder.iterdir())

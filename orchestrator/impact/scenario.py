@@ -1,39 +1,11 @@
 """Scenarios: declarative TOML files that describe one run and replay it exactly.
 
-A scenario has a [run] table and one table per component, named after the
-component, whose keys are that FMU's parameter names (what an FMI tool shows)::
-
-    [run]
-    name = "impact-position-1"
-    stop_time = 1.0          # s
-    macro_step = 2e-4        # s, radiator and free flight
-    fine_step = 1e-6         # s, contact and plate near and in contact
-    output_interval = 2e-4   # s, sampling of the recorded series
-
-    [contact]                # SphereContact parameters
-    drop_height = 0.05
-    [plate]                  # ModalPlate parameters
-    impact_x = 0.4
-    [radiator]               # AcousticRadiator parameters
-    receiver_count = 513
-
-    [[event]]                # at t = 0.3 s, set inputs or tunable parameters
-    time = 0.3               # s, on the macro grid
-    plate.active_force = 2.0 # N
-    [[input]]                # inputs replayed from a CSV time series (FMPy's layout)
-    file = "force.csv"
-    interpolation = "linear" # or "step"
-    [stop]                   # the run ends early once one of these holds
-    impacts = 3              # contacts ended
-    sphere_energy_level = 60.0  # dB re 1 pJ
-
-Parameters shared by two FMUs (the plate's material for the contact stiffness, its
-geometry and mode set for the radiator) are given once, in [plate], and copied.
-Every value is checked when the file is loaded, against the FMU's own allowed
-range, so a bad value is reported with its table, key and range before anything
-runs (whether an event or input column drives a connected input is known with the
-system: ``impact_system.scenario_manipulators``). ``resolved()`` writes back every
-setting, defaults included: running that file again replays the run bit for bit.
+``load_scenario`` reads a [run] table (times in s), one table per component named after
+it whose keys are that FMU's parameter names, and [[event]], [[input]] and [stop]; checks
+every value against the FMU's own range (a ScenarioError names file, table and key) and
+copies the parameters given once (``SHARED``). ``Scenario.resolved()`` writes back every
+setting, defaults included: that file replays the run bit for bit. The format:
+scenarios/README.md; what a run writes: docs/usage.md.
 """
 
 from __future__ import annotations
@@ -47,22 +19,22 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import tomli_w
 
 from orchestrator.cosim.manipulators import read_series
+from orchestrator.cosim.ssp import Value
 
 if TYPE_CHECKING:
-    from fmus.fmi_slave import PhysicsSlave
+    from fmus.fmi_slave import PhysicsSlave, Range
 
 COMPONENTS = {"contact": "SphereContact", "plate": "ModalPlate", "radiator": "AcousticRadiator"}
 OPTIONAL = {"controller": "LmsController",  # in the system when the scenario has its table
             "sphere_radiator": "SphereRadiator"}
 MODELS = {**COMPONENTS, **OPTIONAL}
 
-# (table, key) given once -> where else it goes (a target table absent from the scenario
-# is skipped)
+# (table, key) given once -> where else it goes (a target table the scenario lacks: skipped)
 SHARED = {
     ("plate", "youngs_modulus"): [("contact", "plate_youngs_modulus"),
                                   ("radiator", "youngs_modulus"), ("controller", "youngs_modulus")],
@@ -82,7 +54,29 @@ SHARED = {
         "receiver_radius", "sound_speed", "air_density", "receiver_count")},
 }
 
-RUN_DEFAULTS: dict[str, float | str | bool | list[int]] = {
+
+class RunSettings(TypedDict):
+    """A scenario's [run] table (times in s), every key given once it is checked."""
+
+    name: str
+    description: str
+    stop_time: float
+    macro_step: float
+    fine_step: float
+    output_interval: float
+    figures: bool
+    receivers: list[int]
+
+
+class StopSettings(TypedDict, total=False):
+    """A scenario's [stop] table, the keys given (``stops.StopConditions``' arguments)."""
+
+    impacts: int
+    sphere_energy_level: float  # dB re 1 pJ
+    power_level: float  # dB re 1 pW
+
+
+RUN_DEFAULTS: RunSettings = {
     "name": "impact",
     "description": "",
     "stop_time": 1.0,
@@ -168,9 +162,8 @@ def component_parameters(table: str) -> dict[str, Parameter]:
         value = getattr(slave, var.name)
         allowed = slave._ranges.get(var.name)
         kind = next(t for t in (bool, int, str, float) if isinstance(value, t))
-        parameters[var.name] = Parameter(kind, value, *(
-            (allowed.low, allowed.high, allowed.closed) if allowed else ()),
-            tunable=var.variability.name == "tunable")
+        parameters[var.name] = Parameter(kind, value, **_bounds(allowed),
+                                         tunable=var.variability.name == "tunable")
     return parameters
 
 
@@ -185,9 +178,15 @@ def component_inputs(table: str) -> dict[str, Parameter]:
             continue
         kind = kinds[type(var).__name__]
         allowed = slave._set_ranges.get(vr, (None, None, None))[1]
-        inputs[var.name] = Parameter(kind, kind(getattr(slave, var.name, 0)), *(
-            (allowed.low, allowed.high, allowed.closed) if allowed else ()), tunable=True)
+        inputs[var.name] = Parameter(kind, kind(getattr(slave, var.name, 0)), **_bounds(allowed),
+                                     tunable=True)
     return inputs
+
+
+def _bounds(allowed: Range | None) -> dict[str, Any]:
+    """A Parameter's ``low``, ``high`` and ``closed`` from a slave's declared range (none if
+    it declares none: unbounded)."""
+    return {"low": allowed.low, "high": allowed.high, "closed": allowed.closed} if allowed else {}
 
 
 def settable(table: str) -> dict[str, Parameter]:
@@ -208,14 +207,14 @@ def _names(names: Iterable[str]) -> list[str]:
 class Scenario:
     """A loaded, checked scenario: run settings and every FMU's parameter values."""
 
-    run: dict[str, float | str | bool]
-    parameters: dict[str, dict[str, float | int | bool]]  # component -> name -> value
+    run: RunSettings
+    parameters: dict[str, dict[str, Value]]  # component -> name -> value
     source: Path | None = None
     given: dict[str, dict] = field(default_factory=dict)  # as written in the file
-    events: list[tuple[float, dict[str, float | int | bool]]] = field(default_factory=list)
+    events: list[tuple[float, dict[str, Value]]] = field(default_factory=list)
     # (time [s], {"component.variable": value}), in the file's order
     inputs: list[dict[str, str]] = field(default_factory=list)  # {file, interpolation}
-    stop: dict[str, float | int] = field(default_factory=dict)  # [stop] as given
+    stop: StopSettings = field(default_factory=StopSettings)  # [stop] as given
 
     @property
     def name(self) -> str:
@@ -228,7 +227,7 @@ class Scenario:
 
     def resolved(self) -> str:
         """TOML of every setting and parameter: replays this run exactly."""
-        tables = {"run": self.run}
+        tables: dict[str, Any] = {"run": self.run}
         for table in self.parameters:
             tables[table] = {k: v for k, v in self.parameters[table].items()
                              if not any((table, k) in copies for copies in SHARED.values())}
@@ -239,9 +238,9 @@ class Scenario:
                 component, _, variable = name.partition(".")
                 event.setdefault(component, {})[variable] = value
             events.append(event)
-        for key, value in (("event", events), ("input", self.inputs), ("stop", self.stop)):
-            if value:
-                tables[key] = value
+        for key, entries in (("event", events), ("input", self.inputs), ("stop", self.stop)):
+            if entries:
+                tables[key] = entries
         return tomli_w.dumps(tables)
 
 
@@ -274,14 +273,14 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
         if not isinstance(data.get(key, kind()), kind):
             form = f"[[{key}]] tables" if kind is list else f"a [{key}] table"
             raise ScenarioError(f"{where}{key} = {data[key]!r} must be {form}")
-    run = dict(RUN_DEFAULTS)
+    run: dict[str, Any] = dict(RUN_DEFAULTS)
     for key, value in data.get("run", {}).items():
         if key not in RUN_DEFAULTS:
             raise ScenarioError(f"{where}[run] unknown key {key!r}; allowed: "
                                 f"{sorted(RUN_DEFAULTS)}")
         run[key] = value
     _check_run(run, where)
-    parameters: dict[str, dict[str, float | int | bool | str]] = {}
+    parameters: dict[str, dict[str, Value]] = {}
     tables = [*COMPONENTS, *(t for t in OPTIONAL if t in data)]
     for table in tables:
         accepted = component_parameters(table)
@@ -317,12 +316,12 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     replayed: dict[str, str] = {}  # column -> the [[input]] table that replays it
     inputs = _inputs(data.get("input", []), tuple(parameters), replayed, where)
     events = _events(data.get("event", []), run, tuple(parameters), replayed, where)
-    return Scenario(run, parameters, source, data, events, inputs,
+    return Scenario(cast(RunSettings, run), parameters, source, data, events, inputs,
                     _stop(data.get("stop", {}), where))
 
 
 def _events(given: list, run: dict, components: tuple[str, ...], replayed: dict[str, str],
-            where: str) -> list[tuple[float, dict[str, float | int | bool]]]:
+            where: str) -> list[tuple[float, dict[str, Value]]]:
     """The checked [[event]] tables: (time [s], {"component.variable": value}); none may
     set a variable ``replayed`` from an input file."""
     events = []
@@ -427,7 +426,7 @@ STOP = {"impacts": Parameter(int, 1, 1, math.inf, closed=True),
         "power_level": Parameter(float, 0.0)}  # dB re 1 pW
 
 
-def _stop(given: dict, where: str) -> dict[str, float | int]:
+def _stop(given: dict, where: str) -> StopSettings:
     """The checked [stop] table."""
     for key, value in given.items():
         if key not in STOP:
@@ -435,7 +434,7 @@ def _stop(given: dict, where: str) -> dict[str, float | int]:
         problem = STOP[key].check(value)
         if problem:
             raise ScenarioError(f"{where}[stop] {key} {problem}")
-    return {key: STOP[key].convert(value) for key, value in given.items()}
+    return cast(StopSettings, {key: STOP[key].convert(value) for key, value in given.items()})
 
 
 def _check_combinations(parameters: dict, run: dict, where: str) -> None:

@@ -79,7 +79,7 @@ class ThirdOctaveBands:
         return int(self.index.size)
 
 
-def nominal_frequency(x: int) -> float:
+def nominal_frequency(x: int | np.integer) -> float:
     """Nominal midband frequency in Hz of the base-10 one-third-octave band x
     (IEC 61260-1 Annex E, the R10 preferred numbers: x = 0 is 1000 Hz, -15 is 31.5 Hz)."""
     decade, step = divmod(int(x), 10)
@@ -346,8 +346,7 @@ _AZIMUTH_LABELS = (("0° (+x)", (1.04, 0.0), "left"), ("90° (+y)", (0.0, 1.07),
 
 
 FIGURE_DPI = 120
-PNG_COMPRESSION = 1  # zlib level of the PNG files: a third of the default's (6) encoding
-# time, for files about a fifth larger
+PNG_COMPRESSION = 1  # zlib level of the PNG files: faster than the default (6), files larger
 
 
 def save_figure(figure: Figure, path: str | Path) -> Path:
@@ -372,7 +371,9 @@ def fixed_layout(figure: Figure, left: float, bottom: float, right: float, top: 
     neighbouring axes (for a figure of known content, in place of constrained layout,
     which costs about as much as drawing it)."""
     width, height = figure.get_size_inches()
-    rows, columns = figure.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    spec = figure.axes[0].get_subplotspec()
+    assert spec is not None, "the figure's axes are subplots"
+    rows, columns = spec.get_gridspec().get_geometry()
     axes_width = (width - left - right - gap * (columns - 1)) / columns
     axes_height = (height - bottom - top - gap * (rows - 1)) / rows
     figure.subplots_adjust(left=left / width, bottom=bottom / height, right=1.0 - right / width,
@@ -390,7 +391,8 @@ def hemisphere_centre(positions: np.ndarray) -> np.ndarray:
 
 
 def equal_area_projection(positions: np.ndarray,
-                          centre: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          centre: Sequence[float] | np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
     """Lambert azimuthal equal-area view from above of receivers (R, 3) in m on a
     hemisphere about ``centre`` (default: fitted, ``hemisphere_centre``): X, Y (R,) in the
     unit disc, radius sqrt(2) sin(theta / 2) for the polar angle theta from the zenith
@@ -461,6 +463,7 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
         ax.set_xlim(-1.3, 1.3)
         ax.set_ylim(-1.15, 1.15)
         ax.set_axis_off()
+    assert image is not None, "energies name at least one set"
     figure.colorbar(image, cax=scale, label="energy per area (dB re 1 pJ/m²)", extend="min")
     if title:
         figure.suptitle(title)

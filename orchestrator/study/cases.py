@@ -61,8 +61,8 @@ class Size:
     learning_iterations: int = 5
 
 
-FULL = Size(start_height=drop_state_height(1e-3))  # the 5 cm drop from 1 ms before the
-# touch: 0.1 s less to step through in every run, the same impact to round-off
+# the 5 cm drop from 1 ms before the touch: 0.1 s less simulated, the same impact to round-off
+FULL = Size(start_height=drop_state_height(1e-3))
 QUICK = Size(record=0.05, receivers=16, start_height=1e-3, loss_factor=0.5,
              learning_iterations=3)
 
@@ -151,9 +151,9 @@ class Study:
         resampled from the radiator FMU's grid and quadrature-node pressures: fine enough
         to resolve the radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
         uncontrolled = self.once(("listening", case.impact), lambda: self.uncontrolled[
-            case.impact].pressures.resampled(LISTENING))
+            case.impact].radiated.resampled(LISTENING))
         return ({"uncontrolled": uncontrolled,
-                 "controlled": case.learning.final.run.pressures.resampled(LISTENING)},
+                 "controlled": case.learning.final.run.radiated.resampled(LISTENING)},
                 self.sample_period / LISTENING)
 
     def add(self, timings: dict[str, float]) -> None:

@@ -12,8 +12,9 @@
   the Gauss-Legendre nodes of its own energy integral over that interval
   (``interval_pressure``), so a channel (receiver, node) carries the continuous-time
   pressure at that node and the weighted sum of squares is the radiator's own energy
-  (``DESIGN.md`` section 6). A co-simulation records them as it runs; a modal history
-  (the secondary path's) is radiated by the radiator FMU alone, one step per interval.
+  (docs/physics/control.md, "The cost"). A co-simulation records them as it runs; a
+  modal history (the secondary path's) is radiated by the radiator FMU alone, one step
+  per interval.
   The radiator uses only the modal states at grid points (between them each mode moves
   under the linear force that joins them), so both give the same pressures.
 """
@@ -130,15 +131,21 @@ class CoSimulation:
         """Every receiver's pressure (R, n+1) in Pa at every macro grid point, if recorded."""
         return None if self.pressures is None else self.pressures.grid
 
+    @property
+    def radiated(self) -> Pressures:
+        """``pressures`` of a run that recorded them (``cosimulate(..., pressures=True)``)."""
+        assert self.pressures is not None, "the co-simulation recorded no pressures"
+        return self.pressures
+
 
 def acoustic_modes(scenario: Scenario) -> PlateModes:
     """The scenario's acoustic modes (below ``acoustic_frequency_limit``), in the order of
     the ModalPlate FMU's modal outputs and the radiator's modal inputs."""
     parameters = scenario.parameters["radiator"]
-    plate = Plate(*(parameters[name] for name in (
+    plate = Plate(**{name: float(parameters[name]) for name in (
         "length_x", "length_y", "thickness", "density", "youngs_modulus", "poisson_ratio",
-        "loss_factor")), bool(parameters["thesis_literal"]))
-    return plate_modes(plate, 2.0 * math.pi * parameters["acoustic_frequency_limit"])
+        "loss_factor")}, thesis_literal=bool(parameters["thesis_literal"]))
+    return plate_modes(plate, 2.0 * math.pi * float(parameters["acoustic_frequency_limit"]))
 
 
 def quadrature_nodes(scenario: Scenario) -> int:
@@ -191,8 +198,8 @@ def recorded_pressures(scenario: Scenario, file: Path, energy: float,
     """The Pressures of a radiator FMU's ``pressure_record_file`` (``energy`` J, its
     energy output at the end). With ``mapped`` (and POSIX) its grid and nodes are
     read-only maps of the file, which may then be removed: the thesis study, which reads
-    each record once in the process that made it, runs about 10 % faster so; in the
-    placement sweep's Dask workers, which ship them, copies cost less CPU (measured)."""
+    each record once in the process that made it, runs faster so; in the placement
+    sweep's Dask workers, which ship them, copies cost less CPU."""
     record = read_pressure_record(file, mapped=mapped and os.name == "posix")
     grid, nodes, offsets, weights = (record[k] for k in ("grid", "nodes", "offsets", "weights"))
     if offsets.size != quadrature_nodes(scenario):
@@ -201,10 +208,11 @@ def recorded_pressures(scenario: Scenario, file: Path, energy: float,
     parameters = scenario.parameters["radiator"]
     count = grid.shape[0]
     receivers = hemisphere(count, float(parameters["receiver_radius"]),
-                           (0.5 * parameters["length_x"], 0.5 * parameters["length_y"], 0.0))
+                           (0.5 * float(parameters["length_x"]),
+                            0.5 * float(parameters["length_y"]), 0.0))
+    impedance = float(parameters["air_density"]) * float(parameters["sound_speed"])
     return Pressures(nodes, offsets, weights, grid, np.array(receivers.weights),
-                     np.array(receivers.positions),
-                     float(parameters["air_density"] * parameters["sound_speed"]), energy)
+                     np.array(receivers.positions), impedance, energy)
 
 
 def secondary_history(scenario: Scenario, duration: float | None = None) -> ModalHistory:
@@ -267,7 +275,8 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None,
     offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
     uniform = np.empty((count, history.intervals, offsets.size))
     with _record_folder() as folder:
-        parameters["pressure_record_file"] = str(Path(folder) / "pressures.npz")
+        record = Path(folder) / "pressures.npz"
+        parameters["pressure_record_file"] = str(record)
         with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
             radiator.set_values(parameters)
             radiator.initialize(0.0, history.intervals * T)
@@ -283,8 +292,7 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None,
                 radiator.do_step(t, (n + 1) * T - t)
             energy = float(radiator.get("energy"))
             radiator.terminate()
-        radiated = recorded_pressures(scenario, Path(parameters["pressure_record_file"]),
-                                      energy, mapped)
+        radiated = recorded_pressures(scenario, record, energy, mapped)
     if not nodes:
         return radiated
     return dataclasses.replace(radiated, nodes=uniform, offsets=offsets,
@@ -309,8 +317,9 @@ def node_records(pressures: Pressures, start: int) -> np.ndarray:
     r G + g is receiver r at node g."""
     count, _, nodes = pressures.nodes.shape
     records = np.empty((count, nodes, pressures.nodes.shape[1] - start))
-    records[...] = pressures.nodes[:, start:, :].transpose(0, 2, 1)  # a faster copy than
-    return records.reshape(count * nodes, -1)  # reshaping the strided view
+    # a faster copy than reshaping the strided view
+    records[...] = pressures.nodes[:, start:, :].transpose(0, 2, 1)
+    return records.reshape(count * nodes, -1)
 
 
 class NodeRecords:

@@ -21,6 +21,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.collections import LineCollection
@@ -59,7 +60,7 @@ PHYSICS_ORDER = ("correct", "thesis-literal")
 CONSTRAINED_NOTE = ("The thesis's LMS at the step of its eq. 2.46 (a sufficient bound, below "
                     "the stability bound), and the constrained variants of the exact optimum, "
                     "in dB re the uncontrolled energy:")
-Row = dict[str, float | int | str]
+Row = dict[str, Any]  # numbers (dB, N, counts) and the physics, read by computed keys
 
 
 # ---------------------------------------------------------------------------- tables
@@ -228,9 +229,10 @@ def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
     ax = figure.subplots()
     fixed_layout(figure, left=0.75, bottom=0.48, right=0.18, top=0.26)
     levels = acoustics.level_db(lms.relative_error, reference=1.0)  # (iterations, R)
+    lines = np.stack([np.broadcast_to(iterations[:, None], levels.shape), levels], axis=-1)
     ax.add_collection(LineCollection(  # one artist for all receivers: drawn in one pass
-        np.stack([np.broadcast_to(iterations[:, None], levels.shape), levels], axis=-1)
-        .transpose(1, 0, 2), colors="C0", linewidths=0.5,
+        lines.transpose(1, 0, 2),  # type: ignore[arg-type]  # (R, iterations, 2): R lines
+        colors="C0", linewidths=0.5,
         alpha=min(0.6, max(0.05, 20.0 / receivers))))
     ax.plot([], [], color="C0", linewidth=0.5, label=f"each of {receivers} receivers")
     ax.plot(iterations, lms.reduction_db, color="black", linewidth=2.5,
@@ -299,8 +301,9 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
         return (record_acoustics(p, T, primary.areas, primary.impedance),
                 acoustics.receiver_energies(p, T, primary.areas, primary.impedance))
 
-    found = {"uncontrolled": study.once(("acoustics", case.impact),  # shared by the impact's
-                                        lambda: measured(records["uncontrolled"])),  # cases
+    # the uncontrolled acoustics are shared by the impact's cases
+    found = {"uncontrolled": study.once(("acoustics", case.impact),
+                                        lambda: measured(records["uncontrolled"])),
              "controlled": measured(records["controlled"])}
     numbers = {label: values[0] for label, values in found.items()}
     receiver = {label: values[1] for label, values in found.items()}
@@ -436,7 +439,8 @@ def _results_section(result: Mapping, folder: Path) -> str:
 
 
 def _comparison_section(results: Mapping[str, dict]) -> str:
-    rows = {p: results[p]["rows"] if p in results else [] for p in PHYSICS_ORDER}
+    rows: dict[str, Sequence[Row]] = {p: results[p]["rows"] if p in results else []
+                                      for p in PHYSICS_ORDER}
     return (f"## Comparison with the thesis's Table 5.1\n\nReductions in {REDUCTION}; "
             f"ours − thesis in dB (positive: ours reduces less).\n\n"
             f"{comparison_table(rows['correct'], rows['thesis-literal'])}")

@@ -8,12 +8,12 @@ reach), and placed as the thesis's discussion of its Table 5.1 requires: the clo
 control position to impact position 2, nearer to impact position 1 than control
 position 2 is, and farther from impact position 3 than control position 1 is.
 
-Per physics (``correct``: DESIGN.md's; ``thesis-literal``: B with (1 - nu), no
-retarded time), the study co-simulates each impact uncontrolled and each control
-point's secondary path, identifies the force of every case on the linear model
-(thesis LMS, conjugate gradient, exact optimum, latencies, effort penalty, peak
-limit), plays the optimum in the full co-simulation (coupled verification) and
-learns from the coupled runs (iterative learning). The record starts at the first
+Per physics (``correct``: docs/physics/corrections.md's; ``thesis-literal``: B with
+(1 - nu), no retarded time), the study co-simulates each impact uncontrolled and each
+control point's secondary path, identifies the force of every case on the linear model
+(thesis LMS, conjugate gradient, exact optimum, latencies, effort penalty, peak limit),
+plays the optimum in the full co-simulation (coupled verification) and learns from the
+coupled runs (iterative learning). The record starts at the first
 macro grid point after the contact's onset and lasts ``record`` seconds.
 """
 
@@ -50,8 +50,7 @@ from .identification import identify
 from .verification import coupled, learn
 
 IDENTIFICATION_STAGE = "identification (linear model)"
-OUTPUT_INTERVAL = 0.01  # s, of a case run's acoustics series: the study reads only the
-# energy at the end (a radiator read every step costs it the 513 pressures every step)
+OUTPUT_INTERVAL = 0.01  # s: the study reads only the final energy; a sample reads every pressure
 
 def case_scenario(size: Size, physics: str, impact: int, control: int) -> Scenario:
     """The scenario of one case: the sphere starts ``start_height`` above the impact point
@@ -103,7 +102,7 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
     for impact, future in impacts.items():
         run, timings = future.result()
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
-        study.uncontrolled[impact], study.primary[impact] = run, run.pressures
+        study.uncontrolled[impact], study.primary[impact] = run, run.radiated
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
     for control, future in controls.items():  # in order: the first is the lowest
@@ -112,8 +111,9 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
         study.add(timings)
         with study.stage(IDENTIFICATION_STAGE):
             study.path_spectra(control)
-            if control == min(controls):  # transformed by its spectra: made while the
-                for impact in impacts:  # other controls' runs go on
+            # the primaries transformed by its spectra, made while the other controls' runs go on
+            if control == min(controls):
+                for impact in impacts:
                     study.primary_spectra(impact)
     return study
 
@@ -153,7 +153,7 @@ def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
     return study
 
 
-def _now(function: Callable, *args):  # noqa: ANN202 - Executor.submit's shape, at once
+def _now(function: Callable, *args):
     """A finished future of ``function(*args)``."""
     future: Future = Future()
     future.set_result(function(*args))
@@ -237,13 +237,13 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
         for key in keys:
             (name, impact, control), future = key, futures[key]
             try:
-                row, written, timings = future.result()
-            except Exception as error:  # noqa: BLE001 - the other cases still get reported
+                row, written, case_timings = future.result()
+            except Exception as error:  # the other cases still get reported
                 failures.append(f"{name} case {impact}-{control} ({type(error).__name__}: "
                                 f"{error})")
                 continue
             done[name].append((row, written))
-            studies[name].add(timings)
+            studies[name].add(case_timings)
     results = {}
     for name, study in studies.items():
         if done[name]:

@@ -105,7 +105,7 @@ def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, 
     current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
     learning.runs.append(current)
     for k in range(1, iterations + 1):
-        form = contact_form(current.run.pressures, secondary, current.record, origin, spectra)
+        form = contact_form(current.run.radiated, secondary, current.record, origin, spectra)
         record = exact_optimum(form, first)
         promised = reduction_db(form.energy(current.record), form.energy(record))
         if promised < tolerance:

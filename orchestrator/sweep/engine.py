@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from distributed import Client, Future, LocalCluster, WorkerPlugin, as_completed
+from distributed import Client, Future, LocalCluster, Worker, WorkerPlugin, as_completed
 
 CASES = "cases"
 SHARED = "shared"
@@ -78,7 +78,7 @@ class Outcome:
 class PinThreads(WorkerPlugin):
     """Every worker runs numpy's BLAS and OpenMP pools on one thread: one case, one core."""
 
-    def setup(self, worker) -> None:  # noqa: ANN001 - distributed's Worker
+    def setup(self, worker: Worker) -> None:
         import numpy  # noqa: F401  (load the BLAS libraries first, so the limit covers them)
         import scipy.linalg  # noqa: F401
         from threadpoolctl import threadpool_limits
@@ -174,7 +174,7 @@ def run_cases(client: Client, folder: Path, plan: Plan, form: str = "parquet",
 def write_table(folder: Path, rows: Mapping[str, dict], form: str = "parquet") -> Path:
     """The rows as one table, ``results.parquet`` (pyarrow) or ``results.csv``: a column
     ``case`` then the union of the rows' columns in first-seen order (missing: null)."""
-    import pyarrow as pa
+    import pyarrow as pa  # type: ignore[import-untyped]  # pyarrow ships no type hints
 
     names: dict[str, None] = {"case": None}
     for row in rows.values():
@@ -185,11 +185,11 @@ def write_table(folder: Path, rows: Mapping[str, dict], form: str = "parquet") -
     path = folder / f"results.{form}"
     temporary = path.with_name(f".{path.name}.tmp")
     if form == "parquet":
-        import pyarrow.parquet as pq
+        import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
         pq.write_table(table, temporary)
     else:
-        import pyarrow.csv as pc
+        import pyarrow.csv as pc  # type: ignore[import-untyped]
 
         pc.write_csv(table, temporary)
     os.replace(temporary, path)

@@ -1,28 +1,12 @@
 """The actuator placement map: what the exact optimum achieves with the control force at
-any point of the plate, for each of the thesis's impact positions.
+any point of the plate, for each of the thesis's impact positions (reductions in dB re
+the uncontrolled radiated energy of the record; negative: quieter).
 
-Linearity. The plate's acoustic modes move independently and the radiated pressure is
-linear in their states, so the secondary path of a control point c is
-h_c = sum_k phi_k(c) g_k: g_k the pressures (at the radiator's Gauss nodes) of mode k's
-response to a unit modal hat force. The modal responses come from one ModalPlate FMU
-run driven at a reference point, divided by phi_k there (the thesis's control position
-4, where |phi_k| >= 0.21 for every radiating mode); each g_k from one AcousticRadiator
-FMU run of that mode alone (``paths.secondary_history``, ``paths.radiate``). Within a
-sample interval a mode alone radiates one damped exponential, Re(P exp(lambda u)), so its
-pressures at the G nodes span two dimensions: the task that radiates it keeps them factored
-(``ModePath``, what is dropped measured: round-off), and the correlation tasks receive those
-factors, not the G nodes. The quadratic form of c (``fmus.control.quadratic``) is then
-
-    T(tau) = sum_kl phi_k phi_l X_kl(tau),   b(j) = sum_k phi_k B_k(j),   e0 as it is,
-
-X_kl = sum_c w_c sum_n g_ck(n) g_cl(n + tau) the channels' weighted cross-correlations
-of the modal paths (J/N^2), B_k the same of the impact's primary with g_k (J/N). With
-these (the ``Basis``, computed once on the cluster), a case is a K x K contraction and
-the exact optimum's Toeplitz solve. Primary, record (from the first grid point at or
-after the contact's onset, ``Size.record`` long, first sample 0) and energies are the
-thesis study's (``orchestrator.study.thesis``): at a control position, a point's value
-is the study's exact optimum. Reductions are in dB re the uncontrolled radiated energy
-of the record (negative: quieter).
+A point's secondary path is the sum of the acoustic modes' radiated unit responses
+weighted by their shapes there, so the correlations of those modal paths (the ``Basis``)
+are computed once, and a point costs a K x K contraction and a Toeplitz solve; at a
+control position it is the thesis study's exact optimum. The derivation:
+docs/physics/control.md, "The actuator placement map".
 """
 
 from __future__ import annotations
@@ -169,7 +153,8 @@ class Basis:
                  for k, v in fields.items() if k.startswith("modes_")}
         sums = {k.removeprefix("correlations_"): v for k, v in fields.items()
                 if k.startswith("correlations_")}
-        return cls(PlateModes(**modes), tuple(int(i) for i in fields["impacts"]),
+        return cls(PlateModes(**modes),  # type: ignore[arg-type]  # arrays and floats by name
+                   tuple(int(i) for i in fields["impacts"]),
                    tuple(int(i) for i in fields["origins"]), float(fields["sample_period"]),
                    Correlations(**sums))
 
@@ -179,7 +164,7 @@ def modal_responses(reference: Scenario) -> paths.ModalHistory:
     history = paths.secondary_history(reference)
     modes = paths.acoustic_modes(reference)
     plate = reference.parameters["plate"]
-    phi = modes.shapes(plate["control_x"], plate["control_y"])
+    phi = modes.shapes(float(plate["control_x"]), float(plate["control_y"]))
     if np.min(np.abs(phi)) < 0.1:
         raise ValueError(f"placement: the reference point ({plate['control_x']}, "
                          f"{plate['control_y']}) m barely drives a radiating mode "
@@ -200,7 +185,7 @@ def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> Mod
 def impact_primary(scenario: Scenario) -> Primary:
     """An impact co-simulated uncontrolled, as the thesis study does (its primary paths)."""
     run = paths.cosimulate(scenario, pressures=True, modal=False)
-    return Primary.of(run.pressures, thesis.onset_grid(run, scenario.run["macro_step"]))
+    return Primary.of(run.radiated, thesis.onset_grid(run, scenario.run["macro_step"]))
 
 
 def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -> Correlations:
@@ -306,7 +291,7 @@ def plan(sweep: Sweep) -> Plan:
         raise SweepError(f"{where} controls = {settings['controls']!r} must be true or false")
     size = SIZES[settings["size"]]
     plate = thesis.case_scenario(size, physics, 1, 1).parameters["plate"]
-    lx, ly = plate["length_x"], plate["length_y"]
+    lx, ly = float(plate["length_x"]), float(plate["length_y"])
     points = settings["points"]
     if not isinstance(points, list) or not all(
             isinstance(p, list) and len(p) == 2 and all(

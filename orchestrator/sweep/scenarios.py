@@ -14,7 +14,7 @@ import itertools
 import tempfile
 from pathlib import Path
 
-from distributed import Client
+from distributed import Client, Future
 
 from orchestrator.impact.run import run_scenario
 from orchestrator.impact.scenario import ScenarioError, load_scenario, scenario_from_dict
@@ -83,7 +83,7 @@ def plan(sweep: Sweep) -> Plan:
         except ScenarioError as error:
             raise SweepError(f"{sweep.path}: {where} {case_id} {given}: {error}") from None
 
-    def prepare(client: Client, shared: Path):  # noqa: ANN202 - a Future
+    def prepare(client: Client, shared: Path) -> Future:
         return client.scatter(base, broadcast=True, hash=False)
 
     return Plan("scenario", cases, evaluate, prepare, describe, {"base": base, "cases": cases},
