@@ -4,7 +4,7 @@ Run: python benchmarks/bench_contact_convergence.py. The monolithic reference so
 (fmus.physics.impact, 1 us steps, 1 ms record) keeps the lowest N plate modes; the
 baseline is the full set up to pi / dt (5,748 modes), run in the same process. Wall and
 CPU time: each the best of three runs.
-DESIGN.md section 3 quotes 24 modes ~ 1824 N, 343 ~ 1715 N, 5,748 ~ 1710 N.
+docs/physics/checks.md quotes 24 modes ~ 1824 N, 343 ~ 1715 N, 5,748 ~ 1710 N.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from fmus.physics.impact import (  # noqa: E402
 from fmus.physics.plate import PlateModes  # noqa: E402
 
 MODE_COUNTS = (6, 24, 50, 100, 343, 1000, 2000, 5748)
-DESIGN_PEAK = {24: 1824.0, 343: 1715.0, 5748: 1710.0}  # N, DESIGN.md section 3
+QUOTED_PEAK = {24: 1824.0, 343: 1715.0, 5748: 1710.0}  # N, docs/physics/checks.md
 RECORD = 1e-3  # s
 REPEATS = 3  # wall and CPU time: each the best of this many runs
 
@@ -62,11 +62,11 @@ def benchmark() -> None:
     base, base_time, _ = results[MODE_COUNTS[-1]]
     print(f"centre impact {setup.impact_point} m, dt {setup.step * 1e6:g} us, "
           f"baseline: all {every_mode.count} modes (up to pi/dt)")
-    print(f"{'modes':>6} {'f_max kHz':>9} {'F_max N':>9} {'dF':>8} {'DESIGN N':>8} "
+    print(f"{'modes':>6} {'f_max kHz':>9} {'F_max N':>9} {'dF':>8} {'quoted N':>8} "
           f"{'t_c us':>8} {'dt_c':>8} {'wall ms':>8} {'x base':>7} {'cpu ms':>8}")
     for count, (summary, wall, cpu) in results.items():
         f_max = every_mode.frequency[count - 1] / 1e3
-        design = f"{DESIGN_PEAK[count]:8.0f}" if count in DESIGN_PEAK else f"{'':8}"
+        design = f"{QUOTED_PEAK[count]:8.0f}" if count in QUOTED_PEAK else f"{'':8}"
         print(f"{count:6d} {f_max:9.2f} {summary.peak_force:9.1f} "
               f"{summary.peak_force / base.peak_force - 1:+8.2%} {design} "
               f"{summary.duration * 1e6:8.1f} {summary.duration / base.duration - 1:+8.2%} "

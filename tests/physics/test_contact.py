@@ -1,4 +1,4 @@
-"""Contact law and the HHT sphere against Hertz and Zener (DESIGN.md section 3)."""
+"""Contact law and the HHT sphere against Hertz and Zener (docs/physics/checks.md)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Plate modes and the exact modal step against closed forms (DESIGN.md section 3)."""
+"""Plate modes and the exact modal step against closed forms (docs/physics/checks.md)."""
 
 import math
 
@@ -32,7 +32,7 @@ def test_thesis_literal_stiffness_raises_frequencies_by_1_17():
 
 def test_material_figures():
     plate = Plate()
-    # the figures as quoted (DESIGN.md section 3); measured 5.7e-6, 1.6e-4, 7.5e-5, 4.4e-5
+    # the figures as quoted (docs/physics/checks.md); measured 5.7e-6, 1.6e-4, 7.5e-5, 4.4e-5
     assert effective_modulus(Sphere(), plate) == pytest.approx(6.312e9, rel=2e-5)
     assert contact_stiffness(Sphere(), plate) == pytest.approx(1.190e9, rel=5e-4)
     assert Sphere().mass == pytest.approx(0.2614, rel=2.5e-4)
