@@ -15,7 +15,9 @@ from pathlib import Path
 
 from fmpy.validation import validate_fmu
 
+from orchestrator.cosim import interrupts
 from orchestrator.cosim.errors import CosimError
+from orchestrator.cosim.outputs import output_error, writing, writing_file
 from orchestrator.cosim.ssp import write_ssp
 from orchestrator.impact.fmus import ensure_fmus
 from orchestrator.impact.run import run_scenario
@@ -34,12 +36,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # --help, or a usage error argparse has reported
         return int(stop.code or 0)
-    try:
-        return args.command(args)
-    except (CosimError, FileNotFoundError, ValueError) as error:  # ScenarioError is a ValueError
-        message = "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
-        print(f"{PROG}: error: {message}", file=sys.stderr)
-        return 2
+    with interrupts.deferred():
+        try:
+            return args.command(args)
+        except KeyboardInterrupt as stop:
+            return _interrupted(stop)
+        except (CosimError, OSError, ValueError) as error:  # ScenarioError is a ValueError
+            if interrupts.seen():  # an FMU's failure at a second Ctrl-C
+                return _interrupted(error)
+            if isinstance(error, OSError) and not isinstance(error, FileNotFoundError):
+                error = output_error(error)
+            message = "; ".join(line.strip() for line in str(error).splitlines()
+                                if line.strip())
+            print(f"{PROG}: error: {message}", file=sys.stderr)
+            return 2
+
+
+def _interrupted(stop: BaseException) -> int:
+    kept = getattr(stop, "incomplete", None)
+    print(f"{PROG}: interrupted; nothing was replaced" + (
+        f", and what was computed is in {kept}" if kept else ""), file=sys.stderr)
+    return 130
+
+
+def _overwrite_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing result, once the new one is complete")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,6 +82,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="results folder (default: runs/<scenario name>)")
     run.add_argument("--no-figures", action="store_true", help="do not draw the figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    _overwrite_option(run)
     run.set_defaults(command=_run)
 
     replay = commands.add_parser(
@@ -82,6 +105,7 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--fixed-step", nargs="?", const=FINE_STEP, type=_step, metavar="H",
                         help="base step H [s] for a fixed-step importer such as libcosim "
                              "(without H: the scenario's fine_step)")
+    _overwrite_option(export)
     export.set_defaults(command=_export_ssp)
 
     sim = commands.add_parser(
@@ -103,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
                           "default: every output)")
     sim.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
                      help="results folder (default: runs/<file name>)")
+    _overwrite_option(sim)
     sim.set_defaults(command=_simulate)
 
     env = commands.add_parser(
@@ -120,19 +145,22 @@ def _parser() -> argparse.ArgumentParser:
                           help="length of the paths [s] (default: the scenario's stop time)")
     identify.add_argument("--receivers", type=int, nargs="+", metavar="R",
                           help="receiver numbers, 1-based (default: all)")
+    _overwrite_option(identify)
     identify.set_defaults(command=_identify_paths)
 
     study = commands.add_parser("study", help="run a study and write its report")
     study.add_argument("name", metavar="NAME", help="the study: thesis (the thesis's Table 5.1 "
                                                     "cases)")
     study.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
-                       help="report folder (default: runs/study-<NAME>)")
+                       help="report folder (default: runs/study-<NAME>, with --quick "
+                            "runs/study-<NAME>-quick)")
     study.add_argument("--quick", action="store_true",
                        help="reduced size: 50 ms records, 16 receivers, a damped plate")
     study.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
                        default="both", help="which physics (default: both)")
     study.add_argument("--jobs", type=int, default=2, metavar="N",
                        help="processes running at once (default: 2)")
+    _overwrite_option(study)
     study.set_defaults(command=_study)
 
     sweep = commands.add_parser(
@@ -177,10 +205,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.no_figures:
         scenario.run["figures"] = False
     folder = args.output or Path("runs") / scenario.name
-    result = run_scenario(scenario, folder, progress=not args.quiet)
+    with writing(folder, args.overwrite) as partial:
+        result = run_scenario(scenario, partial, progress=not args.quiet)
     for label, value in _summary_lines(result.summary):
         print(f"{label:<18}{value}")
     print(f"{'output':<18}{folder}")
+    for warning in result.summary.get("warnings", []):
+        print(f"{PROG}: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -220,8 +251,10 @@ def _simulate(args: argparse.Namespace) -> int:
     from orchestrator.cosim.simulate import describe, simulate
 
     folder = args.output or Path("runs") / args.path.stem
-    print(describe(simulate(args.path, args.stop, args.step, args.algorithm, args.input,
-                            args.interpolation, args.output_variables, folder)), end="")
+    with writing(folder, args.overwrite) as partial:
+        simulation = simulate(args.path, args.stop, args.step, args.algorithm, args.input,
+                              args.interpolation, args.output_variables, partial)
+    print(describe(simulation), end="")
     return 0
 
 
@@ -239,8 +272,18 @@ def _identify_paths(args: argparse.Namespace) -> int:
     secondary = paths.radiate(scenario, paths.secondary_history(scenario, args.duration),
                               nodes=None)
     model = paths.path_model(scenario, secondary, args.receivers)
-    print(model.save(args.output))
+    target = args.output if args.output.suffix == ".npz" else args.output.with_name(
+        args.output.name + ".npz")
+    with writing_file(target, args.overwrite) as partial:
+        model.save(partial)
+    print(target)
     return 0
+
+
+def study_folder(args: argparse.Namespace) -> Path:
+    """The report folder of ``impactnoise study``: the quick size has one of its own."""
+    return args.output or Path("runs") / (f"study-{args.name}" + ("-quick" if args.quick
+                                                                  else ""))
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -251,10 +294,11 @@ def _study(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs} must be >= 1")
     physics = tuple(cases.PHYSICS) if args.physics == "both" else (args.physics,)
-    folder = args.output or Path("runs") / f"study-{args.name}"
+    folder = study_folder(args)
     size = cases.QUICK if args.quick else cases.FULL
-    report = thesis.thesis_study(folder, size, physics, args.jobs)
-    print(f"{'report':<18}{report}")
+    with writing(folder, args.overwrite) as partial:
+        report = thesis.thesis_study(partial, size, physics, args.jobs)
+    print(f"{'report':<18}{folder / report.relative_to(partial)}")
     return 0
 
 
@@ -281,7 +325,9 @@ def _sweep(args: argparse.Namespace) -> int:
 def _export_ssp(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     step = scenario.run["fine_step"] if args.fixed_step is FINE_STEP else args.fixed_step
-    print(write_ssp(impact_system(scenario, base_step=step), args.output))
+    with writing_file(args.output, args.overwrite) as partial:
+        write_ssp(impact_system(scenario, base_step=step), partial)
+    print(args.output)
     return 0
 
 

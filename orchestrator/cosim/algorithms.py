@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import interrupts
 from .errors import SystemStructureError, Terminated
 from .protocols import Handle, Manipulator, Observer, Slave
 from .slave import Slave as FmuSlave
@@ -253,6 +254,7 @@ class Algorithm(ABC):
             self.stopped = None
             try:
                 while not self.finished(t, stop_time):
+                    interrupts.check()
                     t = self.step(instance, t)
                     self.notify(t)
                     reasons = [m.stop(instance, t) for m in manipulators]

@@ -32,6 +32,7 @@ from orchestrator.cosim.observers import (
     Observer,
     ProgressObserver,
 )
+from orchestrator.cosim.ssp import System
 
 from .in_process import local_slave
 from .manifest import run_manifest, write_manifest
@@ -50,6 +51,8 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
     run = scenario.run
     algorithm = algorithm or ImpactAlgorithm(run["macro_step"], run["fine_step"])
     description = impact_system(scenario)
+    if folder is not None:
+        _record_into(description, Path(folder))
     manipulators = scenario_manipulators(scenario, description)
     system = SystemInstance(description, local_slave) if in_process else description
     acoustic = acoustic_variables(scenario)
@@ -73,21 +76,46 @@ def run_scenario(scenario: Scenario, folder: str | Path | None = None,
     if progress:
         recorders.append(ProgressObserver(run["stop_time"]))
     start = wallclock.perf_counter()
+    failure: BaseException | None = None
     try:
         algorithm.run(system, run["stop_time"], recorders, manipulators=manipulators)
-    finally:  # a failed run still leaves the summary and figures of what it computed
+    except BaseException as error:
+        failure = error
+        raise
+    finally:  # a failed run still leaves the summary (and figures) of what it computed
         summary = summarize(scenario, contact, acoustics, algorithm.counts,
                             wallclock.perf_counter() - start)
-        summary["stopped_by"] = algorithm.stopped
+        summary["complete"] = failure is None
+        summary["stopped_by"] = algorithm.stopped if failure is None else _why(failure)
+        if failure is None and not summary.get("impacts"):
+            summary["warnings"] = [f"the sphere never touched the plate in the "
+                                   f"{run['stop_time']!r} s run: [run] stop_time too short, "
+                                   f"or the sphere starts below the plate or moving away"]
         result = RunResult(scenario, contact, acoustics, summary, folder)
         if folder is not None:
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-            if run["figures"]:
+            if run["figures"] and not isinstance(failure, KeyboardInterrupt):
                 from .figures import plot_run  # matplotlib is slow to import: only when drawing
 
                 plot_run(result, folder)
             result.files = sorted(folder.iterdir())
     return result
+
+
+def _why(failure: BaseException) -> str:
+    """What ended a run early, in one line."""
+    if isinstance(failure, KeyboardInterrupt):
+        return "interrupted"
+    text = str(failure).strip()
+    return f"error: {text.splitlines()[0] if text else type(failure).__name__}"
+
+
+def _record_into(description: System, folder: Path) -> None:
+    """A radiator's pressure record named by a plain file name goes into the run's folder."""
+    for component in description.components:
+        record = component.parameters.get("pressure_record_file")
+        if isinstance(record, str) and record and not Path(record).is_absolute():
+            component.parameters["pressure_record_file"] = str(folder / record)
 
 
 def summarize(scenario: Scenario, contact: MemoryObserver, acoustics: MemoryObserver,

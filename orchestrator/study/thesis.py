@@ -21,15 +21,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import time
-from collections.abc import Callable
-from concurrent.futures import Executor, Future
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fmus.build import ensure_fmus
 from fmus.physics.materials import GRAVITY
+from orchestrator.cosim import interrupts
 from orchestrator.cosim.errors import StudyError
 from orchestrator.cosim.ssp import model_description
 from orchestrator.impact.scenario import Scenario, scenario_from_dict
@@ -100,13 +104,13 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
     controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
                 for c in sorted({c for _, c in chosen})}
     for impact, future in impacts.items():
-        run, timings = future.result()
+        run, timings = awaited(future)
         say(f"{physics}: impact {impact}, uncontrolled co-simulation")
         study.uncontrolled[impact], study.primary[impact] = run, run.radiated
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
     for control, future in controls.items():  # in order: the first is the lowest
-        study.secondary[control], timings = future.result()
+        study.secondary[control], timings = awaited(future)
         say(f"{physics}: control {control}, secondary path")
         study.add(timings)
         with study.stage(IDENTIFICATION_STAGE):
@@ -151,6 +155,34 @@ def run_study(folder: Path, physics: str = "correct", size: Size = FULL,
             f"learning")
         study.cases.append(run_case(study, impact, control, folder))
     return study
+
+
+def awaited(future: Future) -> Any:
+    """The future's result, taking an interrupt while it waits (``cosim.interrupts``)."""
+    while True:
+        interrupts.check()
+        try:
+            return future.result(timeout=0.2)
+        except TimeoutError:
+            continue
+
+
+@contextmanager
+def stopping(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
+    """``pool``, shut down when the block ends; on an interrupt its work is cancelled and
+    its processes ended at once, not waited for."""
+    interrupted = False
+    try:
+        yield pool
+    except KeyboardInterrupt:
+        interrupted = True
+        pool.shutdown(wait=False, cancel_futures=True)
+        for child in multiprocessing.active_children():
+            child.kill()
+        raise
+    finally:
+        if not interrupted:
+            pool.shutdown(wait=True)
 
 
 def _now(function: Callable, *args):
@@ -204,7 +236,6 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     """The whole study, ``jobs`` processes at once: every physics's shared runs, then every
     case (identification, verification, learning, its figures and acoustics), then the
     tables and report.md. A case that fails is left out and named; the rest is reported."""
-    from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_all_start_methods, get_context
 
     from .report import physics_report, write_report
@@ -222,12 +253,12 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
 
     for fmu in ensure_fmus().values():  # parsed here once: forked workers inherit it
         model_description(fmu)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context)) as pool:
         studies = {name: prepare(name, size, chosen, say, pool) for name in physics}
     failures: list[str] = []
     done: dict[str, list[tuple[dict, dict]]] = {name: [] for name in physics}
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_share,
-                             initargs=(studies,)) as pool:
+    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                      initializer=_share, initargs=(studies,))) as pool:
         for name in physics:
             (folder / name).mkdir(parents=True, exist_ok=True)
         keys = [(name, impact, control) for name in physics for impact, control in chosen]
@@ -237,7 +268,7 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
         for key in keys:
             (name, impact, control), future = key, futures[key]
             try:
-                row, written, case_timings = future.result()
+                row, written, case_timings = awaited(future)
             except Exception as error:  # the other cases still get reported
                 failures.append(f"{name} case {impact}-{control} ({type(error).__name__}: "
                                 f"{error})")
