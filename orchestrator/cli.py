@@ -97,6 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("-o", "--output", type=Path, metavar="OUTPUT_DIR",
                         help="keep the replayed results here (default: a temporary folder)")
     replay.add_argument("--quiet", action="store_true", help="no progress bar")
+    _overwrite_option(replay)
     replay.set_defaults(command=_replay)
 
     export = commands.add_parser("export-ssp", help="write a scenario's system as SSP 1.0")
@@ -222,7 +223,7 @@ def _replay(args: argparse.Namespace) -> int:
         print("\n".join(lines), flush=True)
 
     report = replay(args.folder, args.output, args.tolerance, progress=not args.quiet,
-                    announce=say)
+                    announce=say, overwrite=args.overwrite)
     say(report.findings())
     return 0 if report.matches else 1
 

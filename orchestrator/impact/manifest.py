@@ -6,7 +6,8 @@ whether the run went through FMI or in process, the project's version and git co
 ("unknown" outside a checkout), a digest of its code, each component's FMU (model,
 GUID, source digest: see ``fmus.build.source_digest``), and the versions of Python,
 numpy, scipy, fmpy and pythonfmu and the platform. ``changes`` lists how a manifest
-differs from the code, FMUs and environment of this process.
+differs from the code, FMUs and environment of this process; ``fmu_differences`` says,
+per component, how its FMU record differs from the FMU a replay runs.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import json
 import platform
 import subprocess
 import tomllib
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -135,9 +137,72 @@ def environment() -> dict:
             "platform": platform.platform(), "machine": platform.machine()}
 
 
-def changes(manifest: dict, fmus: dict[str, Path]) -> tuple[list[str], list[str]]:
+@dataclass(frozen=True)
+class FmuDifference:
+    """How a component's FMU record in a manifest differs from the FMU a replay runs.
+
+    ``field`` is "model", "guid" or "source_digest" (``stored`` and ``current`` its two
+    values), or "component" for a component in only one of them (the other value None).
+    ``explained``: whether a rebuild or a change of the FMU's code since the run accounts
+    for it. pythonfmu gives every build a new GUID, so a GUID difference is always one
+    (a rebuild and an edited manifest look the same); the source digest names the FMU's
+    code, so does a difference of it; a different model identifier is one only when the
+    source digest differs too (the same code builds the same model)."""
+
+    component: str
+    model: str  # the model identifier now (the stored one if the component is gone)
+    field: str
+    stored: str | None
+    current: str | None
+    explained: bool
+
+    def __str__(self) -> str:
+        head = f"FMU of {self.component!r}"
+        if self.field == "component":
+            return (f"{head} ({self.model}): not in the manifest" if self.stored is None
+                    else f"{head}: in the manifest, not in the system now")
+        label = {"guid": "GUID", "source_digest": "source digest"}.get(self.field, self.field)
+        line = f"{head} ({self.model}): {label} {self.stored} -> {self.current}"
+        if self.field == "guid":
+            line += " (every build gives an FMU a new GUID: rebuilt, or the manifest edited)"
+        elif not self.explained:
+            line += (" with the same source digest: the same code builds the same model, so "
+                     "the manifest was edited or the FMU replaced")
+        return line
+
+
+def fmu_differences(manifest: dict, fmus: dict[str, Path]) -> list[FmuDifference]:
+    """Each difference of the manifest's FMU records (``fmu_record``) from the component
+    FMUs ``fmus`` a replay runs: per component, model, GUID, then source digest."""
+    found: list[FmuDifference] = []
+    stored_fmus = manifest["fmus"]
+    for component, path in fmus.items():
+        current = fmu_record(path)
+        record = stored_fmus.get(component)
+        if not isinstance(record, dict):
+            found.append(FmuDifference(component, current["model"], "component", None,
+                                       component, True))
+            continue
+        rebuilt_from_other_code = record.get("source_digest") != current["source_digest"]
+        for key in ("model", "guid", "source_digest"):
+            if record.get(key) != current[key]:
+                found.append(FmuDifference(
+                    component, current["model"], key, record.get(key), current[key],
+                    key != "model" or rebuilt_from_other_code))
+    for component in sorted(set(stored_fmus) - set(fmus)):
+        record = stored_fmus[component]
+        model = record.get("model", UNKNOWN) if isinstance(record, dict) else UNKNOWN
+        found.append(FmuDifference(component, model, "component", component, None, True))
+    return found
+
+
+def changes(manifest: dict, fmus: dict[str, Path],
+            fmu_found: list[FmuDifference] | None = None) -> tuple[list[str], list[str]]:
     """How ``manifest`` differs from now: (code and FMU changes, environment changes),
-    each a list of lines. ``fmus`` are the component FMUs a replay runs."""
+    each a list of lines. ``fmus`` are the component FMUs a replay runs; ``fmu_found``
+    their ``fmu_differences`` if already known. FMU differences a rebuild or a code
+    change explains are changes (a new GUID alone included); the others are not listed
+    here (a replay names them as differences)."""
     code: list[str] = []
     then, now = manifest["project"], project()
     if then["code_digest"] != now["code_digest"]:
@@ -146,17 +211,9 @@ def changes(manifest: dict, fmus: dict[str, Path]) -> tuple[list[str], list[str]
     elif then["commit"] != now["commit"]:  # same code: only the history moved on
         code.append(f"commit {_short(then['commit'])} -> {_short(now['commit'])} "
                     f"(the code is the same)")
-    for component, path in fmus.items():
-        record = manifest["fmus"].get(component)
-        current = fmu_record(path)
-        if record is None:
-            code.append(f"FMU of {component!r} ({current['model']}): not in the manifest")
-        elif record["source_digest"] != current["source_digest"]:
-            code.append(f"FMU of {component!r} ({current['model']}): source digest "
-                        f"{record['source_digest']} -> {current['source_digest']}")
-    gone = sorted(set(manifest["fmus"]) - set(fmus))
-    code += [f"FMU of {component!r}: in the manifest, not in the system now"
-             for component in gone]
+    if fmu_found is None:
+        fmu_found = fmu_differences(manifest, fmus)
+    code += [str(d) for d in fmu_found if d.explained]
     here = environment()
     env = [f"{key} {value} -> {here.get(key, UNKNOWN)}"
            for key, value in manifest["environment"].items() if here.get(key, UNKNOWN) != value]
