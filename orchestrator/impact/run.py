@@ -114,7 +114,7 @@ def _record_into(description: System, folder: Path) -> None:
     """A radiator's pressure record named by a plain file name goes into the run's folder."""
     for component in description.components:
         record = component.parameters.get("pressure_record_file")
-        if isinstance(record, str) and record and not Path(record).is_absolute():
+        if isinstance(record, str) and record and Path(record).name == record:
             component.parameters["pressure_record_file"] = str(folder / record)
 
 

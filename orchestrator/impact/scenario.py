@@ -2,8 +2,10 @@
 
 ``load_scenario`` reads a [run] table (times in s), one table per component named after
 it whose keys are that FMU's parameter names, and [[event]], [[input]] and [stop]; checks
-every value against the FMU's own range (a ScenarioError names file, table and key) and
-copies the parameters given once (``SHARED``). ``Scenario.resolved()`` writes back every
+every value against the FMU's own range (a ScenarioError names file, table and key),
+copies the parameters given once (``SHARED``), and refuses, before anything is built, a
+scenario too big to run (``_check_size``: plate modes, steps, memory) or whose values make
+no sense together (``_check_plausible``). ``Scenario.resolved()`` writes back every
 setting, defaults included: that file replays the run bit for bit. The format:
 scenarios/README.md; what a run writes: docs/usage.md.
 """
@@ -28,6 +30,7 @@ from orchestrator.cosim.ssp import Value
 
 if TYPE_CHECKING:
     from fmus.fmi_slave import PhysicsSlave, Range
+    from fmus.physics.materials import Plate
 
 COMPONENTS = {"contact": "SphereContact", "plate": "ModalPlate", "radiator": "AcousticRadiator"}
 OPTIONAL = {"controller": "LmsController",  # in the system when the scenario has its table
@@ -88,6 +91,23 @@ RUN_DEFAULTS: RunSettings = {
 }
 
 
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # an FMI 2.0 Integer (fmi2Integer: int32)
+
+# The size of a scenario, estimated before anything is built (``_check_size``; the limits:
+# scenarios/README.md). The default plate keeps 5,748 modes below 500 kHz and a default
+# 1 s run takes 5,000 macro steps, at most 1e6 fine ones, and about 0.15 GB (0.36 GB with
+# a pressure record of 513 receivers, the study's full size).
+MAX_MODES = 200_000  # plate modes below mode_frequency_limit: 35 times the default's
+MAX_MEMORY = 8e9  # bytes, the estimate of what the models and the recorded series hold
+MAX_MACRO_STEPS = 5_000_000  # stop_time / macro_step (and radiator sample periods): 1,000 s
+MAX_FINE_STEPS = 1_000_000_000  # stop_time / fine_step, fine steps if always in contact: 1,000 s
+PLATE_BYTES_PER_MODE = 1000  # ModalPlate: PlateModes 40 B, PlateDynamics 112 B, a step
+# size's cached terms 160 B (2 or 3 sizes in a run), building one 200 B (measured: 0.5 kB)
+ROW_BYTES = 150  # a recorded row's own cost beside its values (an array, a time, a list slot)
+ELEMENTS_PER_WAVELENGTH = 6  # the Rayleigh sum's plate elements (docs/physics/radiation.md)
+ELEMENTS_ACROSS = 10  # at least this many elements across the plate's smaller side
+NAME_BYTES = 255  # a file name's longest (the run's folder is named after [run] name)
+
 RUN_SHARED = {("controller", "sample_period"): "macro_step"}  # (table, key) -> [run] key
 DRIVEN = {("plate", "prediction_step")}  # inputs the impact algorithm sets itself
 INTERPOLATIONS = ("step", "linear")
@@ -115,15 +135,30 @@ class Parameter:
         if self.type is str:
             return None if isinstance(value, str) else f"= {value!r} must be a string"
         left, right = ("[", "]") if self.closed else ("(", ")")
-        allowed = f"{left}{self.low:g}, {self.high:g}{right}"
+        allowed = f"{left}{self._bound(self.low)}, {self._bound(self.high)}{right}"
         if isinstance(value, bool) or not isinstance(value, int | float) or (
                 self.type is int and not isinstance(value, int)):
             kind = "a whole number" if self.type is int else "a number"
             return f"= {value!r} must be {kind} in {allowed}"
-        inside = (self.low <= value <= self.high) if self.closed else (self.low < value < self.high)
-        if not (math.isfinite(value) and inside):
+        if not _finite(value):  # nan, inf, or an integer too large for a float
             return f"= {value!r} is outside the allowed range {allowed}"
+        inside = (self.low <= value <= self.high) if self.closed else (self.low < value < self.high)
+        if not inside:
+            fmi = (" (an FMI Integer is a 32-bit integer)" if self.fmi_integer
+                   and not INT32_MIN <= value <= INT32_MAX else "")
+            return f"= {value!r} is outside the allowed range {allowed}{fmi}"
         return None
+
+    @property
+    def fmi_integer(self) -> bool:
+        """An FMU's Integer variable: its range lies within FMI's 32-bit Integer."""
+        return self.type is int and self.low >= INT32_MIN and self.high <= INT32_MAX
+
+    def _bound(self, bound: float) -> str:
+        """A bound of the allowed range as a message gives it (an integer's exactly)."""
+        if self.type is int and math.isfinite(bound):
+            return str(int(bound))
+        return f"{bound:g}"
 
     def convert(self, value: float | int | bool | str) -> float | int | bool | str:
         """A checked value in this parameter's type (an integer given for a Real: float)."""
@@ -162,7 +197,7 @@ def component_parameters(table: str) -> dict[str, Parameter]:
         value = getattr(slave, var.name)
         allowed = slave._ranges.get(var.name)
         kind = next(t for t in (bool, int, str, float) if isinstance(value, t))
-        parameters[var.name] = Parameter(kind, value, **_bounds(allowed),
+        parameters[var.name] = Parameter(kind, value, **_bounds(allowed, kind),
                                          tunable=var.variability.name == "tunable")
     return parameters
 
@@ -178,15 +213,34 @@ def component_inputs(table: str) -> dict[str, Parameter]:
             continue
         kind = kinds[type(var).__name__]
         allowed = slave._set_ranges.get(vr, (None, None, None))[1]
-        inputs[var.name] = Parameter(kind, kind(getattr(slave, var.name, 0)), **_bounds(allowed),
-                                     tunable=True)
+        inputs[var.name] = Parameter(kind, kind(getattr(slave, var.name, 0)),
+                                     **_bounds(allowed, kind), tunable=True)
     return inputs
 
 
-def _bounds(allowed: Range | None) -> dict[str, Any]:
+def _bounds(allowed: Range | None, kind: type = float) -> dict[str, Any]:
     """A Parameter's ``low``, ``high`` and ``closed`` from a slave's declared range (none if
-    it declares none: unbounded)."""
-    return {"low": allowed.low, "high": allowed.high, "closed": allowed.closed} if allowed else {}
+    it declares none: unbounded); an Integer's (``kind`` int) as a closed range of whole
+    numbers within FMI's 32-bit Integer, INT32_MIN..INT32_MAX: a larger value would reach
+    the FMU wrapped (4294967297 as 1)."""
+    if kind is not int:
+        return {"low": allowed.low, "high": allowed.high, "closed": allowed.closed} \
+            if allowed else {}
+    low, high, closed = (allowed.low, allowed.high, allowed.closed) if allowed else \
+        (-math.inf, math.inf, True)
+    if math.isfinite(low):
+        low = math.ceil(low) if closed else math.floor(low) + 1
+    if math.isfinite(high):
+        high = math.floor(high) if closed else math.ceil(high) - 1
+    return {"low": max(low, INT32_MIN), "high": min(high, INT32_MAX), "closed": True}
+
+
+def _finite(value: float) -> bool:
+    """True for a finite float, or an integer a float can hold."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond 1.8e308
+        return False
 
 
 def settable(table: str) -> dict[str, Parameter]:
@@ -308,11 +362,13 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     for (table, key), run_key in RUN_SHARED.items():
         if table in parameters:
             parameters[table][key] = run[run_key]
+    _check_size(parameters, run, data.get("plate", {}), where)
     _check_combinations(parameters, run, where)
+    _check_plausible(parameters, where)
     count = parameters["radiator"]["receiver_count"]
     if max(run["receivers"]) > count:
-        raise ScenarioError(f"{where}[run] receivers = {run['receivers']!r} must be at most "
-                            f"[radiator] receiver_count = {count}")
+        raise ScenarioError(f"{where}[run] receivers = {run['receivers']!r} must be distinct "
+                            f"receiver numbers from 1 to [radiator] receiver_count = {count}")
     replayed: dict[str, str] = {}  # column -> the [[input]] table that replays it
     inputs = _inputs(data.get("input", []), tuple(parameters), replayed, where)
     events = _events(data.get("event", []), run, tuple(parameters), replayed, where)
@@ -462,6 +518,233 @@ def _check_combinations(parameters: dict, run: dict, where: str) -> None:
                             f"less one sample period")
 
 
+# the [plate] keys the mode count depends on, with their units (for a message)
+MODE_KEYS = {"length_x": "m", "length_y": "m", "thickness": "m", "density": "kg/m3",
+             "youngs_modulus": "Pa", "poisson_ratio": "", "thesis_literal": ""}
+
+
+def _plate(values: dict) -> Plate:
+    """The Plate of a component's plate parameters (``declare_plate``'s)."""
+    from fmus.physics.materials import Plate
+    return Plate(values["length_x"], values["length_y"], values["thickness"],
+                 values["density"], values["youngs_modulus"], values["poisson_ratio"],
+                 values["loss_factor"], bool(values["thesis_literal"]))
+
+
+def mode_count(plate: Plate, frequency: float) -> float:
+    """How many modes ``plate_modes`` keeps below ``frequency`` (Hz), counted without
+    enumerating them: omega_nm = c (k_n^2 + k_m^2) < omega, c = sqrt(B / (rho h)), with
+    k_n = n pi / Lx, k_m = m pi / Ly: the number of m for each n, summed, in the same
+    floating-point expression as ``plate_modes``; with more than 10^6 values of n, Weyl's
+    estimate (the quarter ellipse's area less half its axes), a float. inf if the plate's
+    wave speed is not a positive finite number."""
+    speed = _wave_speed(plate)
+    omega = 2.0 * math.pi * frequency
+    if not (math.isfinite(speed) and speed > 0.0 and math.isfinite(omega / speed)):
+        return math.inf
+    kx, ky = math.pi / plate.length_x, math.pi / plate.length_y
+    bound = omega / speed  # k_n^2 + k_m^2 below it
+    if math.sqrt(bound) / kx > 1e6:
+        return max(math.pi * bound / (4.0 * kx * ky)
+                   - 0.5 * math.sqrt(bound) * (1.0 / kx + 1.0 / ky), 0.0)
+    import numpy as np
+
+    n = np.arange(1, int(math.sqrt(bound) / kx) + 2)
+    rest = np.maximum(bound - (n * kx) ** 2, 0.0)
+    m = np.floor(np.sqrt(rest) / ky) + 1.0  # the first m not kept, give or take one
+    for _ in range(2):  # the exact boundary: plate_modes' own test
+        m = np.where(speed * ((n * kx) ** 2 + (m * ky) ** 2) < omega, m + 1.0, m)
+        m = np.where((m > 1.0) & (speed * ((n * kx) ** 2 + ((m - 1.0) * ky) ** 2) >= omega),
+                     m - 1.0, m)
+    return int(np.sum(m - 1.0))
+
+
+def _wave_speed(plate: Plate) -> float:
+    """sqrt(B / (rho h)) (m^2/s) of ``plate``: omega = it times the wavenumber squared (nan
+    if it overflows)."""
+    try:
+        return math.sqrt(plate.bending_stiffness / plate.mass_per_area)
+    except (OverflowError, ZeroDivisionError, ValueError):
+        return math.nan
+
+
+def _check_size(parameters: dict, run: dict, given_plate: dict, where: str) -> None:
+    """Refuse a scenario too big to run, before anything is built: over MAX_MODES plate
+    modes (ModalPlate keeps every mode below mode_frequency_limit), MAX_MACRO_STEPS or
+    MAX_FINE_STEPS steps, or MAX_MEMORY bytes (``memory_estimate``); the message gives
+    the numbers (scenarios/README.md)."""
+    plate = parameters["plate"]
+    physical = _plate(plate)
+    material = "".join(f", {key} = {plate[key]!r}" + (f" {unit}" if unit else "")
+                       for key, unit in MODE_KEYS.items() if key in given_plate)
+    material = f" (with{material[1:]})" if material else ""
+    speed = _wave_speed(physical)
+    if not (math.isfinite(speed) and speed > 0.0):  # B = E h^3 / (12 (1 - nu^2)) overflows
+        raise ScenarioError(                         # or vanishes in floating point
+            f"{where}[plate] the plate{material} has no finite bending wave speed "
+            f"sqrt(B / (rho h)) = {speed:g} m^2/s: its bending stiffness B = E h^3 / "
+            f"(12 (1 - nu^2)) is not a positive finite number")
+    modes = mode_count(physical, plate["mode_frequency_limit"])
+    if modes > MAX_MODES:
+        raise ScenarioError(
+            f"{where}[plate] mode_frequency_limit = {plate['mode_frequency_limit']!r} Hz keeps "
+            f"about {_count(modes)} modes of the plate{material}, about "
+            f"{_gigabytes(modes * PLATE_BYTES_PER_MODE)} for the ModalPlate; the limit is "
+            f"{MAX_MODES:,} modes (about {_gigabytes(MAX_MODES * PLATE_BYTES_PER_MODE)}): "
+            f"lower mode_frequency_limit (the default plate keeps 5,748 below 500 kHz)")
+    from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+    acoustic = mode_count(physical, plate["acoustic_frequency_limit"])
+    if acoustic > MAX_MODES:  # more than 24 are refused, but the FMUs' checks list them all
+        raise ScenarioError(
+            f"{where}[plate] acoustic_frequency_limit = {plate['acoustic_frequency_limit']!r} Hz"
+            f" selects about {_count(acoustic)} modes of the plate{material}; at most "
+            f"{ACOUSTIC_MODE_SLOTS} radiate, and it must not exceed mode_frequency_limit = "
+            f"{plate['mode_frequency_limit']!r} Hz")
+    stop = run["stop_time"]
+    grids = [("[run] stop_time", "[run] macro_step", run["macro_step"], "macro steps",
+              MAX_MACRO_STEPS),
+             ("[run] stop_time", "[run] fine_step", run["fine_step"],
+              "fine steps if the sphere stays in contact", MAX_FINE_STEPS),
+             ("[run] stop_time", "[radiator] sample_period",
+              parameters["radiator"]["sample_period"], "radiator sample periods",
+              MAX_MACRO_STEPS)]
+    if "sphere_radiator" in parameters:
+        grids.append(("[run] stop_time", "[sphere_radiator] sample_period",
+                      parameters["sphere_radiator"]["sample_period"],
+                      "sphere radiator sample periods", MAX_FINE_STEPS))
+    for _, key, step, what, limit in grids:
+        steps = stop / step
+        if steps > limit:
+            raise ScenarioError(f"{where}[run] stop_time = {stop!r} s over {key} = {step!r} s "
+                                f"gives {steps:.3g} {what}; the limit is {limit:,}")
+    parts = memory_estimate(parameters, run, min(modes, MAX_MODES), acoustic)
+    total = sum(size for size, _ in parts.values())
+    if total > MAX_MEMORY:
+        largest, (size, what) = max(parts.items(), key=lambda item: item[1][0])
+        listed = ", ".join(f"{name} {_gigabytes(size)}" for name, (size, _) in parts.items())
+        raise ScenarioError(f"{where}{what} needs about {_gigabytes(size)} for the {largest}: "
+                            f"the run would need about {_gigabytes(total)} ({listed}); the limit "
+                            f"is {_gigabytes(MAX_MEMORY)}")
+
+
+def memory_estimate(parameters: dict, run: dict, modes: float, acoustic: float
+                    ) -> dict[str, tuple[float, str]]:
+    """What a run holds at its peak, in bytes, by part -> (bytes, the keys that set it, for
+    a message): the plate's ``modes``, the radiator's ``acoustic`` modes (at most 24) in
+    its kernel (built over every plate element and receiver) and its history (the sound's
+    travel time in sample periods), the pressure record, the recorded series, and the
+    sphere radiator's ring. From the code's arrays (fmus/physics/plate.py, radiation.py,
+    acceleration_noise.py, acoustic_radiator.py; orchestrator/cosim/observers.py);
+    the interpreter and its libraries (about 0.1 GB) are not counted."""
+    from fmus.acoustic_radiator import QUADRATURE_SLOTS, RECEIVER_SLOTS
+    from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+    from fmus.physics.radiation import gauss_count
+
+    radiator = parameters["radiator"]
+    lx, ly = radiator["length_x"], radiator["length_y"]
+    size, period = radiator["element_size"], radiator["sample_period"]
+    c0, radius = radiator["sound_speed"], radiator["receiver_radius"]
+    k = min(acoustic, ACOUSTIC_MODE_SLOTS)  # more is refused by the FMUs' checks
+    receivers = min(radiator["receiver_count"], RECEIVER_SLOTS)
+    elements = _ceil(lx / size - 1e-9) * _ceil(ly / size - 1e-9)
+    diagonal = math.hypot(lx, ly)
+    spread = diagonal / (c0 * period) + 2.0  # delay bins J: the delays to one receiver
+    delay = max(radius - 0.5 * diagonal, 0.0) / (c0 * period)  # bulk delay D, samples
+    # _build_kernel: 10 (R, I) float arrays, 8 (32, I, K) ones per receiver chunk, the
+    # shapes (I, K); the kernel (K, J + 1, R) complex, 4 times (built, cached, loaded, block)
+    kernel = (8.0 * elements * (10.0 * receivers + 8.0 * min(receivers, 32) * k + 3.0 * k)
+              + 4 * 16.0 * k * (spread + 1.0) * receivers)
+    history = 2 * 16.0 * k * (delay + spread + 16.0)  # (D + J + 16, K) complex, and a state's
+    parts = {
+        "plate modes": (modes * PLATE_BYTES_PER_MODE,
+                        f"[plate] mode_frequency_limit = "
+                        f"{parameters['plate']['mode_frequency_limit']!r} Hz ({_count(modes)} "
+                        f"modes)"),
+        "radiator kernel": (kernel, f"[radiator] element_size = {size!r} m ({_count(elements)} "
+                                    f"plate elements) with receiver_count = {receivers}"),
+        "radiator history": (history, f"[radiator] receiver_radius = {radius!r} m (a delay of "
+                                      f"{delay:.3g} sample periods of {period!r} s)"),
+    }
+    stop, macro = run["stop_time"], run["macro_step"]
+    if radiator["pressure_record_file"]:  # (R, n + 1) and (R, n, G), allocated at the start
+        intervals = math.ceil(stop / period)
+        nodes = min(gauss_count(4.0 * math.pi * radiator["acoustic_frequency_limit"] * period),
+                    QUADRATURE_SLOTS)
+        parts["pressure record"] = (
+            8.0 * receivers * (intervals + 1) * (nodes + 1),
+            f"[radiator] pressure_record_file with [run] stop_time = {stop!r} s "
+            f"({intervals:,} sample periods x {receivers} receivers x {nodes + 1} values)")
+    listened = len(run["receivers"]) * (2 if "sphere_radiator" in parameters else 1)
+    rows = stop / macro  # contact: every macro step (more through contacts), acoustics fewer
+    columns = (9 + 1) + (5 + listened) * macro / run["output_interval"]
+    parts["recorded series"] = (
+        rows * (2 * 8.0 * columns + 2 * ROW_BYTES),
+        f"[run] stop_time = {stop!r} s over macro_step = {macro!r} s ({rows:.3g} rows)")
+    if "sphere_radiator" in parameters:  # its ring: Y, Y', Y'' and a flag per sample
+        sphere = parameters["sphere_radiator"]
+        ring = (radius + diagonal) / (sphere["sound_speed"] * sphere["sample_period"])
+        parts["sphere radiator"] = (25.0 * ring, f"[sphere_radiator] sample_period = "
+                                                 f"{sphere['sample_period']!r} s with [radiator] "
+                                                 f"receiver_radius = {radius!r} m")
+    return parts
+
+
+def _ceil(value: float) -> float:
+    """The ceiling of a float, at least 1 (inf stays inf)."""
+    return max(1.0, float(math.ceil(value))) if math.isfinite(value) else math.inf
+
+
+def _count(count: float) -> str:
+    """A count for a message: whole below a million, else two significant digits."""
+    return f"{count:,.0f}" if count < 1e6 else f"{count:.2g}"
+
+
+def _gigabytes(size: float) -> str:
+    """Bytes as GB for a message."""
+    gb = size / 1e9
+    return f"{gb:.2g} GB" if gb < 10 else f"{gb:,.0f} GB"
+
+
+def _check_plausible(parameters: dict, where: str) -> None:
+    """Values each FMU accepts but that make no sense together: a sphere that does not
+    fit over the plate at the impact point, plate elements too large for the radiated
+    band, a pressure record that would overwrite a file."""
+    plate, contact, radiator = (parameters[t] for t in ("plate", "contact", "radiator"))
+    lx, ly, x, y = (plate[k] for k in ("length_x", "length_y", "impact_x", "impact_y"))
+    room = min(x, lx - x, y, ly - y)  # the impact point's distance to the nearest edge
+    if contact["sphere_radius"] > room + 1e-9 * max(lx, ly):  # round-off: 0.7 - 0.68 > 0.02
+        raise ScenarioError(f"{where}[contact] sphere_radius = {contact['sphere_radius']!r} m "
+                            f"must be at most {room:g} m, the distance from the impact point "
+                            f"([plate] impact_x, impact_y = ({x!r}, {y!r}) m) to the nearest "
+                            f"edge of the {lx:g} x {ly:g} m plate: the sphere must lie over "
+                            f"the plate")
+    frequency, c0 = radiator["acoustic_frequency_limit"], radiator["sound_speed"]
+    acoustic = c0 / frequency / ELEMENTS_PER_WAVELENGTH
+    wave_speed = _wave_speed(_plate(plate))
+    bending = 2.0 * math.pi * math.sqrt(wave_speed / (2.0 * math.pi * frequency)) \
+        / ELEMENTS_PER_WAVELENGTH
+    across = min(lx, ly) / ELEMENTS_ACROSS
+    largest = min(acoustic, bending, across)
+    if radiator["element_size"] > largest:
+        raise ScenarioError(
+            f"{where}[radiator] element_size = {radiator['element_size']!r} m must be at most "
+            f"{largest:.3g} m: a sixth of the acoustic wavelength ({acoustic:.3g} m) and of "
+            f"the plate's bending wavelength ({bending:.3g} m) at [plate] "
+            f"acoustic_frequency_limit = {frequency:g} Hz, the highest frequency radiated, "
+            f"and the plate's smaller side / {ELEMENTS_ACROSS} ({across:.3g} m)")
+    record = radiator["pressure_record_file"]
+    if record and _plain_name_problem(record) is not None:  # a plain name: the run's folder
+        from fmus.fmi_slave import file_parameter
+
+        file, named = file_parameter("pressure_record_file", record)
+        if file.exists():
+            kind = "folder" if file.is_dir() else "file"
+            raise ScenarioError(f"{where}[radiator] {named} names an existing {kind}: the run "
+                                f"would overwrite it with its pressure record; give a file "
+                                f"that does not exist, or a plain file name (written in the "
+                                f"run's output folder)")
+
+
 def _check_controller(run: dict, where: str) -> None:
     """The controller steps at the macro step, to the stop time."""
     T, steps = run["macro_step"], run["stop_time"] / run["macro_step"]
@@ -490,10 +773,36 @@ def _check_run(run: dict, where: str) -> None:
         if not isinstance(run[key], str) or (key == "name" and not run[key]):
             raise ScenarioError(f"{where}[run] {key} = {run[key]!r} must be a "
                                 f"{'non-empty ' if key == 'name' else ''}string")
+    problem = _plain_name_problem(run["name"])
+    if problem:
+        raise ScenarioError(f"{where}[run] name = {run['name']!r} must be a plain name, the "
+                            f"run's folder's (runs/<name>): {problem}")
     if not isinstance(run["figures"], bool):
         raise ScenarioError(f"{where}[run] figures = {run['figures']!r} must be true or false")
     receivers = run["receivers"]
+    from fmus.acoustic_radiator import RECEIVER_SLOTS
     if not (isinstance(receivers, list) and receivers and all(
-            isinstance(r, int) and not isinstance(r, bool) and r >= 1 for r in receivers)):
+            isinstance(r, int) and not isinstance(r, bool) and 1 <= r <= RECEIVER_SLOTS
+            for r in receivers)) or len(set(receivers)) < len(receivers):
+        twice = sorted({r for r in receivers if receivers.count(r) > 1}) \
+            if isinstance(receivers, list) else []
         raise ScenarioError(f"{where}[run] receivers = {receivers!r} must be a non-empty list "
-                            f"of receiver numbers >= 1")
+                            f"of distinct receiver numbers from 1 to {RECEIVER_SLOTS}, each at "
+                            f"most [radiator] receiver_count (one column each)"
+                            + (f"; given twice: {twice}" if twice else ""))
+
+
+def _plain_name_problem(name: str) -> str | None:
+    """What keeps ``name`` from being a plain file name (None: nothing): a path
+    separator, ``.`` or ``..``, an absolute path, blank, a NUL, or too long."""
+    if not name.strip():
+        return "it is blank"
+    if "/" in name or "\\" in name:
+        return "it holds a path separator"
+    if name in (".", ".."):
+        return f"{name!r} names a folder, not a new one"
+    if "\0" in name:
+        return "it holds a NUL character"
+    if len(name.encode("utf-8", "surrogatepass")) > NAME_BYTES:
+        return f"it is longer than {NAME_BYTES} bytes"
+    return None

@@ -163,3 +163,13 @@ def test_an_interrupted_quick_study_leaves_the_earlier_one(tmp_path):
     assert "interrupted" in one_line(err)
     assert snapshot(folder) == {"report.md": b"an earlier study\n"}
     assert (folder.with_name("study.incomplete") / "INCOMPLETE.txt").exists()
+
+
+def test_a_run_whose_sphere_never_lands_says_so(tmp_path):
+    scenario = tmp_path / "air.toml"
+    scenario.write_text(SHORT.format(stop=0.002).replace("0.001", "0.05"))
+    done = finished("run", scenario, "-o", tmp_path / "out", "--quiet", "--no-figures")
+    assert done.returncode == 0, done.stderr
+    assert "never touched the plate" in one_line(done.stderr)
+    summary = (tmp_path / "out" / "summary.json").read_text()
+    assert "never touched the plate" in summary and '"complete": true' in summary
