@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from fmus.build import FmuSpec, is_stale
+from fmus.build import FmuSpec, build_fmu, is_stale
 from orchestrator.impact.fmus import SPECS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -99,3 +99,12 @@ def test_an_fmu_is_stale_only_when_a_file_it_is_made_of_is_newer(tmp_path, monke
             assert is_stale(spec) is stale, edited
         finally:
             os.utime(edited, ns=(before.st_atime_ns, before.st_mtime_ns))
+
+
+def test_building_an_fmu_leaves_sys_path_as_it_was(tmp_path, monkeypatch):
+    """pythonfmu's builder puts the slave's folder on sys.path: orchestrator/impact there
+    would shadow the fmus package in every process forked after."""
+    monkeypatch.setenv("IMPACTNOISE_BUILD_DIR", str(tmp_path))
+    before = list(sys.path)
+    build_fmu(SPECS["ImpactSystem"])
+    assert sys.path == before

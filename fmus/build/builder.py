@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -93,8 +94,12 @@ def build_fmu(spec: FmuSpec) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="impactnoise_fmu_") as temp:
         package = _stage_package(Path(temp) / "stage", spec)
-        built = Path(FmuBuilder.build_FMU(spec.slave, dest=temp, project_files=[package],
-                                          **OPTIONS))
+        path = list(sys.path)
+        try:
+            built = Path(FmuBuilder.build_FMU(spec.slave, dest=temp, project_files=[package],
+                                              **OPTIONS))
+        finally:  # the builder leaves the slave's folder on sys.path, shadowing packages
+            sys.path[:] = path
         self_contain(built, spec.model)
         install_error_shim(built, build_dir() / "shim", failure_flag=FAILED_FLAG)
         built.replace(dest)
