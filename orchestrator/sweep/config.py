@@ -1,10 +1,12 @@
 """Sweep files (SWEEP.toml): which cases a sweep runs and where (scenarios/README.md).
 
-A [sweep] table (name, kind, format, scheduler, workers, description) and the tables of
-its kind: [placement] for the actuator placement map; [scenario], [grid] and [[case]]
-for a sweep of scenario runs. Every error names the file, the table, the key and what
-is allowed; unknown tables and keys are refused; malformed TOML gets the parser's line
-and column.
+A [sweep] table (name, kind, format, workers, description) and the tables of its kind:
+[placement] for the actuator placement map; [scenario], [grid] and [[case]] for a sweep
+of scenario runs. Every error names the file, the table, the key and what is allowed;
+unknown tables and keys are refused; malformed TOML gets the parser's line and column.
+A sweep runs at most MAX_CASES cases. The scheduler's address is never read from a
+sweep file (a Dask client unpickles what its scheduler sends): it comes from the command
+line (``--scheduler``) or Dask's own configuration.
 """
 
 from __future__ import annotations
@@ -15,9 +17,9 @@ from pathlib import Path
 from orchestrator.impact.scenario import read_toml
 
 KIND_TABLES = {"placement": ("placement",), "scenario": ("scenario", "grid", "case")}
-SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet",
-              "scheduler": "", "workers": 0}
+SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet", "workers": 0}
 TABLE_FORMATS = ("parquet", "csv")
+MAX_CASES = 200_000  # cases of one sweep at most (a grid's combinations and the rest)
 
 
 class SweepError(ValueError):
@@ -32,7 +34,6 @@ class Sweep:
     name: str
     kind: str
     form: str  # table format: parquet or csv
-    scheduler: str  # a Dask scheduler address; "" for a LocalCluster
     workers: int  # LocalCluster worker processes; 0 for one per core
     tables: dict = field(default_factory=dict)
 
@@ -62,10 +63,14 @@ def load_sweep(path: str | Path) -> Sweep:
     if unknown:
         raise SweepError(f"{path}: unknown table(s) {unknown} for kind {kind!r}; allowed: "
                          f"{['sweep', *KIND_TABLES[kind]]}")
-    sweep = Sweep(path, path.stem, kind, "parquet", "", 0)
+    sweep = Sweep(path, path.stem, kind, "parquet", 0)
+    if "scheduler" in settings:
+        raise SweepError(f"{path}: [sweep] scheduler is not read from a sweep file (a Dask "
+                         f"client unpickles what its scheduler sends): remove it and pass "
+                         f"--scheduler ADDRESS instead")
     check_keys(sweep, "sweep", settings, SWEEP_KEYS)
     values = {**SWEEP_KEYS, "name": path.stem, **settings}
-    for key in ("name", "description", "scheduler", "format"):
+    for key in ("name", "description", "format"):
         if not isinstance(values[key], str):
             raise SweepError(f"{path}: [sweep] {key} = {values[key]!r} must be a string")
     if not values["name"] or "/" in values["name"]:
@@ -78,5 +83,12 @@ def load_sweep(path: str | Path) -> Sweep:
     if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 1024:
         raise SweepError(f"{path}: [sweep] workers = {workers!r} must be a whole number in "
                          f"0..1024 (0: one per core)")
-    return Sweep(path, values["name"], kind, values["format"], values["scheduler"], workers,
+    return Sweep(path, values["name"], kind, values["format"], workers,
                  {k: v for k, v in data.items() if k != "sweep"})
+
+
+def check_count(sweep: Sweep, count: int, what: str) -> None:
+    """Refuse a sweep of more than MAX_CASES cases (``what`` says how they are counted)."""
+    if count > MAX_CASES:
+        raise SweepError(f"{sweep.path}: {what} make {count:,} cases, more than a sweep runs "
+                         f"(at most {MAX_CASES:,}); split it into several sweeps")

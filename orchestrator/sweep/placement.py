@@ -15,6 +15,7 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,8 +30,8 @@ from orchestrator.impact.scenario import Scenario
 from orchestrator.study import cases, paths, thesis
 from orchestrator.study.identification import reduction_db, rms
 
-from .config import Sweep, SweepError, check_keys
-from .engine import CaseResult, Plan, npy_bytes
+from .config import Sweep, SweepError, check_count, check_keys
+from .engine import CaseResult, Plan, npy_bytes, share, submit
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
 RECEIVER_CHUNK = 33  # receivers per correlation task at most, in equal chunks (513: 16)
@@ -229,28 +230,29 @@ def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -
 def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) -> Future:
     """The basis of the placement map on ``client``'s cluster: one plate run, a radiator
     run per mode and an impact co-simulation per impact at once, then the correlations
-    receiver chunk by chunk, summed pairwise."""
+    receiver chunk by chunk, summed pairwise. Every task's key is a digest of its
+    function and inputs (``submit``): sweeps sharing a scheduler share only equal tasks."""
     reference = thesis.case_scenario(size, physics, 1, REFERENCE)
     # the impact co-simulations, the longest tasks, first: no worker waits on one at the end
-    primaries = [client.submit(impact_primary, thesis.case_scenario(size, physics, i, i),
-                               priority=1) for i in impacts]
-    responses = client.submit(modal_responses, reference, priority=1)
-    modes = [client.submit(mode_path, reference, responses, k)
+    primaries = [submit(client, impact_primary, thesis.case_scenario(size, physics, i, i),
+                        priority=1) for i in impacts]
+    responses = submit(client, modal_responses, reference, priority=1)
+    modes = [submit(client, mode_path, reference, responses, k)
              for k in range(paths.acoustic_modes(reference).count)]
-    origins = [client.submit(_origin, p) for p in primaries]
+    origins = [submit(client, _origin, p) for p in primaries]
     receivers = int(reference.parameters["radiator"]["receiver_count"])
     length = round(size.record / reference.run["macro_step"])
     parts = []
     for chunk in np.array_split(np.arange(receivers), math.ceil(receivers / RECEIVER_CHUNK)):
         rows = slice(int(chunk[0]), int(chunk[-1]) + 1)
-        parts.append(client.submit(
-            correlations, [client.submit(_receivers, m, rows) for m in modes],
-            [client.submit(_receivers, p, rows) for p in primaries], length))
+        parts.append(submit(
+            client, correlations, [submit(client, _receivers, m, rows) for m in modes],
+            [submit(client, _receivers, p, rows) for p in primaries], length))
     while len(parts) > 1:
-        parts = [client.submit(_add, *parts[i:i + 2]) if i + 1 < len(parts) else parts[i]
+        parts = [submit(client, _add, *parts[i:i + 2]) if i + 1 < len(parts) else parts[i]
                  for i in range(0, len(parts), 2)]
-    return client.submit(Basis, paths.acoustic_modes(reference), tuple(impacts),
-                         client.submit(tuple, origins), reference.run["macro_step"], parts[0])
+    return submit(client, Basis, paths.acoustic_modes(reference), tuple(impacts),
+                  submit(client, tuple, origins), reference.run["macro_step"], parts[0])
 
 
 def evaluate(basis: Basis, case: dict) -> CaseResult:
@@ -266,8 +268,9 @@ def evaluate(basis: Basis, case: dict) -> CaseResult:
                        "record_start_s": start}, {"record.npy": npy_bytes(record)})
 
 
-def plan(sweep: Sweep) -> Plan:
-    """The placement sweep of a sweep file's [placement] table (checked here)."""
+def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
+    """The placement sweep of a sweep file's [placement] table (checked here); says how
+    many cases it has (more than MAX_CASES are refused)."""
     given = sweep.tables.get("placement", {})
     check_keys(sweep, "placement", given, SETTINGS)
     settings = {**SETTINGS, **given}
@@ -299,6 +302,12 @@ def plan(sweep: Sweep) -> Plan:
             and 0 < p[0] < lx and 0 < p[1] < ly for p in points):
         raise SweepError(f"{where} points = {points!r} must be a list of [x, y] in m inside "
                          f"the plate (0, {lx:g}) x (0, {ly:g})")
+    count = grid[0] * grid[1] + len(cases.CONTROLS) * settings["controls"] + len(points)
+    check_count(sweep, count * len(impacts), f"[placement] grid {grid}, {len(impacts)} "
+                f"impact position(s) and {count - grid[0] * grid[1]} more point(s)")
+    if count:
+        say(f"placement sweep {sweep.name}: {count * len(impacts)} cases planned ({count} "
+            f"points x {len(impacts)} impact positions)")
     sites = placement_sites(grid, (lx, ly), settings["controls"], points)
     if not sites:
         raise SweepError(f"{where}: no point to evaluate (grid [0, 0], no controls, no points)")
@@ -308,15 +317,16 @@ def plan(sweep: Sweep) -> Plan:
     def prepare(client: Client, shared: Path) -> Future:
         path = shared / BASIS_FILE
         if path.exists():
-            return client.scatter(Basis.load(path), broadcast=True, hash=False)
+            return share(client, "placement-basis", Basis.load(path))
         future = basis(client, size, physics, sorted(impacts))
         computed = future.result()
         computed.save(path)
-        return client.scatter(computed, broadcast=True, hash=False)
+        return share(client, "placement-basis", computed)
 
     return Plan("placement", planned, evaluate, prepare, describe,
                 {"settings": settings, "cases": planned},
-                lambda folder, rows: placement_maps(folder, rows, (lx, ly), grid))
+                lambda folder, rows: placement_maps(folder, rows, (lx, ly), grid),
+                {"settings": settings})
 
 
 def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,

@@ -11,16 +11,23 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 import tempfile
+import time
+from collections.abc import Callable
 from pathlib import Path
-
-from distributed import Client, Future
+from typing import TYPE_CHECKING
 
 from orchestrator.impact.run import run_scenario
 from orchestrator.impact.scenario import ScenarioError, load_scenario, scenario_from_dict
 
-from .config import Sweep, SweepError, check_keys
-from .engine import CaseResult, Plan
+from .config import Sweep, SweepError, check_count, check_keys
+from .engine import CaseResult, Plan, share
+
+if TYPE_CHECKING:
+    from distributed import Client, Future
+
+CHECK_REPORT = 5.0  # s between the lines saying how far the check of the cases is
 
 
 def case_tables(base: dict, case: dict) -> dict:
@@ -33,20 +40,29 @@ def case_tables(base: dict, case: dict) -> dict:
 
 
 def evaluate(base: dict, case: dict) -> CaseResult:
-    """Run one case; its row is the run's summary's scalars (steps as steps_<kind>; the
-    list of impacts stays in the case folder's summary.json)."""
+    """Run one case; its row is the run's summary's scalars (steps as steps_<kind>; a list
+    of texts, such as the warnings, as one text joined by "; "; the list of impacts and
+    anything else stays in the case folder's summary.json)."""
     scenario = scenario_from_dict(case_tables(base, case))
     with tempfile.TemporaryDirectory(prefix="sweep-case-") as folder:
         result = run_scenario(scenario, folder)
         files = {path.name: path.read_bytes() for path in Path(folder).iterdir()
                  if path.is_file()}
-    row = {k: v for k, v in result.summary.items() if k not in ("steps", "impact_list")}
+    row: dict = {}
+    for key, value in result.summary.items():
+        if key in ("steps", "impact_list"):
+            continue
+        if value is None or isinstance(value, bool | int | float | str):
+            row[key] = value
+        elif isinstance(value, list) and all(isinstance(v, str) for v in value):
+            row[key] = "; ".join(value)
     row.update({f"steps_{k}": v for k, v in result.summary.get("steps", {}).items()})
     return CaseResult(row, files)
 
 
-def plan(sweep: Sweep) -> Plan:
-    """The scenario sweep of a sweep file (every case checked here)."""
+def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
+    """The scenario sweep of a sweep file (every case checked here, after saying how many
+    there are; more than MAX_CASES are refused before)."""
     settings = sweep.tables.get("scenario", {})
     check_keys(sweep, "scenario", settings, {"base": ""})
     base: dict = {}
@@ -64,14 +80,23 @@ def plan(sweep: Sweep) -> Plan:
     listed = sweep.tables.get("case", [])
     if not isinstance(listed, list) or not all(isinstance(c, dict) for c in listed):
         raise SweepError(f"{sweep.path}: [[case]] must be an array of tables")
+    combined = math.prod(len(values) for values in grid.values()) if grid else 0
+    sizes = " x ".join(str(len(values)) for values in grid.values())
+    check_count(sweep, combined + len(listed),
+                f"[grid] ({sizes}) and {len(listed)} [[case]] table(s)" if grid
+                else f"{len(listed)} [[case]] table(s)")
+    if not combined + len(listed):
+        raise SweepError(f"{sweep.path}: no case: give [grid] lists or [[case]] tables")
+    say(f"scenario sweep {sweep.name}: {combined + len(listed)} cases planned"
+        + (f" (grid {sizes})" if grid else "") + "; checking each as a scenario")
     combos = [dict(zip(grid, values, strict=True))
               for values in itertools.product(*grid.values())] if grid else []
-    cases = {f"case-{n:04d}": case for n, case in enumerate([*combos, *listed], start=1)}
-    if not cases:
-        raise SweepError(f"{sweep.path}: no case: give [grid] lists or [[case]] tables")
+    cases = {f"case-{n:04d}": dict(case)
+             for n, case in enumerate([*combos, *listed], start=1)}
     name = base.get("run", {}).get("name", "impact")
-    for case_id, case in cases.items():
-        where = "[grid]" if case_id in list(cases)[:len(combos)] else "[[case]]"
+    reported = time.monotonic()
+    for number, (case_id, case) in enumerate(cases.items(), start=1):
+        where = "[grid]" if number <= len(combos) else "[[case]]"
         for key in case:
             if "." not in key:
                 raise SweepError(f"{sweep.path}: {where} {case_id}: key {key!r} must be "
@@ -82,12 +107,15 @@ def plan(sweep: Sweep) -> Plan:
             scenario_from_dict(case_tables(base, case))
         except ScenarioError as error:
             raise SweepError(f"{sweep.path}: {where} {case_id} {given}: {error}") from None
+        if time.monotonic() - reported > CHECK_REPORT:
+            say(f"checked {number} of {len(cases)} cases")
+            reported = time.monotonic()
 
     def prepare(client: Client, shared: Path) -> Future:
-        return client.scatter(base, broadcast=True, hash=False)
+        return share(client, "scenario-base", base)
 
     return Plan("scenario", cases, evaluate, prepare, describe, {"base": base, "cases": cases},
-                lambda folder, rows: [])
+                lambda folder, rows: [], {"base": base})
 
 
 def describe(row: dict) -> str:

@@ -33,12 +33,13 @@ MACRO = 2e-4  # s
 def run(folder: Path, text: str) -> tuple[dict, dict[str, np.ndarray]]:
     """``impactnoise run`` of a scenario: its summary.json and contact.csv by column."""
     (folder / "bouncing.toml").write_text(text)
+    out = folder / "out"
     with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["run", str(folder / "bouncing.toml"), "-o", str(folder), "--quiet"]) == 0
-    with (folder / "contact.csv").open(newline="") as file:
+        assert main(["run", str(folder / "bouncing.toml"), "-o", str(out), "--quiet"]) == 0
+    with (out / "contact.csv").open(newline="") as file:
         rows = list(csv.reader(file))
     columns = np.array(rows[1:], dtype=float).T
-    return (json.loads((folder / "summary.json").read_text()),
+    return (json.loads((out / "summary.json").read_text()),
             dict(zip(rows[0], columns, strict=True)))
 
 

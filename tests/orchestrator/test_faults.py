@@ -150,19 +150,21 @@ def test_the_quick_study_has_a_folder_of_its_own():
     assert full != quick
 
 
-def test_an_interrupted_quick_study_leaves_the_earlier_one(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_an_interrupted_quick_study_leaves_the_earlier_one(tmp_path, sig):
     folder = tmp_path / "study"
     folder.mkdir()
     (folder / "report.md").write_text("an earlier study\n")
     process = command("study", "thesis", "--quick", "--physics", "correct", "--jobs", "1",
                       "-o", folder, "--overwrite")
     wait_for(lambda: any(p.rglob("*.csv") for p in partial_of(folder)), process, 300)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(sig)
     out, err = process.communicate(timeout=120)
-    assert process.returncode == 130, err
-    assert "interrupted" in one_line(err)
     assert snapshot(folder) == {"report.md": b"an earlier study\n"}
-    assert (folder.with_name("study.incomplete") / "INCOMPLETE.txt").exists()
+    if sig == signal.SIGINT:
+        assert process.returncode == 130, err
+        assert "interrupted" in one_line(err)
+        assert (folder.with_name("study.incomplete") / "INCOMPLETE.txt").exists()
 
 
 def test_a_run_whose_sphere_never_lands_says_so(tmp_path):
@@ -173,3 +175,27 @@ def test_a_run_whose_sphere_never_lands_says_so(tmp_path):
     assert "never touched the plate" in one_line(done.stderr)
     summary = (tmp_path / "out" / "summary.json").read_text()
     assert "never touched the plate" in summary and '"complete": true' in summary
+
+
+def test_a_rerun_killed_at_any_moment_leaves_a_whole_result(earlier, tmp_path):
+    """SIGKILL at moments spread over a whole rerun, its final rename included: the folder
+    always holds either the earlier result, byte for byte, or the new one, complete."""
+    scenario, original, before = earlier
+    folder = tmp_path / "result"
+    folder.mkdir()
+    for name, data in before.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(data)
+    start = time.monotonic()
+    assert finished("run", scenario, "-o", tmp_path / "timing", "--quiet").returncode == 0
+    duration = time.monotonic() - start
+    for k in range(8):
+        process = command("run", scenario, "-o", folder, "--overwrite", "--quiet")
+        time.sleep(duration * (0.5 + 0.6 * k / 7))
+        process.kill()
+        process.wait()
+        now = snapshot(folder)
+        if now != before:
+            assert set(now) == set(before), sorted(set(now) ^ set(before))
+            assert b'"complete": true' in now["summary.json"]
+            before = now

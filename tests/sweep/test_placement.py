@@ -44,8 +44,9 @@ def test_sweep_writes_every_case_its_table_and_a_map_per_impact(placement_sweep)
     assert len(table) == 3 * (25 + 4)
     assert sum(line.startswith("[") for line in done.stdout.splitlines()) == len(table)
     for case, row in table.items():
-        assert json.loads((out / "cases" / case / "case.json").read_text()) == {
-            k: v for k, v in row.items() if k != "case"}
+        record = json.loads((out / "cases" / case / "case.json").read_text())
+        assert record["row"] == {k: v for k, v in row.items() if k != "case"}
+        assert set(record["files"]) == {"record.npy"}
         record = np.load(out / "cases" / case / "record.npy")
         assert record.size == round(cases.QUICK.record / 2e-4)
         assert math.isclose(float(np.abs(record).max()), row["force_peak_n"])

@@ -32,6 +32,13 @@ from orchestrator.cli import main
     ("[sweep]\nkind = \"scenario\"\n[[case]]\ndrop_height = 0.1\n",
      "[[case]] case-0001: key 'drop_height' must be \"table.key\""),
     ("[sweep]\nkind = \"scenario\"\n", "no case: give [grid] lists or [[case]] tables"),
+    ("[sweep]\nkind = \"placement\"\nscheduler = \"tcp://10.0.0.1:8786\"\n",
+     "[sweep] scheduler is not read from a sweep file (a Dask client unpickles what its "
+     "scheduler sends): remove it and pass --scheduler ADDRESS instead"),
+    ("[sweep]\nkind = \"scenario\"\n[grid]\n\"plate.impact_x\" = " + str([0.1] * 1000)
+     + "\n\"plate.impact_y\" = " + str([0.2] * 1000) + "\n",
+     "[grid] (1000 x 1000) and 0 [[case]] table(s) make 1,000,000 cases, more than a sweep "
+     "runs (at most 200,000); split it into several sweeps"),
 ])
 def test_bad_sweep_file_is_named_with_its_table_and_key(tmp_path, capsys, text, message):
     path = tmp_path / "bad.toml"
