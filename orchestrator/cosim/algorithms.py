@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import interrupts
+from . import instances, interrupts
 from .errors import SystemStructureError, Terminated
 from .protocols import Handle, Manipulator, Observer, Slave
 from .slave import Slave as FmuSlave
@@ -45,19 +45,26 @@ class SystemInstance:
     def __init__(self, system: System,
                  make_slave: Callable[[Component], Slave] | None = None) -> None:
         """``make_slave`` makes each component's slave (default: its FMU, through FMI;
-        ``orchestrator.impact.in_process.local_slave`` runs the project's models in process)."""
+        ``orchestrator.impact.in_process.local_slave`` runs the project's models in process;
+        inside ``instances.keep()`` the FMUs' instances are kept between runs)."""
         system.validate()
         self.system = system
         self.slaves: dict[str, Slave] = {}
+        self._kept = None if make_slave else instances.kept()
         try:
             for comp in system.components:
-                slave = make_slave(comp) if make_slave else FmuSlave(comp.source, comp.name)
+                if make_slave:
+                    slave = make_slave(comp)
+                elif self._kept is not None:
+                    slave = self._kept.take(comp.source, comp.name)
+                else:
+                    slave = FmuSlave(comp.source, comp.name)
                 self.slaves[comp.name] = slave
                 slave.set_values(comp.parameters)
             self._read_also: dict[tuple[str, str], list[str]] = {}
             self._outputs, self._inputs = self._link()
         except BaseException:
-            self.close()
+            self.close(failed=True)
             raise
 
     @classmethod
@@ -68,6 +75,7 @@ class SystemInstance:
         instance = cls.__new__(cls)
         instance.system = System(name, [], list(connections))
         instance.slaves = dict(slaves)
+        instance._kept = None
         instance._read_also = {}
         instance._outputs, instance._inputs = instance._link()
         return instance
@@ -197,11 +205,15 @@ class SystemInstance:
             slave.exit_initialization_mode()
         self.read_outputs()
 
-    def close(self) -> None:
-        """Terminate and free every slave (each one, even if another fails)."""
+    def close(self, failed: bool = False) -> None:
+        """Terminate and free every slave (each one, even if another fails); kept
+        instances are given back instead, unless the run ``failed``."""
         with ExitStack() as stack:
             for slave in self.slaves.values():
-                stack.callback(slave.close)
+                if self._kept is not None and isinstance(slave, FmuSlave):
+                    stack.callback(self._kept.give, slave, failed)
+                else:
+                    stack.callback(slave.close)
 
     def __enter__(self) -> SystemInstance:
         return self
@@ -236,7 +248,7 @@ class Algorithm(ABC):
         """
         with ExitStack() as stack:
             instance = system if isinstance(system, SystemInstance) else SystemInstance(system)
-            stack.callback(instance.close)
+            stack.push(lambda kind, error, trace: instance.close(failed=kind is not None))
             for observer in observers:
                 stack.callback(observer.close)
             t = instance.system.start_time if start_time is None else start_time

@@ -487,6 +487,27 @@ class Slave(VariableLookup, ChangeCount):
             self._terminated = True
             self._call(self._fmu.terminate, "fmi2Terminate")
 
+    def finish(self) -> None:
+        """End a run and keep the instance: free FMU states, terminate if initialized (an
+        FMU writes its records then)."""
+        for state in list(self._states):
+            self.free_state(fmi2FMUstate(state))
+        if self._initialized:
+            self.terminate()
+
+    def reset(self) -> None:
+        """fmi2Reset: the instance as just instantiated, ready for another run's values."""
+        self._call(self._live.reset, "fmi2Reset")
+        self._initialized = self._terminated = False
+        self.time = None
+        self.log.clear()
+        self.changed()
+
+    @property
+    def usable(self) -> bool:
+        """Whether the instance can take another call (not freed, no fmi2Fatal)."""
+        return self._component is not None and not self._fatal
+
     def close(self) -> None:
         """Free FMU states, terminate (if initialized), free the instance, delete files.
 

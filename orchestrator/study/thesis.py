@@ -33,7 +33,7 @@ import numpy as np
 
 from fmus.build import ensure_fmus
 from fmus.physics.materials import GRAVITY
-from orchestrator.cosim import interrupts
+from orchestrator.cosim import instances, interrupts
 from orchestrator.cosim.errors import StudyError
 from orchestrator.cosim.ssp import model_description
 from orchestrator.impact.scenario import Scenario, scenario_from_dict
@@ -212,9 +212,16 @@ REPORT_STAGE = "report (tables, figures, acoustics, listening records included)"
 _SHARED: dict[str, Study] = {}  # a case worker's studies, by physics (set as it starts)
 
 
+def _worker() -> None:
+    """Worker initialiser: FMU instances kept between the worker's runs."""
+    instances.keep_for_process()
+
+
 def _share(studies: dict[str, Study]) -> None:
-    """Case worker initialiser: the prepared studies (inherited when forked)."""
+    """Case worker initialiser: the prepared studies (inherited when forked), and FMU
+    instances kept between the worker's runs."""
     _SHARED.update(studies)
+    instances.keep_for_process()
 
 
 def _case_job(physics: str, impact: int, control: int, folder: Path) -> tuple[dict, dict, dict]:
@@ -253,7 +260,8 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
 
     for fmu in ensure_fmus().values():  # parsed here once: forked workers inherit it
         model_description(fmu)
-    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context)) as pool:
+    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                      initializer=_worker)) as pool:
         studies = {name: prepare(name, size, chosen, say, pool) for name in physics}
     failures: list[str] = []
     done: dict[str, list[tuple[dict, dict]]] = {name: [] for name in physics}

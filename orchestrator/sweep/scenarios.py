@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from orchestrator.cosim import instances
 from orchestrator.impact.run import run_scenario
 from orchestrator.impact.scenario import ScenarioError, load_scenario, scenario_from_dict
 
@@ -45,6 +46,7 @@ def evaluate(base: dict, case: dict) -> CaseResult:
     anything else stays in the case folder's summary.json)."""
     scenario = scenario_from_dict(case_tables(base, case))
     with tempfile.TemporaryDirectory(prefix="sweep-case-") as folder:
+        instances.keep_for_process()  # a worker runs many cases of the same FMUs
         result = run_scenario(scenario, folder)
         files = {path.name: path.read_bytes() for path in Path(folder).iterdir()
                  if path.is_file()}
