@@ -199,6 +199,7 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
             cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
+            client.wait_for_workers(count)  # data scattered now reaches every worker
         try:
             client.register_plugin(PinThreads())
             yield client
