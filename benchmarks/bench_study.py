@@ -8,20 +8,39 @@ verification, iterative learning, constrained variants, report) with the wall ti
 of each stage summed over the processes, and the whole as a ratio to the baseline.
 Goal: the whole study within 40 baseline runs on 2 cores.
 
+Memory, while the study runs: every ~0.2 s a thread of this process samples the
+resident set (RSS) and the proportional set size (PSS: shared pages split among the
+processes that map them) of this process and all its children, summed; printed are the
+peak of each sum, each process's peak, and what every process was doing at the peak
+(the study's stage, its case, and the last progress line printed). Goal (of the
+memory issue): at most 2 GB summed over the processes with two workers.
+
     python benchmarks/bench_study.py [--physics correct|thesis-literal|both] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
+import io
+import os
+import sys
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import psutil
 from baseline import baseline_runs, cpu_seconds, median_run
 from results import add_save_option, saved
 
 from orchestrator.study import cases, thesis
+
+SAMPLE_INTERVAL = 0.2  # s, between memory samples
+GB = 1e9
 
 
 def main() -> None:
@@ -40,9 +59,12 @@ def benchmark(args: argparse.Namespace) -> None:
     physics = tuple(cases.PHYSICS) if args.physics == "both" else (args.physics,)
     size = cases.QUICK if args.quick else cases.FULL
     with tempfile.TemporaryDirectory(prefix="bench_study_") as folder:
-        wall, cpu = time.perf_counter(), cpu_seconds()
-        report = thesis.thesis_study(Path(folder), size, physics, jobs=2)
-        study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        with Events(Path(folder) / "events.log") as events, \
+                Sampler(events) as sampler:
+            wall, cpu = time.perf_counter(), cpu_seconds()
+            report = thesis.thesis_study(Path(folder) / "study", size, physics, jobs=2)
+            study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        memory = sampler.summary(events.read())
         timings = (Path(report).parent / "timings.txt").read_text() \
             if (Path(report).parent / "timings.txt").exists() else ""
     runs = before + baseline_runs(when=" after the study")
@@ -53,6 +75,282 @@ def benchmark(args: argparse.Namespace) -> None:
     print(timings, end="")
     print(f"  whole study: wall {study_wall:8.1f} s   cpu {study_cpu:8.1f} s   "
           f"= {study_wall / base_wall:6.1f} baseline runs (goal: at most 40)")
+    print(memory)
+
+
+# ---------------------------------------------------------------------------- events
+
+
+@dataclass(frozen=True)
+class Event:
+    """What a process of the study did at ``time`` (time.monotonic, s: one clock for
+    every process on Linux): ``kind`` "enter"/"exit" a stage, "case" start/"done",
+    "line" printed."""
+
+    time: float
+    pid: int
+    kind: str
+    text: str
+
+
+class Events:
+    """A log of the study's stages, cases and printed lines from every process, written
+    by hooks set while the block runs: ``cases.Study.stage`` and ``thesis.run_case``
+    wrapped (class and module attributes: the forked workers inherit the wrappers) and
+    stdout stamped line by line (the workers' copies of it too). Each event is one
+    ``os.write`` to a file opened with O_APPEND, inherited by the forked workers."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.fd = -1
+
+    def log(self, kind: str, text: str) -> None:
+        line = f"{time.monotonic():.3f}\t{os.getpid()}\t{kind}\t{text}".replace("\n", " ")
+        with contextlib.suppress(OSError):
+            os.write(self.fd, (line + "\n").encode())
+
+    def __enter__(self) -> Events:
+        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        self.stage, self.run_case = cases.Study.stage, thesis.run_case
+        log, stage, run_case = self.log, self.stage, self.run_case
+
+        @contextlib.contextmanager
+        def logged_stage(study: cases.Study, name: str) -> Iterator[None]:
+            log("enter", name)
+            try:
+                with stage(study, name):
+                    yield
+            finally:
+                log("exit", name)
+
+        @functools.wraps(run_case)
+        def logged_case(study: cases.Study, impact: int, control: int, *rest, **named):
+            log("case", f"{study.physics} {impact}-{control}")
+            try:
+                return run_case(study, impact, control, *rest, **named)
+            finally:
+                log("done", f"{study.physics} {impact}-{control}")
+
+        cases.Study.stage = logged_stage  # type: ignore[method-assign]
+        thesis.run_case = logged_case
+        self.stdout = contextlib.redirect_stdout(Stamped(sys.stdout, log))
+        self.stdout.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stdout.__exit__(*exc)
+        cases.Study.stage = self.stage  # type: ignore[method-assign]
+        thesis.run_case = self.run_case
+        os.close(self.fd)
+
+    def read(self) -> list[Event]:
+        events = []
+        for line in self.path.read_text().splitlines():
+            at, pid, kind, text = line.split("\t", 3)
+            events.append(Event(float(at), int(pid), kind, text))
+        return sorted(events, key=lambda e: e.time)
+
+
+class Stamped(io.TextIOBase):
+    """A text stream passing everything to ``stream`` and logging each complete line."""
+
+    def __init__(self, stream, log) -> None:
+        self.stream, self.log, self.pending = stream, log, ""
+
+    def write(self, text: str) -> int:
+        self.pending += text
+        *lines, self.pending = self.pending.split("\n")
+        for line in lines:
+            if line.strip():
+                self.log("line", line.strip())
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def isatty(self) -> bool:
+        return self.stream.isatty()
+
+    def fileno(self) -> int:
+        return self.stream.fileno()
+
+    @property
+    def encoding(self) -> str:
+        return getattr(self.stream, "encoding", "utf-8")
+
+
+def doing(events: list[Event], pid: int, at: float) -> str:
+    """What process ``pid`` was doing at ``at``: its case and its open stages."""
+    open_stages: list[str] = []
+    case = ""
+    for event in events:
+        if event.time > at:
+            break
+        if event.pid != pid:
+            continue
+        if event.kind == "enter":
+            open_stages.append(event.text)
+        elif event.kind == "exit" and event.text in open_stages:
+            open_stages.remove(event.text)
+        elif event.kind == "case":  # kept after run_case: the case's report follows it
+            case = f"case {event.text}"
+    stages = " > ".join(s.split(" (")[0] for s in open_stages) or "no stage"
+    return f"{case}: {stages}" if case else stages
+
+
+def last_line(events: list[Event], at: float) -> str:
+    """The last progress line printed (by any process) before ``at``, and when."""
+    lines = [e for e in events if e.kind == "line" and e.time <= at]
+    return f"{lines[-1].text!r} ({at - lines[-1].time:.1f} s before)" if lines else "none"
+
+
+def role(events: list[Event], pid: int, main: int) -> str:
+    """main, case worker (ran a case) or path worker (ran the shared co-simulations)."""
+    if pid == main:
+        return "main"
+    kinds = {e.kind for e in events if e.pid == pid}
+    return "case worker" if "case" in kinds else "path worker" if "enter" in kinds else "child"
+
+
+# ---------------------------------------------------------------------------- sampling
+
+
+@dataclass
+class Sample:
+    time: float
+    memory: dict[int, tuple[int, int]]  # pid -> (RSS, PSS) bytes
+    system: int  # bytes in use on the machine (total - available)
+
+    @property
+    def rss(self) -> int:
+        return sum(rss for rss, _ in self.memory.values())
+
+    @property
+    def pss(self) -> int:
+        return sum(pss for _, pss in self.memory.values())
+
+
+@dataclass
+class Sampler:
+    """RSS and PSS of this process and its children (recursive) every SAMPLE_INTERVAL s
+    in a background thread while the block runs; keeps the samples at the peak of each
+    sum, each process's peak and the machine's."""
+
+    events: Events
+    count: int = 0
+    longest_gap: float = 0.0
+    started: float = 0.0
+    peak_rss: Sample | None = None
+    peak_pss: Sample | None = None
+    peak_system: Sample | None = None
+    per_process: dict[int, dict[str, tuple[int, float]]] = field(default_factory=dict)
+    concurrent: int = 0  # most children at once
+
+    def __post_init__(self) -> None:
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, name="memory sampler", daemon=True)
+        self.main = psutil.Process()
+        self.known: dict[int, psutil.Process] = {}
+
+    def __enter__(self) -> Sampler:
+        self.started = time.monotonic()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+
+    def run(self) -> None:
+        last = time.monotonic()
+        while True:
+            self.take()
+            now = time.monotonic()
+            self.longest_gap = max(self.longest_gap, now - last)
+            last = now
+            if self.stop.wait(SAMPLE_INTERVAL):
+                self.take()
+                return
+
+    def process(self, pid: int) -> psutil.Process:
+        """The same psutil.Process per pid (its create time guards against reuse)."""
+        if pid not in self.known:
+            self.known[pid] = psutil.Process(pid)
+        return self.known[pid]
+
+    def take(self) -> None:
+        at = time.monotonic()
+        memory: dict[int, tuple[int, int]] = {}
+        try:
+            children = self.main.children(recursive=True)
+        except psutil.Error:
+            children = []
+        self.concurrent = max(self.concurrent, len(children))
+        for proc in [self.main, *children]:
+            try:
+                info = self.process(proc.pid).memory_full_info()
+            except psutil.Error:  # gone between listing and reading
+                continue
+            memory[proc.pid] = (info.rss, info.pss)
+        virtual = psutil.virtual_memory()
+        sample = Sample(at, memory, virtual.total - virtual.available)
+        self.count += 1
+        if self.peak_rss is None or sample.rss > self.peak_rss.rss:
+            self.peak_rss = sample
+        if self.peak_pss is None or sample.pss > self.peak_pss.pss:
+            self.peak_pss = sample
+        if self.peak_system is None or sample.system > self.peak_system.system:
+            self.peak_system = sample
+        for pid, (rss, pss) in memory.items():
+            peaks = self.per_process.setdefault(pid, {"rss": (0, at), "pss": (0, at)})
+            if rss > peaks["rss"][0]:
+                peaks["rss"] = (rss, at)
+            if pss > peaks["pss"][0]:
+                peaks["pss"] = (pss, at)
+
+    def summary(self, events: list[Event]) -> str:
+        """The memory lines printed after the timings."""
+        if self.peak_rss is None or self.peak_pss is None or self.peak_system is None:
+            return "memory: no samples"
+        main = self.main.pid
+        roles = {pid: role(events, pid, main) for pid in self.per_process}
+        workers = [pid for pid, name in roles.items() if name != "main"]
+        lines = [f"memory (RSS and PSS of this process and its children, {self.count} "
+                 f"samples every {SAMPLE_INTERVAL} s, longest gap {self.longest_gap:.1f} s):"]
+
+        def at_peak(name: str, sample: Sample, value: int) -> None:
+            lines.append(f"  peak {name} sum {value / GB:6.2f} GB at "
+                         f"{sample.time - self.started:.1f} s into the study, "
+                         f"{len(sample.memory)} processes; last line "
+                         f"{last_line(events, sample.time)}")
+            for pid, (rss, pss) in sorted(sample.memory.items(), key=lambda kv: -kv[1][1]):
+                lines.append(f"    {roles.get(pid, 'child'):<12} {pid:>7}  RSS {rss / GB:6.2f} GB"
+                             f"  PSS {pss / GB:6.2f} GB   {doing(events, pid, sample.time)}")
+
+        at_peak("RSS", self.peak_rss, self.peak_rss.rss)
+        at_peak("PSS", self.peak_pss, self.peak_pss.pss)
+        rss_pid = max(self.per_process, key=lambda pid: self.per_process[pid]["rss"][0])
+        pss_pid = max(self.per_process, key=lambda pid: self.per_process[pid]["pss"][0])
+        for name, pid in (("RSS", rss_pid), ("PSS", pss_pid)):
+            value, at = self.per_process[pid][name.lower()]
+            lines.append(f"  largest single process {name} {value / GB:6.2f} GB: {roles[pid]} "
+                         f"{pid} at {at - self.started:.1f} s, {doing(events, pid, at)}")
+        lines.append("  per process peak:")
+        for pid in sorted(self.per_process, key=lambda pid: (roles[pid] != "main", pid)):
+            (rss, rss_at), (pss, pss_at) = (self.per_process[pid]["rss"],
+                                            self.per_process[pid]["pss"])
+            lines.append(f"    {roles[pid]:<12} {pid:>7}  RSS {rss / GB:6.2f} GB "
+                         f"({doing(events, pid, rss_at)})  PSS {pss / GB:6.2f} GB "
+                         f"({doing(events, pid, pss_at)})")
+        lines.append(f"  worker processes: {self.concurrent} at most at once, {len(workers)} "
+                     f"over the study ({sum(roles[p] == 'path worker' for p in workers)} path "
+                     f"workers, {sum(roles[p] == 'case worker' for p in workers)} case workers)")
+        system = self.peak_system
+        lines.append(f"  machine memory in use (total - available) at most {system.system / GB:.2f}"
+                     f" GB, at {system.time - self.started:.1f} s (the PSS sum then "
+                     f"{system.pss / GB:.2f} GB)")
+        lines.append("  goal: at most 2 GB summed over the processes (PSS) with two workers")
+        return "\n".join(lines)
 
 
 if __name__ == "__main__":
