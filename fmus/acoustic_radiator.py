@@ -214,6 +214,7 @@ class AcousticRadiator(PhysicsSlave):
         if self.record is not None:
             self.record.write(*file_parameter("pressure_record_file",
                                               self.pressure_record_file))
+            self.record = None  # written: pythonfmu's reference cycles would keep it for a GC
 
 
 class PressureRecord:

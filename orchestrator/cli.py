@@ -159,8 +159,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="reduced size: 50 ms records, 16 receivers, a damped plate")
     study.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
                        default="both", help="which physics (default: both)")
-    study.add_argument("--jobs", type=int, default=2, metavar="N",
-                       help="processes running at once (default: 2)")
+    study.add_argument("--jobs", type=int, metavar="N",
+                       help="processes running at once (default: as many as the cores "
+                            "and the available memory allow)")
     _overwrite_option(study)
     study.set_defaults(command=_study)
 
@@ -288,17 +289,22 @@ def study_folder(args: argparse.Namespace) -> Path:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from .study import cases, thesis
+    from .study import cases, thesis, workers
 
     if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; available: {', '.join(STUDIES)}")
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs} must be >= 1")
     physics = tuple(cases.PHYSICS) if args.physics == "both" else (args.physics,)
     folder = study_folder(args)
     size = cases.QUICK if args.quick else cases.FULL
+    chosen = workers.choose("quick" if args.quick else "full", args.jobs)
+    print(f"study: {chosen.line()}", flush=True)
+    if chosen.expected > chosen.available:
+        print(f"{PROG}: warning: --jobs {chosen.count} may need more memory than is "
+              f"available", file=sys.stderr)
     with writing(folder, args.overwrite) as partial:
-        report = thesis.thesis_study(partial, size, physics, args.jobs)
+        report = thesis.thesis_study(partial, size, physics, chosen.count)
     print(f"{'report':<18}{folder / report.relative_to(partial)}")
     return 0
 
