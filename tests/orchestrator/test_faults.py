@@ -199,3 +199,34 @@ def test_a_rerun_killed_at_any_moment_leaves_a_whole_result(earlier, tmp_path):
             assert set(now) == set(before), sorted(set(now) ^ set(before))
             assert b'"complete": true' in now["summary.json"]
             before = now
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """mount(options) -> a folder on a tmpfs of its own (root only; skipped elsewhere)."""
+    mounted = []
+
+    def mount(options: str) -> Path:
+        where = tmp_path / f"disk{len(mounted)}"
+        where.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+                              capture_output=True, text=True)
+        if done.returncode:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        mounted.append(where)
+        return where
+
+    yield mount
+    for where in mounted:
+        subprocess.run(["umount", str(where)], capture_output=True)
+
+
+@pytest.mark.parametrize("options, reason", [("ro,size=1m", "read-only"),
+                                             ("size=256k", "no space left")])
+def test_a_read_only_or_full_disk_is_one_line_and_no_half_result(earlier, small_disk,
+                                                                  options, reason):
+    disk = small_disk(options)
+    done = finished("run", earlier[0], "-o", disk / "out", "--quiet")
+    assert done.returncode == 2, done.stderr
+    assert reason in one_line(done.stderr)
+    assert not (disk / "out").exists()
