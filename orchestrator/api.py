@@ -20,8 +20,11 @@ master); ``run`` takes a scenario.
 
 from __future__ import annotations
 
+import dataclasses
+import os
 from pathlib import Path
 
+from orchestrator.cosim.outputs import writing
 from orchestrator.cosim.ssp import System, read_system
 from orchestrator.impact.result import CONTACT_VARIABLES, RunResult, acoustic_variables
 from orchestrator.impact.run import run_scenario
@@ -42,12 +45,20 @@ def load(path: str | Path) -> Scenario | System:
 
 
 def run(scenario: Scenario | str | Path, folder: str | Path | None = None,
-        progress: bool = False) -> RunResult:
+        progress: bool = False, overwrite: bool = False) -> RunResult:
     """Run a scenario (or the scenario file at a path); with ``folder`` write the
-    results there: CSV, MAT, summary.json, scenario.toml (replays the run) and figures."""
+    results there, whole or not at all (``cosim.outputs.writing``; an existing result is
+    replaced only with ``overwrite``): CSV, MAT, summary.json, scenario.toml (replays the
+    run) and figures."""
     if not isinstance(scenario, Scenario):
         if Path(scenario).suffix.lower() in SYSTEM_SUFFIXES:
             raise ScenarioError(f"{scenario}: run takes a scenario (.toml); a system "
                                 f"(.ssp/.ssd) runs in an FMI tool or a fixed-step master")
         scenario = load_scenario(scenario)
-    return run_scenario(scenario, folder, progress)
+    if folder is None:
+        return run_scenario(scenario, None, progress)
+    with writing(folder, overwrite) as partial:
+        result = run_scenario(scenario, partial, progress)
+    final = Path(os.path.realpath(folder))
+    return dataclasses.replace(result, folder=final,
+                               files=[final / path.name for path in result.files])

@@ -14,6 +14,7 @@ import atexit
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from multiprocessing import util
 from pathlib import Path
 
 from .errors import CosimError
@@ -28,6 +29,7 @@ class Instances:
     def __init__(self) -> None:
         self._lock = threading.Lock()  # a Dask worker may run cases in several threads
         self._idle: dict[Key, list[Slave]] = {}
+        self._keys: dict[int, Key] = {}  # the key of each instance out, as it was taken
         self.loaded = 0
         self.reused = 0
 
@@ -52,19 +54,22 @@ class Instances:
                 slave.close()
                 continue
             self.reused += 1
+            self._keys[id(slave)] = key
             return slave
         self.loaded += 1
-        return Slave(source, name)
+        slave = Slave(source, name)
+        self._keys[id(slave)] = key
+        return slave
 
     def give(self, slave: Slave, failed: bool = False) -> None:
         """End ``slave``'s run and keep it idle; after a failed run it is freed instead."""
-        if failed or not slave.usable:
+        key = self._keys.pop(id(slave), None)
+        if failed or key is None or not slave.usable:
             slave.close()
             return
         try:
             slave.finish()
-            key = self._key(slave.fmu_path, slave.instance_name)
-        except (CosimError, OSError):
+        except CosimError:
             slave.close()
             raise
         with self._lock:
@@ -107,4 +112,5 @@ def keep_for_process() -> Instances:
     instances = Instances()
     _kept.append(instances)
     atexit.register(instances.close)
+    util.Finalize(None, instances.close, exitpriority=10)  # a forked worker skips atexit
     return instances

@@ -8,6 +8,7 @@ is put in place, raises KeyboardInterrupt there; a second signal raises at once.
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from collections.abc import Iterator
@@ -29,6 +30,19 @@ def seen() -> bool:
     """Whether an interrupt came inside the current ``deferred()`` (an error that follows
     it, such as an FMU's failure at a second Ctrl-C, is the interrupt's doing)."""
     return bool(_seen)
+
+
+def _in_child() -> None:
+    """A process forked inside ``deferred()`` (a study's worker) does not hold signals
+    back: its parent ends it (SIGTERM, SIGKILL) and takes the interrupt itself."""
+    if signal.getsignal(signal.SIGTERM) is _record:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _requested.clear()
+    _seen.clear()
+
+
+os.register_at_fork(after_in_child=_in_child)
 
 
 def check() -> None:

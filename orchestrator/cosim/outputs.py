@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import json
 import os
 import shutil
+import signal
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -26,7 +29,7 @@ from . import interrupts
 from .errors import CosimError
 
 INCOMPLETE = "INCOMPLETE.txt"
-TEXT_FILES = {".toml", ".json", ".md", ".txt", ".csv", ".ssd"}
+TEXT_FILES = {".toml", ".json", ".md", ".txt", ".ssd"}
 _REASONS = {errno.EROFS: "the file system is read-only", errno.ENOSPC: "no space left",
             errno.EDQUOT: "the disk quota is exceeded", errno.EACCES: "permission denied",
             errno.EPERM: "permission denied", errno.ENOTDIR: "a file is in the way",
@@ -83,39 +86,71 @@ def holds_result(folder: Path) -> bool:
 def writing(folder: str | Path, overwrite: bool = False) -> Iterator[Path]:
     """A temporary sibling of ``folder`` to write a result into, put in its place when the
     block ends; ``overwrite`` allows replacing an existing result (only then)."""
-    folder = Path(folder).absolute()
+    folder = Path(os.path.realpath(folder))  # a link's target is what gets replaced
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"cannot write {folder}: it is a file, not a folder")
+    if os.path.ismount(folder):
+        raise OutputError(f"cannot write {folder}: it is a mount point, which cannot be "
+                          f"replaced; choose a folder inside it")
     with locked(folder):
         if holds_result(folder) and not overwrite:
             raise OutputError(f"{folder} already holds a result; give --overwrite to replace "
                               f"it once the new one is complete, or choose another folder")
+        for stale in folder.parent.glob(f".{folder.name}.partial-*"):  # a killed writer's
+            _keep_incomplete(stale, folder, "its writer was killed")
         partial = folder.with_name(f".{folder.name}.partial-{os.getpid()}")
         try:
-            shutil.rmtree(partial, ignore_errors=True)
             partial.mkdir()
         except OSError as error:
             raise output_error(error, partial) from None
+        placed = False
         try:
             yield partial
             interrupts.check()  # a result interrupted while it was finished is incomplete
-            _relocate(partial, folder)
-            _put_in_place(partial, folder)
+            with _signals_held():
+                _relocate(partial, folder)
+                aside = _put_in_place(partial, folder)
+                placed = True
+                shutil.rmtree(aside, ignore_errors=True)
         except BaseException as error:
-            _keep_incomplete(partial, folder, error)
+            if placed:
+                raise
+            kept = _keep_incomplete(partial, folder, error)
             if isinstance(error, OSError):
-                raise output_error(error, error.filename or folder) from error
+                where = str(error.filename or folder)
+                if kept is not None:
+                    where = where.replace(str(partial), str(kept))
+                raise output_error(error, where) from error
             raise
 
 
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (in the main thread) while a result is put in place."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+
+
 def _relocate(partial: Path, folder: Path) -> None:
-    """Paths a result records to its own files name the final folder, not the sibling."""
-    old, new = str(partial).encode(), str(folder).encode()
+    """Paths a result records to its own files (settings, summaries, reports: not its
+    data) name the final folder, not the sibling; JSON's escaped form too."""
+    pairs = {str(partial).encode(): str(folder).encode(),
+             json.dumps(str(partial))[1:-1].encode(): json.dumps(str(folder))[1:-1].encode()}
     for path in partial.rglob("*"):
         if path.suffix in TEXT_FILES and path.is_file():
             data = path.read_bytes()
-            if old in data:
-                path.write_bytes(data.replace(old, new))
+            changed = data
+            for old, new in pairs.items():
+                changed = changed.replace(old, new)
+            if changed != data:
+                path.write_bytes(changed)
 
 
 _RENAME_EXCHANGE = 2
@@ -132,23 +167,33 @@ def _exchange(a: Path, b: Path) -> bool:
     return done == 0
 
 
-def _put_in_place(partial: Path, folder: Path) -> None:
+def _put_in_place(partial: Path, folder: Path) -> Path:
+    """Put ``partial`` at ``folder``; return where the old result went (to delete)."""
     if not folder.exists():
         os.replace(partial, folder)
-        return
-    if not _exchange(partial, folder):  # two renames: the old result is set aside first
-        aside = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-        os.replace(folder, aside)
+        return partial
+    if _exchange(partial, folder):
+        return partial
+    aside = folder.with_name(f".{folder.name}.old-{os.getpid()}")
+    os.replace(folder, aside)  # two renames where the file system cannot swap
+    try:
         os.replace(partial, folder)
-        partial = aside
-    shutil.rmtree(partial, ignore_errors=True)
+    except BaseException:
+        os.replace(aside, folder)
+        raise
+    return aside
 
 
-def _keep_incomplete(partial: Path, folder: Path, error: BaseException) -> None:
-    """Move what was written to ``<folder>.incomplete`` with the reason, or drop it."""
+def _keep_incomplete(partial: Path, folder: Path, why: BaseException | str) -> Path | None:
+    """Move what was written to ``<folder>.incomplete`` with the reason (returned), or
+    drop it where it cannot be kept."""
     incomplete = folder.with_name(folder.name + ".incomplete")
-    reason = "interrupted" if isinstance(error, KeyboardInterrupt) else (
-        f"{type(error).__name__}: {error}".splitlines()[0])
+    if isinstance(why, KeyboardInterrupt):
+        reason = "interrupted"
+    elif isinstance(why, BaseException):
+        reason = f"{type(why).__name__}: {why}".splitlines()[0]
+    else:
+        reason = why
     try:
         (partial / INCOMPLETE).write_text(
             f"This result is incomplete: {reason}\n"
@@ -156,33 +201,35 @@ def _keep_incomplete(partial: Path, folder: Path, error: BaseException) -> None:
             f"any, is in {folder}.\n")
         shutil.rmtree(incomplete, ignore_errors=True)
         os.replace(partial, incomplete)
-        error.incomplete = incomplete  # type: ignore[attr-defined]  # for the one-line report
     except OSError:
         shutil.rmtree(partial, ignore_errors=True)
+        return None
+    if isinstance(why, BaseException):
+        why.incomplete = incomplete  # type: ignore[attr-defined]  # for the one-line report
+    return incomplete
 
 
 @contextmanager
 def writing_file(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
     """A temporary sibling of the file ``path`` to write one result into, renamed into
     place when the block ends; an existing file is refused unless ``overwrite``."""
-    path = Path(path)
+    path = Path(os.path.realpath(path))
     if path.is_dir():
         raise OutputError(f"cannot write {path}: it is a folder")
-    if path.exists() and not overwrite:
-        raise OutputError(f"{path} exists; give --overwrite to replace it, or another name")
-    partial = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise output_error(error, path.parent) from None
-    try:
-        yield partial
-        os.replace(partial, path)
-    except OSError as error:
-        raise output_error(error, error.filename or path) from None
-    finally:
-        with suppress(OSError):
-            partial.unlink()
+    with locked(path):
+        if path.exists() and not overwrite:
+            raise OutputError(f"{path} exists; give --overwrite to replace it, or another "
+                              f"name")
+        partial = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
+        try:
+            yield partial
+            interrupts.check()
+            os.replace(partial, path)
+        except OSError as error:
+            raise output_error(error, path) from None
+        finally:
+            with suppress(OSError):
+                partial.unlink()
 
 
 def write_file(path: str | Path, data: bytes, overwrite: bool = False) -> Path:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -169,20 +168,22 @@ def awaited(future: Future) -> Any:
 
 @contextmanager
 def stopping(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
-    """``pool``, shut down when the block ends; on an interrupt its work is cancelled and
-    its processes ended at once, not waited for."""
-    interrupted = False
+    """``pool``, shut down when the block ends; on an error its queued work is cancelled,
+    and on an interrupt its processes are ended at once, not waited for."""
     try:
         yield pool
     except KeyboardInterrupt:
-        interrupted = True
+        processes = list(getattr(pool, "_processes", {}).values())  # no public handle
         pool.shutdown(wait=False, cancel_futures=True)
-        for child in multiprocessing.active_children():
-            child.kill()
+        for process in processes:
+            process.kill()
+        for process in processes:
+            process.join(timeout=10)
         raise
-    finally:
-        if not interrupted:
-            pool.shutdown(wait=True)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _now(function: Callable, *args):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -159,6 +160,50 @@ def test_a_file_is_written_whole_and_not_over_another(tmp_path):
         write_file(path, b"two")
     write_file(path, b"two", overwrite=True)
     assert path.read_bytes() == b"two"
-    assert [p.name for p in tmp_path.iterdir()] == ["system.ssp"]
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["system.ssp"]
     with pytest.raises(OutputError, match="is a folder"):
         write_file(tmp_path, b"x")
+
+
+def test_a_linked_folder_has_its_target_replaced(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "old.csv").write_text("old\n")
+    (tmp_path / "link").symlink_to(real)
+    with writing(tmp_path / "link", overwrite=True) as partial:
+        (partial / "new.csv").write_text("new\n")
+    assert (tmp_path / "link").is_symlink()
+    assert listing(real) == {"new.csv": b"new\n"}
+
+
+def test_a_killed_writers_leftover_is_kept_as_incomplete(tmp_path):
+    target = tmp_path / "run"
+    left = tmp_path / ".run.partial-999999"
+    left.mkdir()
+    (left / "half.csv").write_text("1\n")
+    with writing(target) as partial:
+        (partial / "a.csv").write_text("a\n")
+    kept = listing(tmp_path / "run.incomplete")
+    assert kept["half.csv"] == b"1\n" and b"killed" in kept[INCOMPLETE]
+    assert not left.exists()
+
+
+def test_an_interrupt_while_the_result_is_put_in_place_waits(tmp_path, monkeypatch):
+    """SIGINT is held while the old result is swapped and deleted: the folder then holds
+    the new result whole, and the interrupt comes after."""
+    import signal
+
+    target = tmp_path / "run"
+    target.mkdir()
+    (target / "old.csv").write_text("old\n")
+    original = shutil.rmtree
+
+    def interrupted(path, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        return original(path, *args, **kwargs)
+
+    with pytest.raises(KeyboardInterrupt):
+        with writing(target, overwrite=True) as partial:
+            (partial / "new.csv").write_text("new\n")
+            monkeypatch.setattr(shutil, "rmtree", interrupted)
+    assert listing(target) == {"new.csv": b"new\n"}
