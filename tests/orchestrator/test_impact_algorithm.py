@@ -125,6 +125,7 @@ def test_radiated_energy_equals_the_fixed_fine_run():
     assert multirate == pytest.approx(fine, rel=4e-12)
 
 
+@pytest.mark.slow  # a million fine steps; the short record above checks the same at 4.5e-2 s
 def test_radiated_energy_of_the_default_impact_equals_the_fixed_fine_run():
     """The default impact, dropped from 5 cm, over its 1 s record: 0.1 s of free fall and
     0.9 s of ringing in 5,000 macro steps give the energy of a million 1 us steps to
