@@ -156,6 +156,11 @@ class Study:
                  "controlled": case.learning.final.run.radiated.resampled(LISTENING)},
                 self.sample_period / LISTENING)
 
+    def release(self) -> None:
+        """Drop the runs, paths and everything made from them; the timings stay."""
+        for held in (self.uncontrolled, self.primary, self.secondary, self.reused):
+            held.clear()
+
     def add(self, timings: dict[str, float]) -> None:
         """Add stage timings (s) measured elsewhere (another process)."""
         for name, seconds in timings.items():

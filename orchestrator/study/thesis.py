@@ -261,29 +261,30 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
 
     for fmu in ensure_fmus().values():  # parsed here once: forked workers inherit it
         model_description(fmu)
-    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
-                                      initializer=_worker)) as pool:
-        studies = {name: prepare(name, size, chosen, say, pool) for name in physics}
     failures: list[str] = []
     done: dict[str, list[tuple[dict, dict]]] = {name: [] for name in physics}
-    with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
-                                      initializer=_share, initargs=(studies,))) as pool:
-        for name in physics:
-            (folder / name).mkdir(parents=True, exist_ok=True)
-        keys = [(name, impact, control) for name in physics for impact, control in chosen]
-        # the collocated cases learn over several coupled runs: the longest go first
-        futures = {key: pool.submit(_case_job, *key, folder)
-                   for key in sorted(keys, key=lambda key: key[1] != key[2])}
-        for key in keys:
-            (name, impact, control), future = key, futures[key]
-            try:
-                row, written, case_timings = awaited(future)
-            except Exception as error:  # the other cases still get reported
-                failures.append(f"{name} case {impact}-{control} ({type(error).__name__}: "
-                                f"{error})")
-                continue
-            done[name].append((row, written))
-            studies[name].add(case_timings)
+    studies: dict[str, Study] = {}
+    for name in physics:  # one physics at a time: its shared data, then its cases
+        with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                          initializer=_worker)) as pool:
+            study = studies[name] = prepare(name, size, chosen, say, pool)
+        (folder / name).mkdir(parents=True, exist_ok=True)
+        with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                          initializer=_share, initargs=({name: study},))
+                      ) as pool:
+            # the collocated cases learn over several coupled runs: the longest go first
+            futures = {key: pool.submit(_case_job, name, *key, folder)
+                       for key in sorted(chosen, key=lambda key: key[0] != key[1])}
+            for impact, control in chosen:
+                try:
+                    row, written, case_timings = awaited(futures[(impact, control)])
+                except Exception as error:  # the other cases still get reported
+                    failures.append(f"{name} case {impact}-{control} "
+                                    f"({type(error).__name__}: {error})")
+                    continue
+                done[name].append((row, written))
+                study.add(case_timings)
+        study.release()  # the next physics's workers need none of it
     results = {}
     for name, study in studies.items():
         if done[name]:

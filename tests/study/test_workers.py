@@ -1,5 +1,5 @@
 """The study's workers chosen from the machine: cores, and memory for the main process
-and each worker."""
+and each worker in each stage."""
 
 from __future__ import annotations
 
@@ -9,23 +9,28 @@ from orchestrator.study.workers import GB, MEMORY, choose
 
 
 def test_as_many_workers_as_cores_when_the_memory_allows():
-    main, worker = MEMORY["full"]
-    chosen = choose("full", cores=2, available=main + 2 * worker + 1)
+    memory = MEMORY["full"]
+    chosen = choose("full", cores=2, available=memory.expected(2) + 1)
     assert chosen.count == 2
-    assert chosen.expected == pytest.approx(main + 2 * worker)
+    assert chosen.expected == pytest.approx(memory.expected(2))
 
 
 def test_fewer_workers_where_the_memory_is_short():
-    main, worker = MEMORY["full"]
-    assert choose("full", cores=8, available=main + 1.5 * worker).count == 1
-    assert choose("full", cores=8, available=main + 3.5 * worker).count == 3
+    memory = MEMORY["full"]
+    assert choose("full", cores=8, available=memory.expected(2) - 1).count == 1
+    assert choose("full", cores=8, available=memory.expected(3) + 1).count == 3
+
+
+def test_the_expected_memory_is_the_larger_stage():
+    memory = MEMORY["full"]
+    assert memory.expected(1) == pytest.approx(memory.main_runs + memory.run_worker)
+    assert memory.expected(8) == pytest.approx(memory.main_cases + 8 * memory.case_worker)
 
 
 def test_a_machine_too_small_for_one_worker_is_told_in_one_line():
-    main, worker = MEMORY["full"]
-    with pytest.raises(ValueError, match=r"needs about 7\.7 GB .*; 6\.0 GB is available"):
-        choose("full", cores=2, available=6 * GB)
-    assert main + worker == pytest.approx(7.7 * GB)
+    assert MEMORY["full"].expected(1) == pytest.approx(5.4 * GB)
+    with pytest.raises(ValueError, match=r"needs about 5\.4 GB .*; 4\.0 GB is available"):
+        choose("full", cores=2, available=4 * GB)
 
 
 def test_workers_asked_for_are_given_with_the_memory_they_need():
