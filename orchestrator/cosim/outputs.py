@@ -230,10 +230,3 @@ def writing_file(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
         finally:
             with suppress(OSError):
                 partial.unlink()
-
-
-def write_file(path: str | Path, data: bytes, overwrite: bool = False) -> Path:
-    """Write one result file whole, refusing to replace one unless ``overwrite``."""
-    with writing_file(path, overwrite) as partial:
-        partial.write_bytes(data)
-    return Path(path)

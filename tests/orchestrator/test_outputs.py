@@ -11,7 +11,7 @@ import textwrap
 
 import pytest
 
-from orchestrator.cosim.outputs import INCOMPLETE, OutputError, write_file, writing
+from orchestrator.cosim.outputs import INCOMPLETE, OutputError, writing, writing_file
 
 
 def listing(folder):
@@ -151,6 +151,11 @@ def test_a_read_only_file_system_is_one_line(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match="read-only"):
         with writing(tmp_path / "new" / "run"):
             pass
+
+
+def write_file(path, data: bytes, overwrite: bool = False) -> None:
+    with writing_file(path, overwrite) as partial:
+        partial.write_bytes(data)
 
 
 def test_a_file_is_written_whole_and_not_over_another(tmp_path):
