@@ -110,15 +110,16 @@ def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction
     ``length`` samples and period k plays record k; ``iterations`` updates.
 
     Energies are those of each period's errors (J)."""
-    lms = PeriodicLms(channels.path, channels.weights, length, step_fraction, first)
+    path, given = np.asarray(channels.path), np.asarray(channels.primary)  # whole, if in chunks
+    lms = PeriodicLms(path, channels.weights, length, step_fraction, first)
     x = np.zeros(length) if record is None else np.array(record, dtype=float)
     x[:first] = 0.0
     periods = iterations + 1
     horizon = periods * length
-    primary = np.zeros((channels.primary.shape[0], horizon))
+    primary = np.zeros((given.shape[0], horizon))
     for k in range(periods):  # every period's event, with its tail into later periods
-        span = min(channels.primary.shape[1], horizon - k * length)
-        primary[:, k * length:k * length + span] += channels.primary[:, :span]
+        span = min(given.shape[1], horizon - k * length)
+        primary[:, k * length:k * length + span] += given[:, :span]
     played = np.zeros(horizon)
     records, energies, per_receiver = [], [], []
     for k in range(periods):
@@ -126,10 +127,10 @@ def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction
         window = slice(k * length, (k + 1) * length)
         if explicit:
             errors = primary[:, window] + np.stack([np.convolve(h, played)[window]
-                                                    for h in channels.path])
+                                                    for h in path])
         else:
-            size = horizon + channels.path.shape[1]
-            response = np.fft.irfft(np.fft.rfft(channels.path, size)
+            size = horizon + path.shape[1]
+            response = np.fft.irfft(np.fft.rfft(path, size)
                                     * np.fft.rfft(played, size), size)
             errors = primary[:, window] + response[:, window]
         receiver_energy = np.bincount(channels.receiver, channels.weights
@@ -139,7 +140,7 @@ def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction
         per_receiver.append(receiver_energy)
         if k < iterations:
             x = lms.update(x, errors, explicit)
-    steady = fold(channels.primary, length)
+    steady = fold(given, length)
     primary_energy = np.bincount(channels.receiver, channels.weights * np.sum(steady**2, axis=1),
                                  minlength=channels.receivers)
     return Iterates(np.array(records), np.array(energies), np.array(per_receiver), lms.alpha,

@@ -25,10 +25,12 @@ _CHUNK = 128  # channels transformed at once
 @dataclass(frozen=True)
 class Channels:
     """Primary pressures (C, M) in Pa, secondary paths (C, L) in Pa/N, weights (C,) in
-    J/Pa^2 and the receiver (0-based) of each channel (C,)."""
+    J/Pa^2 and the receiver (0-based) of each channel (C,). Primary and path may be
+    ``ChannelRecords``, given a chunk of channels at a time (``PathSpectra`` reads them
+    so; ``errors`` needs them whole)."""
 
-    primary: np.ndarray
-    path: np.ndarray
+    primary: np.ndarray | ChannelRecords
+    path: np.ndarray | ChannelRecords
     weights: np.ndarray
     receiver: np.ndarray
 
@@ -38,7 +40,7 @@ class Channels:
             if np.shape(getattr(self, name))[0] != count:
                 raise ValueError(f"channels: {name} has {np.shape(getattr(self, name))[0]} "
                                  f"channels, primary has {count}")
-        if np.ndim(self.primary) != 2 or np.ndim(self.path) != 2:
+        if len(np.shape(self.primary)) != 2 or len(np.shape(self.path)) != 2:
             raise ValueError("channels: primary and path must be 2-D (channels, samples)")
 
     @property
@@ -51,8 +53,8 @@ class Channels:
         x = np.asarray(x, dtype=float)
         horizon = max(self.primary.shape[1], self.path.shape[1] + x.size - 1)
         e = np.zeros((self.primary.shape[0], horizon))
-        e[:, :self.primary.shape[1]] = self.primary
-        for c, h in enumerate(self.path):
+        e[:, :self.primary.shape[1]] = np.asarray(self.primary)
+        for c, h in enumerate(np.asarray(self.path)):
             e[c, :h.size + x.size - 1] += np.convolve(h, x)
         return e
 
@@ -163,25 +165,34 @@ class PathSpectra:
     length by default) (``form``).
 
     The spectra are of length S >= max(M, L + N - 1) (circular correlations at lags
-    0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N. They are
-    held: C (S/2 + 1) complex values (full size, 4617 channels: about 370 MB)."""
+    0..N-1 equal the linear ones); ``periodic`` folds paths and primaries to N. With
+    ``held`` they are kept: C (S/2 + 1) complex values (full size, 5130 channels: about
+    410 MB); without, each form transforms the paths again a chunk at a time (the paths
+    may then be ``ChannelRecords``, read a chunk at a time), and nothing of the size of
+    the channels is held."""
 
     def __init__(self, channels: Channels, length: int, periodic: bool = False,
-                 horizon: int | None = None) -> None:
+                 horizon: int | None = None, held: bool = True) -> None:
         if length < 1:
             raise ValueError(f"record length must be >= 1 sample, got {length}")
         self.length, self.periodic = int(length), periodic
-        h = fold(channels.path, length) if periodic else channels.path
+        self._paths = fold(np.asarray(channels.path), length) if periodic else channels.path
         self.horizon = channels.primary.shape[1] if horizon is None else int(horizon)  # M
-        self.size = length if periodic else _fft_size(max(self.horizon, h.shape[1] + length - 1))
+        self.size = length if periodic else _fft_size(
+            max(self.horizon, self._paths.shape[1] + length - 1))
         self.receivers = channels.receivers
         # receiver order: each receiver's weighted spectra are summed, then transformed back once
         self._order = np.argsort(channels.receiver, kind="stable")
         self._receiver = channels.receiver
         self._weights = channels.weights
-        self._spectra = [scipy.fft.rfft(h[rows], self.size)  # (chunk, S/2+1) each
-                         for rows in self._chunks()]
+        self._spectra = [self._transformed(rows) for rows in self._chunks()] if held else None
         self.r = self._correlate(lambda k, rows, w, hf: w * (hf * hf.conj()).real)
+        if held:
+            del self._paths  # transformed: the paths themselves are not kept
+
+    def _transformed(self, rows: np.ndarray) -> np.ndarray:
+        """The rfft of length S of the paths of channel ``rows``, (rows, S/2 + 1) in Pa/N."""
+        return scipy.fft.rfft(_rows(self._paths, rows), self.size)
 
     def _chunks(self) -> Iterator[np.ndarray]:
         """The channel rows, in receiver order, ``_CHUNK`` at a time."""
@@ -193,7 +204,8 @@ class PathSpectra:
         """Per receiver (R, N): lags 0..N-1 of irfft(sum_c spectrum(k, rows, w_c, H_c)) over
         the chunks k of channel rows."""
         out = np.zeros((self.receivers, self.length))
-        for k, (rows, hf) in enumerate(zip(self._chunks(), self._spectra, strict=True)):
+        for k, rows in enumerate(self._chunks()):
+            hf = self._transformed(rows) if self._spectra is None else self._spectra[k]
             group = self._receiver[rows]
             first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
             summed = np.add.reduceat(spectrum(k, rows, self._weights[rows, None], hf), first,
@@ -233,7 +245,8 @@ class PathSpectra:
         if played is None:
             transformed = primary if isinstance(primary, PrimarySpectra) \
                 else self.transform(primary)
-            if transformed.size != self.size or len(transformed.chunks) != len(self._spectra):
+            if transformed.size != self.size or len(transformed.chunks) != -(
+                    -self._order.size // _CHUNK):
                 raise ValueError("primary spectra of another size or channels than the paths'")
             per_channel = transformed.energy
             b = self._correlate(lambda k, rows, w, hf: w * transformed.chunks[k] * hf.conj())
@@ -297,6 +310,9 @@ class ChannelRecords(Protocol):
 
     def rows(self, channels: np.ndarray) -> np.ndarray:
         """The records (len(channels), M') of the given channels."""
+
+    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
+        """Every record at once (C, M'), for a reader that needs them whole."""
 
 
 def _rows(records: np.ndarray | ChannelRecords, channels: np.ndarray) -> np.ndarray:

@@ -8,11 +8,12 @@ import time
 from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fmus.control.quadratic import PathSpectra, PrimarySpectra
+from fmus.control.quadratic import PathSpectra, QuadraticForm
 from fmus.physics.materials import GRAVITY
 from orchestrator.impact.scenario import Scenario
 
@@ -120,37 +121,46 @@ class Study:
     origin: dict[int, int] = field(default_factory=dict)
     secondary: dict[int, paths.Pressures] = field(default_factory=dict)  # control point ->
     timings: dict[str, float] = field(default_factory=dict)  # stage -> wall time, s
-    reused: dict[Hashable, object] = field(default_factory=dict, repr=False, compare=False)
+    records: Path | None = None  # where the runs' pressure records are kept, if on file
+    reused: dict[tuple, object] = field(default_factory=dict, repr=False, compare=False)
 
-    def once(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+    def once(self, key: tuple, compute: Callable[[], Any]) -> Any:
         """``compute()`` made once per ``key`` (kept in ``reused``: shared by copies of this
         study made with dataclasses.replace), e.g. what the cases of one impact share."""
         if key not in self.reused:
             self.reused[key] = compute()
         return self.reused[key]
 
-    def path_spectra(self, control: int) -> PathSpectra:
-        """The control point's secondary paths transformed once for the record's length,
-        for primaries as long as the run (every impact's, from its origin >= 0)."""
-        secondary = self.secondary[control]
-        return self.once(("path spectra", control), lambda: PathSpectra(
-            paths.channels(None, secondary), round(self.size.record / self.sample_period),
-            horizon=secondary.nodes.shape[1]))
+    def latest(self, kind: str, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``once((kind, key), compute)``, keeping only the latest key of each ``kind``:
+        for what is large and shared by some cases only (a worker's next case may be
+        another impact's, or another control point's)."""
+        for held in [k for k in self.reused if k[0] == kind and k != (kind, key)]:
+            del self.reused[held]
+        return self.once((kind, key), compute)
 
-    def primary_spectra(self, impact: int) -> PrimarySpectra:
-        """The impact's primary channel records from its origin (``paths.NodeRecords``)
-        transformed once for every control point's path spectra (they share channels,
-        length, horizon and size: the first control point's makes it)."""
-        return self.once(("primary spectra", impact), lambda: self.path_spectra(
-            min(self.secondary)).transform(paths.NodeRecords(self.primary[impact],
-                                                             self.origin[impact])))
+    def path_spectra(self, control: int) -> PathSpectra:
+        """The control point's secondary paths for records of the study's length, on
+        primaries as long as the run (every impact's, from its origin >= 0): their
+        receivers' T made once per process, their spectra made again, a chunk of
+        channels at a time, for every form (none of the size of the channels is held)."""
+        secondary = self.secondary[control]
+        return self.latest("path spectra", control, lambda: PathSpectra(
+            paths.channels(None, secondary), round(self.size.record / self.sample_period),
+            horizon=secondary.nodes.shape[1], held=False))
+
+    def form(self, impact: int, control: int) -> QuadraticForm:
+        """The linear model of case (impact, control): the impact's primary channels from
+        its origin on the control point's paths, read a chunk of channels at a time."""
+        return self.path_spectra(control).form(paths.NodeRecords(self.primary[impact],
+                                                                 self.origin[impact]))
 
     def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
-        """The uncontrolled (made once per impact) and the controlled (final learned run)
+        """The uncontrolled (kept for the impact's next case) and the controlled (final learned run)
         pressures (R, n k) in Pa every T / k (k = LISTENING, and the interval dt in s),
         resampled from the radiator FMU's grid and quadrature-node pressures: fine enough
         to resolve the radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
-        uncontrolled = self.once(("listening", case.impact), lambda: self.uncontrolled[
+        uncontrolled = self.latest("listening", case.impact, lambda: self.uncontrolled[
             case.impact].radiated.resampled(LISTENING))
         return ({"uncontrolled": uncontrolled,
                  "controlled": case.learning.final.run.radiated.resampled(LISTENING)},

@@ -21,11 +21,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
-import os
-import shutil
 import tempfile
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +48,7 @@ from orchestrator.impact.result import RunResult
 from orchestrator.impact.run import run_scenario
 from orchestrator.impact.scenario import Scenario, scenario_from_dict
 
+_RECEIVER_BLOCK = 32  # receivers read at once from a kept record (full size: 13 MB)
 MODAL_OUTPUTS = tuple(f"modal_{kind}[{k}]" for kind in ("displacement", "velocity")
                       for k in range(1, ACOUSTIC_MODE_SLOTS + 1))
 
@@ -68,7 +71,12 @@ class Pressures:
     """Radiated pressures of a modal history: ``nodes`` (R, n, G) Pa at t_n + ``offsets``
     (G,) s with quadrature ``node_weights`` (G,) s; ``grid`` (R, n+1) Pa at t_n;
     receiver ``areas`` (R,) m^2 and ``positions`` (R, 3) m; air ``impedance`` Pa s/m;
-    ``energy`` J, the radiator FMU's own output at the end."""
+    ``energy`` J, the radiator FMU's own output at the end.
+
+    Kept in a record ``file`` (``cosimulate`` and ``radiate`` with ``records``), nodes and
+    grid are read-only maps of it: ``node_block`` then reads a block of receivers through
+    a map of its own, so what was read does not stay resident, and a pickle of these
+    Pressures names the file instead of copying the pressures."""
 
     nodes: np.ndarray
     offsets: np.ndarray
@@ -78,6 +86,29 @@ class Pressures:
     positions: np.ndarray
     impedance: float
     energy: float
+    file: Path | None = None
+
+    def __reduce__(self) -> str | tuple:
+        if self.file is None:
+            return super().__reduce__()
+        return _kept_pressures, (self.file, self.offsets, self.node_weights, self.areas,
+                                 self.positions, self.impedance, self.energy)
+
+    def node_block(self, first: int, last: int) -> np.ndarray:
+        """``nodes[first:last]`` (last - first, n, G) in Pa, a copy."""
+        nodes = self.nodes
+        if self.file is None or not isinstance(nodes, np.memmap):
+            return np.array(nodes[first:last])
+        block = np.memmap(self.file, dtype=nodes.dtype, mode="r",
+                          offset=nodes.offset + first * nodes.strides[0],
+                          shape=(last - first, *nodes.shape[1:]))
+        return np.array(block)
+
+    def discard(self) -> None:
+        """Remove the record file, if kept (the maps already open stay valid: POSIX)."""
+        if self.file is not None:
+            with contextlib.suppress(PermissionError):  # Windows: mapped; goes with its folder
+                self.file.unlink(missing_ok=True)
 
     def quadrature_energy(self) -> float:
         """sum_r dA_r sum_n sum_g w_g p^2 / (rho0 c0), J: the radiated energy (Gauss nodes)."""
@@ -103,8 +134,11 @@ class Pressures:
                             terms / terms.sum(axis=1, keepdims=True))
         out = np.empty((count, intervals, k))
         out[:, :, 0] = self.grid[:, :intervals]
-        out[:, :, 1:] = (self.nodes @ lagrange[:, :inner].T
-                         + self.grid[:, 1:, None] * lagrange[None, None, :, inner])
+        for first in range(0, count, _RECEIVER_BLOCK):
+            last = min(first + _RECEIVER_BLOCK, count)
+            out[first:last, :, 1:] = (
+                self.node_block(first, last) @ lagrange[:, :inner].T
+                + self.grid[first:last, 1:, None] * lagrange[None, None, :, inner])
         return out.reshape(count, -1)
 
     def samples(self) -> np.ndarray:
@@ -157,11 +191,12 @@ def quadrature_nodes(scenario: Scenario) -> int:
 
 def cosimulate(scenario: Scenario, pressures: bool = False,
                algorithm: ImpactAlgorithm | None = None, modal: bool = True,
-               mapped: bool = False) -> CoSimulation:
+               records: Path | None = None) -> CoSimulation:
     """Run the scenario's impact system (with ``algorithm``, the scenario's by default),
     recording the acoustic modal states at every macro grid point (unless ``modal`` is
     False: ``history`` is then None) and, with ``pressures``, the radiator FMU's
-    pressures (its ``pressure_record_file``, read as ``recorded_pressures`` does)."""
+    pressures (its ``pressure_record_file``): read into memory, or, with a ``records``
+    folder, kept there and mapped (``Pressures.file``; the caller removes it)."""
     T = scenario.run["macro_step"]
     observers = [MemoryObserver([f"plate.{name}" for name in MODAL_OUTPUTS], T)] if modal else []
 
@@ -171,36 +206,35 @@ def cosimulate(scenario: Scenario, pressures: bool = False,
     if not pressures:
         result = run_scenario(scenario, observers=observers, algorithm=algorithm)
         return CoSimulation(result, history())
-    with _record_folder() as folder:
-        record = Path(folder) / "pressures.npz"
+    with _record_file(records) as record:
         given = {table: dict(values) for table, values in scenario.given.items()}
         given.setdefault("radiator", {})["pressure_record_file"] = str(record)
         result = run_scenario(scenario_from_dict(given, scenario.source), observers=observers,
                               algorithm=algorithm)
         radiated = recorded_pressures(scenario, record,
-                                      float(result.summary["radiated_energy_j"]), mapped)
+                                      float(result.summary["radiated_energy_j"]),
+                                      kept=records is not None)
     return CoSimulation(dataclasses.replace(result, scenario=scenario), history(), radiated)
 
 
-def _record_folder() -> tempfile.TemporaryDirectory:
-    """A temporary folder for a run's pressure record (0.2 GB at full size, written and
-    read back at once): in shared memory when it has room for several, else in the
-    default temporary folder."""
-    memory = Path("/dev/shm")
-    fast = memory.is_dir() and os.access(memory, os.W_OK) \
-        and shutil.disk_usage(memory).free > 4 * 1024**3
-    return tempfile.TemporaryDirectory(prefix="impactnoise-pressures-",
-                                       dir=str(memory) if fast else None)
+@contextmanager
+def _record_file(records: Path | None) -> Iterator[Path]:
+    """A new file name for a pressure record (0.2 GB at full size): in ``records``, where
+    it stays, or in a temporary folder removed after the block."""
+    if records is not None:
+        records.mkdir(parents=True, exist_ok=True)
+        yield records / f"pressures-{uuid.uuid4().hex}.npz"  # new: the radiator overwrites none
+        return
+    with tempfile.TemporaryDirectory(prefix="impactnoise-pressures-") as folder:
+        yield Path(folder) / "pressures.npz"
 
 
 def recorded_pressures(scenario: Scenario, file: Path, energy: float,
-                       mapped: bool = False) -> Pressures:
+                       kept: bool = False) -> Pressures:
     """The Pressures of a radiator FMU's ``pressure_record_file`` (``energy`` J, its
-    energy output at the end). With ``mapped`` (and POSIX) its grid and nodes are
-    read-only maps of the file, which may then be removed: the thesis study, which reads
-    each record once in the process that made it, runs faster so; in the placement
-    sweep's Dask workers, which ship them, copies cost less CPU."""
-    record = read_pressure_record(file, mapped=mapped and os.name == "posix")
+    energy output at the end): copies in memory, or, ``kept``, read-only maps of the
+    file, which must then stay until they are dropped (``Pressures.file``)."""
+    record = read_pressure_record(file, mapped=kept)
     grid, nodes, offsets, weights = (record[k] for k in ("grid", "nodes", "offsets", "weights"))
     if offsets.size != quadrature_nodes(scenario):
         raise ValueError(f"radiator: {offsets.size} quadrature nodes, "
@@ -212,7 +246,17 @@ def recorded_pressures(scenario: Scenario, file: Path, energy: float,
                             0.5 * float(parameters["length_y"]), 0.0))
     impedance = float(parameters["air_density"]) * float(parameters["sound_speed"])
     return Pressures(nodes, offsets, weights, grid, np.array(receivers.weights),
-                     np.array(receivers.positions), impedance, energy)
+                     np.array(receivers.positions), impedance, energy,
+                     Path(file) if kept else None)
+
+
+def _kept_pressures(file: Path, offsets: np.ndarray, node_weights: np.ndarray,
+                    areas: np.ndarray, positions: np.ndarray, impedance: float,
+                    energy: float) -> Pressures:
+    """Pressures kept in ``file``, mapped again (how they are unpickled)."""
+    record = read_pressure_record(file, mapped=True)
+    return Pressures(record["nodes"], offsets, node_weights, record["grid"], areas, positions,
+                     impedance, energy, file)
 
 
 def secondary_history(scenario: Scenario, duration: float | None = None) -> ModalHistory:
@@ -263,19 +307,18 @@ def modal_history(scenario: Scenario, time: np.ndarray, values: np.ndarray) -> M
 
 
 def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None,
-            mapped: bool = False) -> Pressures:
+            records: Path | None = None) -> Pressures:
     """Pressures of ``history`` at every receiver through the AcousticRadiator FMU (its
     ``pressure_record_file``): at the grid points and the Gauss nodes of its energy rule
     (``nodes`` None), or at the grid points and the k - 1 points j T / k of every
-    interval (``nodes`` = k, then ``samples``; the FMU stepped to each). ``mapped``: as
-    in ``recorded_pressures``."""
+    interval (``nodes`` = k, then ``samples``; the FMU stepped to each). ``records``: as
+    in ``cosimulate``."""
     parameters = dict(scenario.parameters["radiator"])
     count = int(parameters["receiver_count"])
     T = history.sample_period
     offsets = T * np.arange(1, nodes) / nodes if nodes else np.zeros(0)
     uniform = np.empty((count, history.intervals, offsets.size))
-    with _record_folder() as folder:
-        record = Path(folder) / "pressures.npz"
+    with _record_file(records) as record:
         parameters["pressure_record_file"] = str(record)
         with Slave(ensure_fmu("AcousticRadiator"), "radiator") as radiator:
             radiator.set_values(parameters)
@@ -292,7 +335,7 @@ def radiate(scenario: Scenario, history: ModalHistory, nodes: int | None = None,
                 radiator.do_step(t, (n + 1) * T - t)
             energy = float(radiator.get("energy"))
             radiator.terminate()
-        radiated = recorded_pressures(scenario, record, energy, mapped)
+        radiated = recorded_pressures(scenario, record, energy, kept=records is not None)
     if not nodes:
         return radiated
     return dataclasses.replace(radiated, nodes=uniform, offsets=offsets,
@@ -307,36 +350,31 @@ def channels(primary: Pressures | None, secondary: Pressures, origin: int = 0) -
     a ``primary``, the paths alone (primary records of 0 samples)."""
     count, _, nodes = secondary.nodes.shape
     weights = np.outer(secondary.areas, secondary.node_weights).ravel() / secondary.impedance
-    records = np.zeros((count * nodes, 0)) if primary is None else node_records(primary, origin)
-    return Channels(records, node_records(secondary, 1), weights,
+    records = np.zeros((count * nodes, 0)) if primary is None else NodeRecords(primary, origin)
+    return Channels(records, NodeRecords(secondary, 1), weights,
                     np.repeat(np.arange(count), nodes))
 
 
-def node_records(pressures: Pressures, start: int) -> np.ndarray:
-    """The channels' records (R G, n - start) in Pa from interval ``start``: channel
-    r G + g is receiver r at node g."""
-    count, _, nodes = pressures.nodes.shape
-    records = np.empty((count, nodes, pressures.nodes.shape[1] - start))
-    # a faster copy than reshaping the strided view
-    records[...] = pressures.nodes[:, start:, :].transpose(0, 2, 1)
-    return records.reshape(count * nodes, -1)
-
-
 class NodeRecords:
-    """``node_records(pressures, start)`` a chunk of channels at a time (``rows``), not
+    """The channels' records (R G, n - start) in Pa from interval ``start`` (channel
+    r G + g is receiver r at node g), a chunk of channels at a time (``rows``), not
     held whole: the records of a run whose form is made once (0.2 GB at full size)."""
 
     def __init__(self, pressures: Pressures, start: int) -> None:
-        self.nodes, self.start = pressures.nodes, start
-        count, intervals, per = self.nodes.shape
+        self.pressures, self.start = pressures, start
+        count, intervals, per = pressures.nodes.shape
         self.shape = (count * per, intervals - start)
+
+    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
+        """Every record at once (C, n - start), for a reader that needs them whole."""
+        return self.rows(np.arange(self.shape[0])).astype(dtype or float, copy=False)
 
     def rows(self, channels: np.ndarray) -> np.ndarray:
         """The records (len(channels), n - start) in Pa of channels r G + g."""
-        per = self.nodes.shape[2]
+        per = self.pressures.nodes.shape[2]
         first, last = int(channels.min()) // per, int(channels.max()) // per + 1
         block = np.empty((last - first, per, self.shape[1]))
-        block[...] = self.nodes[first:last, self.start:, :].transpose(0, 2, 1)
+        block[...] = self.pressures.node_block(first, last)[:, self.start:, :].transpose(0, 2, 1)
         return block.reshape(-1, self.shape[1])[channels - first * per]
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -88,19 +89,20 @@ def onset_grid(run: paths.CoSimulation, sample_period: float) -> int:
 
 
 def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
-            say: Callable[[str], None] = print, pool: Executor | None = None) -> Study:
+            say: Callable[[str], None] = print, pool: Executor | None = None,
+            records: Path | None = None) -> Study:
     """What the cases of one physics share: each impact co-simulated uncontrolled (its
     primary paths) and each control point's secondary path; the runs go to ``pool`` when
-    given. The linear model's shares (``path_spectra``, ``primary_spectra``) are made
-    here as the runs come in: forked case workers inherit them."""
+    given. Their pressure records are kept in ``records`` when given (the study's runs'
+    too), and the cases read them from there a chunk at a time; else held in memory."""
     if physics not in PHYSICS:
         raise ValueError(f"physics {physics!r} is not one of {sorted(PHYSICS)}")
     T = case_scenario(size, physics, 1, 1).run["macro_step"]
-    study = Study(physics, size, T)
+    study = Study(physics, size, T, records=records)
     submit = pool.submit if pool is not None else _now
-    impacts = {i: submit(_uncontrolled, case_scenario(size, physics, i, i))
+    impacts = {i: submit(_uncontrolled, case_scenario(size, physics, i, i), records)
                for i in sorted({i for i, _ in chosen})}
-    controls = {c: submit(_secondary, case_scenario(size, physics, 1, c))
+    controls = {c: submit(_secondary, case_scenario(size, physics, 1, c), records)
                 for c in sorted({c for _, c in chosen})}
     for impact, future in impacts.items():
         run, timings = awaited(future)
@@ -108,16 +110,10 @@ def prepare(physics: str, size: Size, chosen: list[tuple[int, int]],
         study.uncontrolled[impact], study.primary[impact] = run, run.radiated
         study.origin[impact] = onset_grid(run, T)
         study.add(timings)
-    for control, future in controls.items():  # in order: the first is the lowest
+    for control, future in controls.items():
         study.secondary[control], timings = awaited(future)
         say(f"{physics}: control {control}, secondary path")
         study.add(timings)
-        with study.stage(IDENTIFICATION_STAGE):
-            study.path_spectra(control)
-            # the primaries transformed by its spectra, made while the other controls' runs go on
-            if control == min(controls):
-                for impact in impacts:
-                    study.primary_spectra(impact)
     return study
 
 
@@ -128,17 +124,17 @@ def run_case(study: Study, impact: int, control: int, folder: Path) -> Case:
     origin, primary = study.origin[impact], study.primary[impact]
     folder_case = folder / study.physics / f"impact-{impact}-control-{control}"
     with study.stage(IDENTIFICATION_STAGE):
-        spectra = study.path_spectra(control)
-        form = spectra.form(study.primary_spectra(impact))
-        ident = identify(form, T, float(np.mean(primary.areas)) * T / primary.impedance,
-                         size.options)
+        ident = identify(study.form(impact, control), T,
+                         float(np.mean(primary.areas)) * T / primary.impedance, size.options)
     uncontrolled = study.uncontrolled[impact].result.summary["radiated_energy_j"]
     with study.stage("coupled verification"):
-        first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0")
+        first = coupled(scenario, ident.optimum, origin, uncontrolled, folder_case / "run0",
+                        records=study.records)
     with study.stage("iterative learning"):
         learning = learn(scenario, study.secondary[control], ident.optimum, origin,
                          uncontrolled, folder_case, iterations=size.learning_iterations,
-                         first_run=first, spectra=spectra)
+                         first_run=first, spectra=study.path_spectra(control),
+                         records=study.records)
     return Case(impact, control, scenario, ident, learning,
                 origin * T - onset(study.uncontrolled[impact]))
 
@@ -193,19 +189,19 @@ def _now(function: Callable, *args):
     return future
 
 
-def _uncontrolled(scenario: Scenario) -> tuple[paths.CoSimulation, dict]:
+def _uncontrolled(scenario: Scenario, records: Path | None) -> tuple[paths.CoSimulation, dict]:
     """An impact's uncontrolled co-simulation with its pressures, and the stage timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("uncontrolled co-simulation (primary paths)"):
-        run = paths.cosimulate(scenario, pressures=True, modal=False, mapped=True)
+        run = paths.cosimulate(scenario, pressures=True, modal=False, records=records)
     return run, timer.timings
 
 
-def _secondary(scenario: Scenario) -> tuple[paths.Pressures, dict]:
+def _secondary(scenario: Scenario, records: Path | None) -> tuple[paths.Pressures, dict]:
     """A control point's secondary path (pressures of a unit hat force) and the timing."""
     timer = Study("", FULL, 0.0)
     with timer.stage("secondary paths (plate and radiator FMUs)"):
-        secondary = paths.radiate(scenario, paths.secondary_history(scenario), mapped=True)
+        secondary = paths.radiate(scenario, paths.secondary_history(scenario), records=records)
     return secondary, timer.timings
 
 
@@ -236,6 +232,7 @@ def _case_job(physics: str, impact: int, control: int, folder: Path) -> tuple[di
     case = run_case(study, impact, control, folder)
     with study.stage(REPORT_STAGE):
         written = case_report(study, case, folder / physics)
+    case.learning.final.run.radiated.discard()
     return case_row(study, case), written, study.timings
 
 
@@ -265,26 +262,28 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     done: dict[str, list[tuple[dict, dict]]] = {name: [] for name in physics}
     studies: dict[str, Study] = {}
     for name in physics:  # one physics at a time: its shared data, then its cases
-        with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
-                                          initializer=_worker)) as pool:
-            study = studies[name] = prepare(name, size, chosen, say, pool)
         (folder / name).mkdir(parents=True, exist_ok=True)
-        with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
-                                          initializer=_share, initargs=({name: study},))
-                      ) as pool:
-            # the collocated cases learn over several coupled runs: the longest go first
-            futures = {key: pool.submit(_case_job, name, *key, folder)
-                       for key in sorted(chosen, key=lambda key: key[0] != key[1])}
-            for impact, control in chosen:
-                try:
-                    row, written, case_timings = awaited(futures[(impact, control)])
-                except Exception as error:  # the other cases still get reported
-                    failures.append(f"{name} case {impact}-{control} "
-                                    f"({type(error).__name__}: {error})")
-                    continue
-                done[name].append((row, written))
-                study.add(case_timings)
-        study.release()  # the next physics's workers need none of it
+        # the runs' pressure records (0.2 GB each), on file beside the results until done
+        with tempfile.TemporaryDirectory(prefix=".records-", dir=folder) as records:
+            with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                              initializer=_worker)) as pool:
+                study = studies[name] = prepare(name, size, chosen, say, pool, Path(records))
+            with stopping(ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                              initializer=_share, initargs=({name: study},))
+                          ) as pool:
+                # the collocated cases learn over several coupled runs: the longest go first
+                futures = {key: pool.submit(_case_job, name, *key, folder)
+                           for key in sorted(chosen, key=lambda key: key[0] != key[1])}
+                for impact, control in chosen:
+                    try:
+                        row, written, case_timings = awaited(futures[(impact, control)])
+                    except Exception as error:  # the other cases still get reported
+                        failures.append(f"{name} case {impact}-{control} "
+                                        f"({type(error).__name__}: {error})")
+                        continue
+                    done[name].append((row, written))
+                    study.add(case_timings)
+            study.release()  # the next physics's workers need none of it
     results = {}
     for name, study in studies.items():
         if done[name]:

@@ -72,12 +72,13 @@ def controlled_scenario(case: Scenario, record: np.ndarray, origin: int,
 
 
 def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float,
-            folder: Path, pressures: bool = True) -> Coupled:
-    """Play ``record`` in the full co-simulation; ``uncontrolled`` energy in J."""
+            folder: Path, pressures: bool = True, records: Path | None = None) -> Coupled:
+    """Play ``record`` in the full co-simulation; ``uncontrolled`` energy in J. The
+    pressures, if recorded, are kept in ``records`` when given (``paths.cosimulate``)."""
     folder.mkdir(parents=True, exist_ok=True)
     scenario = controlled_scenario(case, record, origin, folder / "record.npy")
     (folder / "scenario.toml").write_text(scenario.resolved())  # impactnoise run replays it
-    run = paths.cosimulate(scenario, pressures, modal=False, mapped=True)
+    run = paths.cosimulate(scenario, pressures, modal=False, records=records)
     return Coupled(np.array(record), reduction_db(run.result.summary["radiated_energy_j"],
                                                   uncontrolled), run)
 
@@ -88,21 +89,23 @@ def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.nd
     coupled run played with ``record`` from grid point ``origin``: the run's own channels
     (its pressures at the radiator's quadrature nodes) less the secondary paths'
     response h * x; the form then gives the run's own energy for x itself. ``spectra``:
-    the secondary paths' transforms for records of x's length, when made already."""
+    the secondary paths for records of x's length, when made already."""
     x = np.asarray(record, dtype=float)
     if spectra is None:
-        spectra = PathSpectra(paths.channels(run, secondary, origin), x.size)
+        spectra = PathSpectra(paths.channels(run, secondary, origin), x.size, held=False)
     return spectra.form(paths.NodeRecords(run, origin), played=x)
 
 
 def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
           uncontrolled: float, folder: Path, first: int = 0, tolerance: float = 0.1,
           iterations: int = 6, first_run: Coupled | None = None,
-          spectra: PathSpectra | None = None) -> Learning:
-    """Iterative learning from ``first_record`` (its coupled run, and the secondary paths'
-    transforms for its length, may be given)."""
+          spectra: PathSpectra | None = None, records: Path | None = None) -> Learning:
+    """Iterative learning from ``first_record`` (its coupled run, and the secondary paths
+    for its length, may be given); the runs' pressures kept in ``records`` if given,
+    those of every run but the last removed once used."""
     learning = Learning()
-    current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0")
+    current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0",
+                                   records=records)
     learning.runs.append(current)
     for k in range(1, iterations + 1):
         form = contact_form(current.run.radiated, secondary, current.record, origin, spectra)
@@ -112,7 +115,8 @@ def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, 
             learning.promised_db = promised
             break
         previous, current = current, coupled(case, record, origin, uncontrolled,
-                                             folder / f"run{k}")
+                                             folder / f"run{k}", records=records)
+        previous.run.radiated.discard()
         learning.runs[-1] = previous.without_pressures()  # only the final run's are kept
         learning.runs.append(current)
         if abs(current.reduction_db - previous.reduction_db) < tolerance:

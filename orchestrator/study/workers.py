@@ -31,7 +31,7 @@ class Memory:
                    self.main_cases + workers * self.case_worker)
 
 
-MEMORY = {"full": Memory(4.6 * GB, 0.8 * GB, 1.6 * GB, 2.5 * GB),
+MEMORY = {"full": Memory(0.3 * GB, 0.4 * GB, 0.3 * GB, 0.9 * GB),
           "quick": Memory(0.3 * GB, 0.2 * GB, 0.3 * GB, 0.2 * GB)}
 
 

@@ -163,6 +163,21 @@ class _ChunkedRecords:
         return self._primary[channels]
 
 
+def test_spectra_not_held_and_paths_read_a_chunk_at_a_time_give_the_same_forms():
+    channels = synthetic(count=300)
+    held = PathSpectra(channels, N)
+    paths = _ChunkedRecords(channels.path)
+    streamed = PathSpectra(Channels(channels.primary, paths, channels.weights,
+                                    channels.receiver), N, held=False)
+    assert np.array_equal(held.r, streamed.r)
+    x = np.random.default_rng(4).normal(size=N)
+    for played in (None, x):
+        whole, chunked = held.form(channels.primary, played), streamed.form(channels.primary,
+                                                                            played)
+        assert np.array_equal(whole.b, chunked.b) and np.array_equal(whole.e0, chunked.e0)
+    assert paths.asked == 3 * 300  # the paths read again for every form: none of them kept
+
+
 def test_forms_of_records_given_a_chunk_at_a_time_equal_those_of_whole_records():
     channels = synthetic(count=300)  # three chunks, receivers across their bounds
     spectra = PathSpectra(channels, N)

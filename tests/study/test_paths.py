@@ -1,10 +1,13 @@
 """Paths of the control problem identified through the FMUs, checked independently."""
 
+import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pytest
 
+from fmus.acoustic_radiator import read_pressure_record
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import QuadraticForm
 from fmus.physics.materials import Plate
@@ -178,13 +181,43 @@ def test_played_record_sounds_as_its_secondary_path_response(tmp_path, always_fi
     assert abs(form.energy(np.zeros(record.size))) < 4e-14 * energy  # measured 1.1e-14
 
 
-def test_node_records_a_chunk_at_a_time_equal_the_whole_records():
+def _random_pressures(count: int = 30, intervals: int = 50, nodes: int = 9) -> paths.Pressures:
     rng = np.random.default_rng(4)
-    count, intervals, nodes = 30, 50, 9
-    pressures = paths.Pressures(rng.normal(size=(count, intervals, nodes)), np.arange(nodes) * 1.0,
-                                np.ones(nodes), rng.normal(size=(count, intervals + 1)),
-                                np.ones(count), np.zeros((count, 3)), 413.0, 1.0)
-    whole, chunked = paths.node_records(pressures, 3), paths.NodeRecords(pressures, 3)
+    return paths.Pressures(rng.normal(size=(count, intervals, nodes)), np.arange(nodes) * 1.0,
+                           np.ones(nodes), rng.normal(size=(count, intervals + 1)),
+                           np.ones(count), np.zeros((count, 3)), 413.0, 1.0)
+
+
+def test_node_records_a_chunk_at_a_time_equal_the_whole_records():
+    pressures = _random_pressures()
+    count, intervals, nodes = pressures.nodes.shape
+    whole = pressures.nodes[:, 3:, :].transpose(0, 2, 1).reshape(count * nodes, -1)
+    chunked = paths.NodeRecords(pressures, 3)
     assert chunked.shape == whole.shape == (count * nodes, intervals - 3)
     for channels in (np.arange(0, 128), np.arange(128, 256), np.arange(256, 270), np.array([7])):
         assert np.array_equal(chunked.rows(channels), whole[channels])
+    assert np.array_equal(np.asarray(chunked), whole)
+
+
+def test_pressures_kept_on_file_read_by_blocks_and_pickled_by_their_file_name(tmp_path):
+    held = _random_pressures()
+    file = tmp_path / "record.npz"
+    np.savez(file, grid=held.grid, nodes=held.nodes, offsets=held.offsets,
+             weights=held.node_weights)  # as the radiator FMU writes its record
+    kept = _kept(held, file)
+    assert isinstance(kept.nodes, np.memmap)
+    for first, last in ((0, 30), (3, 4), (29, 30), (7, 19)):
+        assert np.array_equal(kept.node_block(first, last), held.nodes[first:last])
+    assert np.array_equal(kept.resampled(4), held.resampled(4))
+    pickled = pickle.dumps(kept)
+    assert len(pickled) < held.nodes.nbytes / 10  # the file's name, not its pressures
+    again = pickle.loads(pickled)
+    assert again.file == file and np.array_equal(again.nodes, held.nodes)
+    kept.discard()
+    assert not file.exists()
+    assert np.array_equal(kept.nodes[2:5], held.nodes[2:5])  # the maps open stay valid
+
+
+def _kept(held: paths.Pressures, file) -> paths.Pressures:
+    record = read_pressure_record(file, mapped=True)
+    return dataclasses.replace(held, nodes=record["nodes"], grid=record["grid"], file=file)

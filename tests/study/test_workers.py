@@ -23,14 +23,18 @@ def test_fewer_workers_where_the_memory_is_short():
 
 def test_the_expected_memory_is_the_larger_stage():
     memory = MEMORY["full"]
-    assert memory.expected(1) == pytest.approx(memory.main_runs + memory.run_worker)
-    assert memory.expected(8) == pytest.approx(memory.main_cases + 8 * memory.case_worker)
+    for n in (1, 8):
+        runs, cases = (memory.main_runs + n * memory.run_worker,
+                       memory.main_cases + n * memory.case_worker)
+        assert memory.expected(n) == pytest.approx(max(runs, cases))
+    bigger_runs = type(memory)(3 * GB, 1 * GB, 0.1 * GB, 0.1 * GB)
+    assert bigger_runs.expected(2) == pytest.approx(5 * GB)
 
 
 def test_a_machine_too_small_for_one_worker_is_told_in_one_line():
-    assert MEMORY["full"].expected(1) == pytest.approx(5.4 * GB)
-    with pytest.raises(ValueError, match=r"needs about 5\.4 GB .*; 4\.0 GB is available"):
-        choose("full", cores=2, available=4 * GB)
+    assert MEMORY["full"].expected(1) == pytest.approx(1.2 * GB)
+    with pytest.raises(ValueError, match=r"needs about 1\.2 GB .*; 1\.0 GB is available"):
+        choose("full", cores=2, available=1 * GB)
 
 
 def test_workers_asked_for_are_given_with_the_memory_they_need():
