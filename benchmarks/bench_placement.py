@@ -7,8 +7,10 @@ scenarios/impact_position_1.toml`` (the uncontrolled 1 s co-simulation, no figur
 and CPU time. Then the whole sweep with 1 worker and with 2 (each from an empty folder:
 the shared basis, 24 radiator runs, 3 impact co-simulations and their correlations, then
 every case), the wall time to the first finished case (the basis) and of the cases'
-stage, and the speed-up (goal: at least 1.8x). Last, one case (``placement.evaluate``)
-in this process: its wall and CPU time as a fraction of the baseline run.
+stage, and the speed-up (goal: at least 1.8x), with the peak memory (RSS and PSS,
+``memory.py``) of the largest worker process and of this process. Last, one case
+(``placement.evaluate``) in this process: its wall and CPU time as a fraction of the
+baseline run.
 
     python benchmarks/bench_placement.py [--size full|quick]
 """
@@ -22,6 +24,7 @@ import time
 from pathlib import Path
 
 from baseline import baseline_run, cpu_seconds
+from memory import GB, Sampler
 from results import add_save_option, saved
 
 from orchestrator.sweep import placement
@@ -39,12 +42,21 @@ def sweep(path: Path, folder: Path, workers: int) -> dict[str, float]:
             first.append(time.perf_counter())
 
     wall, cpu = time.perf_counter(), cpu_seconds()
-    outcome = run_sweep(path, folder, workers=workers, say=say)
+    with Sampler() as sampler:
+        outcome = run_sweep(path, folder, workers=workers, say=say)
     end = time.perf_counter()
     if outcome.failed:
         raise SystemExit(f"{len(outcome.failed)} cases failed: {outcome.failed}")
+    main = sampler.main.pid
+    children = [peaks for pid, peaks in sampler.per_process.items() if pid != main]
+    worker_rss = max((peaks["rss"][0] for peaks in children), default=0)
+    worker_pss = max((peaks["pss"][0] for peaks in children), default=0)
+    assert sampler.peak_pss is not None and sampler.peak_rss is not None
     return {"wall": end - wall, "cpu": cpu_seconds() - cpu, "basis": first[0] - wall,
-            "cases": end - first[0], "count": len(outcome.rows)}
+            "cases": end - first[0], "count": len(outcome.rows),
+            "worker_rss": worker_rss / GB, "worker_pss": worker_pss / GB,
+            "main_pss": sampler.per_process[main]["pss"][0] / GB,
+            "sum_pss": sampler.peak_pss.pss / GB, "sum_rss": sampler.peak_rss.rss / GB}
 
 
 def main() -> None:
@@ -69,6 +81,10 @@ def benchmark(args: argparse.Namespace) -> None:
                   f"{figures['wall']:7.1f} s (basis {figures['basis']:6.1f} s, cases "
                   f"{figures['cases']:6.1f} s)   cpu of this process and finished children "
                   f"{figures['cpu']:7.1f} s   = {figures['wall'] / base_wall:6.1f} baseline runs")
+            print(f"  memory: largest worker peak RSS {figures['worker_rss']:.2f} GB, PSS "
+                  f"{figures['worker_pss']:.2f} GB (goal: at most 1 GB); this process PSS "
+                  f"{figures['main_pss']:.2f} GB; peak sum over the processes RSS "
+                  f"{figures['sum_rss']:.2f} GB, PSS {figures['sum_pss']:.2f} GB")
         print(f"speed-up, 2 workers over 1: whole sweep {runs[1]['wall'] / runs[2]['wall']:.2f}x, "
               f"basis {runs[1]['basis'] / runs[2]['basis']:.2f}x, cases "
               f"{runs[1]['cases'] / runs[2]['cases']:.2f}x (goal: at least 1.8x)")

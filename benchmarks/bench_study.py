@@ -6,14 +6,15 @@ study and three times after: the median of the six. Then the whole study
 (twelve cases, every column: thesis LMS, accelerated, exact optimum, coupled
 verification, iterative learning, constrained variants, report) with the wall time
 of each stage summed over the processes, and the whole as a ratio to the baseline.
-Goal: the whole study within 40 baseline runs on 2 cores.
+Goal: the whole study within 25 baseline runs on 2 cores.
 
 Memory, while the study runs: every ~0.2 s a thread of this process samples the
 resident set (RSS) and the proportional set size (PSS: shared pages split among the
 processes that map them) of this process and all its children, summed; printed are the
 peak of each sum, each process's peak, and what every process was doing at the peak
 (the study's stage, its case, and the last progress line printed). Goal (of the
-memory issue): at most 2 GB summed over the processes with two workers.
+memory issue): at most 2 GB summed over the processes with two workers. Then how
+often each FMU was loaded and how often an instance was reset for another run.
 
     python benchmarks/bench_study.py [--physics correct|thesis-literal|both] [--quick]
 """
@@ -27,20 +28,17 @@ import io
 import os
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import psutil
 from baseline import baseline_runs, cpu_seconds, median_run
+from memory import GB, SAMPLE_INTERVAL, Sample, Sampler
 from results import add_save_option, saved
 
+from orchestrator.cosim.slave import Slave
 from orchestrator.study import cases, thesis
-
-SAMPLE_INTERVAL = 0.2  # s, between memory samples
-GB = 1e9
 
 
 def main() -> None:
@@ -60,11 +58,13 @@ def benchmark(args: argparse.Namespace) -> None:
     size = cases.QUICK if args.quick else cases.FULL
     with tempfile.TemporaryDirectory(prefix="bench_study_") as folder:
         with Events(Path(folder) / "events.log") as events, \
-                Sampler(events) as sampler:
+                Sampler() as sampler:
             wall, cpu = time.perf_counter(), cpu_seconds()
             report = thesis.thesis_study(Path(folder) / "study", size, physics, jobs=2)
             study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
-        memory = sampler.summary(events.read())
+        logged = events.read()
+        memory = memory_summary(sampler, logged)
+        loads = fmu_counts(logged)
         timings = (Path(report).parent / "timings.txt").read_text() \
             if (Path(report).parent / "timings.txt").exists() else ""
     runs = before + baseline_runs(when=" after the study")
@@ -74,8 +74,9 @@ def benchmark(args: argparse.Namespace) -> None:
           f"2 processes)")
     print(timings, end="")
     print(f"  whole study: wall {study_wall:8.1f} s   cpu {study_cpu:8.1f} s   "
-          f"= {study_wall / base_wall:6.1f} baseline runs (goal: at most 40)")
+          f"= {study_wall / base_wall:6.1f} baseline runs (goal: at most 25)")
     print(memory)
+    print(loads)
 
 
 # ---------------------------------------------------------------------------- events
@@ -131,8 +132,23 @@ class Events:
             finally:
                 log("done", f"{study.physics} {impact}-{control}")
 
+        self.load, self.reset = Slave.__init__, Slave.reset
+        load, reset = self.load, self.reset
+
+        @functools.wraps(load)
+        def logged_load(slave: Slave, fmu_path, *rest, **named) -> None:
+            log("fmu load", Path(fmu_path).stem)
+            load(slave, fmu_path, *rest, **named)
+
+        @functools.wraps(reset)
+        def logged_reset(slave: Slave) -> None:
+            log("fmu reset", Path(slave.fmu_path).stem)
+            reset(slave)
+
         cases.Study.stage = logged_stage  # type: ignore[method-assign]
         thesis.run_case = logged_case
+        Slave.__init__ = logged_load  # type: ignore[method-assign]
+        Slave.reset = logged_reset  # type: ignore[method-assign]
         self.stdout = contextlib.redirect_stdout(Stamped(sys.stdout, log))
         self.stdout.__enter__()
         return self
@@ -141,6 +157,8 @@ class Events:
         self.stdout.__exit__(*exc)
         cases.Study.stage = self.stage  # type: ignore[method-assign]
         thesis.run_case = self.run_case
+        Slave.__init__ = self.load  # type: ignore[method-assign]
+        Slave.reset = self.reset  # type: ignore[method-assign]
         os.close(self.fd)
 
     def read(self) -> list[Event]:
@@ -198,6 +216,27 @@ def doing(events: list[Event], pid: int, at: float) -> str:
     return f"{case}: {stages}" if case else stages
 
 
+def fmu_counts(events: list[Event]) -> str:
+    """How often each FMU was loaded (extracted, its library loaded, instantiated) and
+    reset for another run (fmi2Reset), and by how many processes."""
+    counts: dict[str, dict[str, int]] = {}
+    loaders: set[int] = set()
+    for event in events:
+        if event.kind in ("fmu load", "fmu reset"):
+            kind = event.kind.split()[1]
+            counts.setdefault(event.text, {"load": 0, "reset": 0})[kind] += 1
+            if kind == "load":
+                loaders.add(event.pid)
+    loads = sum(c["load"] for c in counts.values())
+    resets = sum(c["reset"] for c in counts.values())
+    lines = [f"FMU instances: {loads} loads (extract, load, fmi2Instantiate) in "
+             f"{len(loaders)} processes, {resets} resets (fmi2Reset) for another run, "
+             f"{loads + resets} runs of an instance in all"]
+    for name, c in sorted(counts.items()):
+        lines.append(f"  {name:<18} loaded {c['load']:4d}   reset {c['reset']:4d}")
+    return "\n".join(lines)
+
+
 def last_line(events: list[Event], at: float) -> str:
     """The last progress line printed (by any process) before ``at``, and when."""
     lines = [e for e in events if e.kind == "line" and e.time <= at]
@@ -212,145 +251,52 @@ def role(events: list[Event], pid: int, main: int) -> str:
     return "case worker" if "case" in kinds else "path worker" if "enter" in kinds else "child"
 
 
-# ---------------------------------------------------------------------------- sampling
+# ---------------------------------------------------------------------------- memory
 
 
-@dataclass
-class Sample:
-    time: float
-    memory: dict[int, tuple[int, int]]  # pid -> (RSS, PSS) bytes
-    system: int  # bytes in use on the machine (total - available)
+def memory_summary(sampler: Sampler, events: list[Event]) -> str:
+    """The memory lines printed after the timings."""
+    if sampler.peak_rss is None or sampler.peak_pss is None or sampler.peak_system is None:
+        return "memory: no samples"
+    main = sampler.main.pid
+    roles = {pid: role(events, pid, main) for pid in sampler.per_process}
+    workers = [pid for pid, name in roles.items() if name != "main"]
+    lines = [f"memory (RSS and PSS of this process and its children, {sampler.count} "
+             f"samples every {SAMPLE_INTERVAL} s, longest gap {sampler.longest_gap:.1f} s):"]
 
-    @property
-    def rss(self) -> int:
-        return sum(rss for rss, _ in self.memory.values())
+    def at_peak(name: str, sample: Sample, value: int) -> None:
+        lines.append(f"  peak {name} sum {value / GB:6.2f} GB at "
+                     f"{sample.time - sampler.started:.1f} s into the study, "
+                     f"{len(sample.memory)} processes; last line "
+                     f"{last_line(events, sample.time)}")
+        for pid, (rss, pss) in sorted(sample.memory.items(), key=lambda kv: -kv[1][1]):
+            lines.append(f"    {roles.get(pid, 'child'):<12} {pid:>7}  RSS {rss / GB:6.2f} GB"
+                         f"  PSS {pss / GB:6.2f} GB   {doing(events, pid, sample.time)}")
 
-    @property
-    def pss(self) -> int:
-        return sum(pss for _, pss in self.memory.values())
-
-
-@dataclass
-class Sampler:
-    """RSS and PSS of this process and its children (recursive) every SAMPLE_INTERVAL s
-    in a background thread while the block runs; keeps the samples at the peak of each
-    sum, each process's peak and the machine's."""
-
-    events: Events
-    count: int = 0
-    longest_gap: float = 0.0
-    started: float = 0.0
-    peak_rss: Sample | None = None
-    peak_pss: Sample | None = None
-    peak_system: Sample | None = None
-    per_process: dict[int, dict[str, tuple[int, float]]] = field(default_factory=dict)
-    concurrent: int = 0  # most children at once
-
-    def __post_init__(self) -> None:
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.run, name="memory sampler", daemon=True)
-        self.main = psutil.Process()
-        self.known: dict[int, psutil.Process] = {}
-
-    def __enter__(self) -> Sampler:
-        self.started = time.monotonic()
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        self.thread.join()
-
-    def run(self) -> None:
-        last = time.monotonic()
-        while True:
-            self.take()
-            now = time.monotonic()
-            self.longest_gap = max(self.longest_gap, now - last)
-            last = now
-            if self.stop.wait(SAMPLE_INTERVAL):
-                self.take()
-                return
-
-    def process(self, pid: int) -> psutil.Process:
-        """The same psutil.Process per pid (its create time guards against reuse)."""
-        if pid not in self.known:
-            self.known[pid] = psutil.Process(pid)
-        return self.known[pid]
-
-    def take(self) -> None:
-        at = time.monotonic()
-        memory: dict[int, tuple[int, int]] = {}
-        try:
-            children = self.main.children(recursive=True)
-        except psutil.Error:
-            children = []
-        self.concurrent = max(self.concurrent, len(children))
-        for proc in [self.main, *children]:
-            try:
-                info = self.process(proc.pid).memory_full_info()
-            except psutil.Error:  # gone between listing and reading
-                continue
-            memory[proc.pid] = (info.rss, info.pss)
-        virtual = psutil.virtual_memory()
-        sample = Sample(at, memory, virtual.total - virtual.available)
-        self.count += 1
-        if self.peak_rss is None or sample.rss > self.peak_rss.rss:
-            self.peak_rss = sample
-        if self.peak_pss is None or sample.pss > self.peak_pss.pss:
-            self.peak_pss = sample
-        if self.peak_system is None or sample.system > self.peak_system.system:
-            self.peak_system = sample
-        for pid, (rss, pss) in memory.items():
-            peaks = self.per_process.setdefault(pid, {"rss": (0, at), "pss": (0, at)})
-            if rss > peaks["rss"][0]:
-                peaks["rss"] = (rss, at)
-            if pss > peaks["pss"][0]:
-                peaks["pss"] = (pss, at)
-
-    def summary(self, events: list[Event]) -> str:
-        """The memory lines printed after the timings."""
-        if self.peak_rss is None or self.peak_pss is None or self.peak_system is None:
-            return "memory: no samples"
-        main = self.main.pid
-        roles = {pid: role(events, pid, main) for pid in self.per_process}
-        workers = [pid for pid, name in roles.items() if name != "main"]
-        lines = [f"memory (RSS and PSS of this process and its children, {self.count} "
-                 f"samples every {SAMPLE_INTERVAL} s, longest gap {self.longest_gap:.1f} s):"]
-
-        def at_peak(name: str, sample: Sample, value: int) -> None:
-            lines.append(f"  peak {name} sum {value / GB:6.2f} GB at "
-                         f"{sample.time - self.started:.1f} s into the study, "
-                         f"{len(sample.memory)} processes; last line "
-                         f"{last_line(events, sample.time)}")
-            for pid, (rss, pss) in sorted(sample.memory.items(), key=lambda kv: -kv[1][1]):
-                lines.append(f"    {roles.get(pid, 'child'):<12} {pid:>7}  RSS {rss / GB:6.2f} GB"
-                             f"  PSS {pss / GB:6.2f} GB   {doing(events, pid, sample.time)}")
-
-        at_peak("RSS", self.peak_rss, self.peak_rss.rss)
-        at_peak("PSS", self.peak_pss, self.peak_pss.pss)
-        rss_pid = max(self.per_process, key=lambda pid: self.per_process[pid]["rss"][0])
-        pss_pid = max(self.per_process, key=lambda pid: self.per_process[pid]["pss"][0])
-        for name, pid in (("RSS", rss_pid), ("PSS", pss_pid)):
-            value, at = self.per_process[pid][name.lower()]
-            lines.append(f"  largest single process {name} {value / GB:6.2f} GB: {roles[pid]} "
-                         f"{pid} at {at - self.started:.1f} s, {doing(events, pid, at)}")
-        lines.append("  per process peak:")
-        for pid in sorted(self.per_process, key=lambda pid: (roles[pid] != "main", pid)):
-            (rss, rss_at), (pss, pss_at) = (self.per_process[pid]["rss"],
-                                            self.per_process[pid]["pss"])
-            lines.append(f"    {roles[pid]:<12} {pid:>7}  RSS {rss / GB:6.2f} GB "
-                         f"({doing(events, pid, rss_at)})  PSS {pss / GB:6.2f} GB "
-                         f"({doing(events, pid, pss_at)})")
-        lines.append(f"  worker processes: {self.concurrent} at most at once, {len(workers)} "
-                     f"over the study ({sum(roles[p] == 'path worker' for p in workers)} path "
-                     f"workers, {sum(roles[p] == 'case worker' for p in workers)} case workers)")
-        system = self.peak_system
-        lines.append(f"  machine memory in use (total - available) at most {system.system / GB:.2f}"
-                     f" GB, at {system.time - self.started:.1f} s (the PSS sum then "
-                     f"{system.pss / GB:.2f} GB)")
-        lines.append("  goal: at most 2 GB summed over the processes (PSS) with two workers")
-        return "\n".join(lines)
+    at_peak("RSS", sampler.peak_rss, sampler.peak_rss.rss)
+    at_peak("PSS", sampler.peak_pss, sampler.peak_pss.pss)
+    rss_pid = max(sampler.per_process, key=lambda pid: sampler.per_process[pid]["rss"][0])
+    pss_pid = max(sampler.per_process, key=lambda pid: sampler.per_process[pid]["pss"][0])
+    for name, pid in (("RSS", rss_pid), ("PSS", pss_pid)):
+        value, at = sampler.per_process[pid][name.lower()]
+        lines.append(f"  largest single process {name} {value / GB:6.2f} GB: {roles[pid]} "
+                     f"{pid} at {at - sampler.started:.1f} s, {doing(events, pid, at)}")
+    lines.append("  per process peak:")
+    for pid in sorted(sampler.per_process, key=lambda pid: (roles[pid] != "main", pid)):
+        (rss, rss_at), (pss, pss_at) = (sampler.per_process[pid]["rss"],
+                                        sampler.per_process[pid]["pss"])
+        lines.append(f"    {roles[pid]:<12} {pid:>7}  RSS {rss / GB:6.2f} GB "
+                     f"({doing(events, pid, rss_at)})  PSS {pss / GB:6.2f} GB "
+                     f"({doing(events, pid, pss_at)})")
+    lines.append(f"  worker processes: {sampler.concurrent} at most at once, {len(workers)} "
+                 f"over the study ({sum(roles[p] == 'path worker' for p in workers)} path "
+                 f"workers, {sum(roles[p] == 'case worker' for p in workers)} case workers)")
+    system = sampler.peak_system
+    lines.append(f"  machine memory in use (total - available) at most {system.system / GB:.2f}"
+                 f" GB, at {system.time - sampler.started:.1f} s (the PSS sum then "
+                 f"{system.pss / GB:.2f} GB)")
+    lines.append("  goal: at most 2 GB summed over the processes (PSS) with two workers")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
