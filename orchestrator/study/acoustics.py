@@ -14,7 +14,8 @@ and levels are in dB re 1 pJ (ENERGY_REFERENCE of fmus/physics/radiation.py).
 Contents: one-third-octave bands (IEC 61260-1:2014, base 10) and the energy in each
 (Parseval on the zero-padded rfft, brick-wall partition of frequency); the A-weighting
 (IEC 61672-1:2013, Annex E) and the A-weighted energy; WAV files of a receiver's
-pressure at an audio rate (pascals, 32-bit float); directivity maps over the hemisphere
+pressure at an audio rate, calibrated (32-bit float, 1.0 = a stated pressure in Pa) and
+for listening (16-bit, peak at -1 dBFS); directivity maps over the hemisphere
 and band charts (PNG, drawn off-screen with Agg); a band table for Markdown or CSV.
 """
 
@@ -292,7 +293,15 @@ def _resampling_ratio(dt: float, rate: int) -> tuple[int, int]:
     return ratio.numerator, ratio.denominator
 
 
-def _resample(pressure: np.ndarray, dt: float, rate: int) -> np.ndarray:
+def audio_samples(pressure: np.ndarray, dt: float, rate: int = 44100) -> np.ndarray:
+    """One receiver's pressure record (n,) in Pa, sampled at ``dt`` s, resampled to
+    ``rate`` Hz (Pa).
+
+    By scipy.signal.resample_poly with the exact rational up/down = rate * dt and a
+    longer anti-aliasing FIR than its default (Kaiser beta 10, +-40 samples of the
+    slower rate: energy gain flat to 1e-5 up to 0.92 of the lower Nyquist, where the
+    default's ripple reaches 4e-3), so the band below the record's Nyquist keeps its
+    energy, sum y^2 / rate = sum p^2 dt."""
     p = np.asarray(pressure, dtype=float)
     if p.ndim != 1 or p.size < 1:
         raise ValueError(f"pressure must be one receiver's record (n,), got shape {p.shape}")
@@ -305,37 +314,52 @@ def _resample(pressure: np.ndarray, dt: float, rate: int) -> np.ndarray:
     return scipy.signal.resample_poly(p, up, down, window=taps)
 
 
-def write_wav(path: str | Path, pressure: np.ndarray, dt: float, rate: int = 44100) -> Path:
-    """Write one receiver's pressure record (n,) in Pa, sampled at ``dt`` s, to a WAV file
-    at ``rate`` Hz; return the path.
-
-    Resampled by scipy.signal.resample_poly with the exact rational up/down = rate * dt
-    and a longer anti-aliasing FIR than its default (Kaiser beta 10, +-40 samples of the
-    slower rate: energy gain flat to 1e-5 up to 0.92 of the lower Nyquist, where the
-    default's ripple reaches 4e-3), so the band below the record's Nyquist keeps its
-    energy, sum y^2 / rate = sum p^2 dt. Written as 32-bit float samples in pascals, not
-    normalised: levels stay physical (a sample of 1.0 is 1 Pa, 94 dB SPL; players take
-    +-1 as full scale), so an uncontrolled and a controlled file compare as heard.
-    """
-    path = Path(path)
-    samples = _resample(pressure, dt, rate).astype(np.float32)
-    scipy.io.wavfile.write(path, int(rate), samples)
-    return path
+LISTENING_PEAK_DBFS = -1.0  # dB re full scale: the listening file's peak
+_FULL_SCALES = (1.0, 2.0, 5.0)  # Pa, times powers of ten: the calibrated files' scales
 
 
-def write_comparison_wav(path: str | Path, uncontrolled: np.ndarray, controlled: np.ndarray,
-                         dt: float, rate: int = 44100, gap: float = 0.5) -> Path:
+@dataclass(frozen=True)
+class ComparisonWavs:
+    """The two WAV files of a comparison (uncontrolled, ``gap`` s of silence, controlled):
+    ``calibrated``, 32-bit float with 1.0 = ``scale_pa`` Pa (in its name; never
+    clipping), and ``listening``, 16-bit with its peak at LISTENING_PEAK_DBFS and the
+    same ``gain`` (full scale per Pa) over both halves, so the reduction is heard."""
+
+    calibrated: Path
+    listening: Path
+    scale_pa: float
+    gain: float
+    gap_s: float
+
+
+def calibrated_scale(peak: float) -> float:
+    """The smallest full scale (Pa) of 1, 2 or 5 times a power of ten above ``peak`` (Pa)."""
+    if not (math.isfinite(peak) and peak > 0.0):
+        raise ValueError(f"peak must be a finite pressure > 0 Pa, got {peak!r}")
+    decade = 10.0 ** math.floor(math.log10(peak))
+    return next(m * decade * ten for ten in (1.0, 10.0) for m in _FULL_SCALES
+                if m * decade * ten > peak)
+
+
+def write_comparison_wavs(stem: str | Path, uncontrolled: np.ndarray, controlled: np.ndarray,
+                          dt: float, rate: int = 44100, gap: float = 0.5) -> ComparisonWavs:
     """Write the uncontrolled record, ``gap`` s of silence, then the controlled record
-    (each (n,) in Pa at ``dt`` s) to one WAV file as ``write_wav`` does (32-bit float, Pa,
-    not normalised), so that the reduction can be heard; return the path."""
+    (each (n,) in Pa at ``dt`` s, resampled by ``audio_samples``) to
+    ``{stem}-calibrated-{scale}Pa.wav`` and ``{stem}-listening.wav``."""
     if not (math.isfinite(gap) and gap >= 0.0):
         raise ValueError(f"gap must be a finite number >= 0 s, got {gap!r}")
-    path = Path(path)
     silence = np.zeros(round(gap * rate))
-    samples = np.concatenate([_resample(uncontrolled, dt, rate), silence,
-                              _resample(controlled, dt, rate)]).astype(np.float32)
-    scipy.io.wavfile.write(path, int(rate), samples)
-    return path
+    pascals = np.concatenate([audio_samples(uncontrolled, dt, rate), silence,
+                              audio_samples(controlled, dt, rate)])
+    peak = float(np.max(np.abs(pascals)))
+    scale = calibrated_scale(peak)
+    calibrated = Path(f"{stem}-calibrated-{scale:g}Pa.wav")
+    scipy.io.wavfile.write(calibrated, int(rate), (pascals / scale).astype(np.float32))
+    gain = 10.0 ** (LISTENING_PEAK_DBFS / 20.0) / peak
+    listening = Path(f"{stem}-listening.wav")
+    pcm = np.round(pascals * gain * 32767.0).astype(np.int16)
+    scipy.io.wavfile.write(listening, int(rate), pcm)
+    return ComparisonWavs(calibrated, listening, scale, gain, gap)
 
 
 # ---------------------------------------------------------------------------- figures

@@ -33,6 +33,7 @@ from . import acoustics
 from .acoustics import fixed_layout, save_figure
 from .cases import FULL, TABLE_5_1, Case, Size, Study
 from .identification import reduction_db
+from .summary import summary_section
 
 DIGITS = 1  # decimals of every dB value in the Markdown tables and text (the thesis's 0.1 dB)
 FORCE_DIGITS = 1  # decimals of forces in N
@@ -315,17 +316,21 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
                        f"from the pressure records sampled every {T:g} s."
                        f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
                                                                                 energies)))
+    wavs = acoustics.write_comparison_wavs(f"{stem}-receiver-1", records["uncontrolled"][0],
+                                           records["controlled"][0], T)
     files = {
         "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title),
         "band_table": band_md,
         "directivity": acoustics.directivity_maps(primary.positions, primary.areas, receiver,
                                                   f"{stem}-directivity.png", title),
-        "wav": acoustics.write_comparison_wav(f"{stem}-receiver-1.wav", records["uncontrolled"][0],
-                                              records["controlled"][0], T)}
+        "wav_calibrated": wavs.calibrated, "wav_listening": wavs.listening}
     radiator = {label: run.result.summary["radiated_energy_j"] for label, run in (
         ("uncontrolled", study.uncontrolled[case.impact]), ("controlled", case.learning.final.run))}
     u, c = numbers["uncontrolled"], numbers["controlled"]
-    return {"impact": case.impact, "control": case.control, **numbers,
+    audio = {"receiver": 1, "receiver_position_m": [float(v) for v in primary.positions[0]],
+             "calibrated_scale_pa": wavs.scale_pa, "listening_gain_per_pa": wavs.gain,
+             "gap_s": wavs.gap_s}
+    return {"impact": case.impact, "control": case.control, **numbers, "audio": audio,
             "broadband_reduction_db": reduction_db(c["broadband_j"], u["broadband_j"]),
             "a_weighted_reduction_db": reduction_db(c["a_weighted_j"], u["a_weighted_j"]),
             "radiator_energy_j": radiator,
@@ -410,10 +415,14 @@ def _size_text(size: Mapping) -> str:
             f"stability bound 2/λ_max, up to {size['learning_iterations']} learning iterations")
 
 
+def _heading() -> str:
+    return "# Active control of impact noise: the thesis study\n"
+
+
 def _introduction(results: Mapping[str, dict], size_label: str) -> str:
     sizes = {_size_text(r["size"]) for r in results.values()}
     return (
-        "# Active control of impact noise: the thesis study\n\n"
+        "## The study\n\n"
         "A steel sphere dropped from 5 cm on a baffled Plexiglas plate, co-simulated with FMI "
         "2.0 FMUs, and a point force at a control position that cancels part of the radiated "
         "sound: impact positions 1 to 3 times control positions 1 to 4, as in the thesis's "
@@ -455,10 +464,26 @@ def _figures_section(result: Mapping, folder: Path) -> str:
                       _link("bands", files["bands"], folder),
                       _link("band table", files["band_table"], folder),
                       _link("directivity", files["directivity"], folder),
-                      _link("WAV", files["wav"], folder)])
+                      _link("listening", files["wav_listening"], folder),
+                      _link(f"1.0 = {case['acoustics']['audio']['calibrated_scale_pa']:g} Pa",
+                            files["wav_calibrated"], folder)])
     return (f"### {result['physics']}\n\n"
             + markdown(["case", "active force", "LMS error", "bands", "band table",
-                        "directivity", "receiver 1 (uncontrolled, then controlled)"], lines))
+                        "directivity", "WAV for listening", "WAV calibrated"], lines)
+            + "\n\n" + _audio_note(result))
+
+
+def _audio_note(result: Mapping) -> str:
+    """Where the WAV files listen, in what order, and their scales."""
+    audio = result["cases"][0]["acoustics"]["audio"]
+    x, y, z = audio["receiver_position_m"]
+    return (f"Each WAV file is receiver {audio['receiver']}, at ({x:.3f}, {y:.3f}, {z:.3f}) m "
+            f"(the plate's corner at the origin, z up from the baffle): the uncontrolled "
+            f"record, {audio['gap_s']:g} s of silence, then the controlled record (the final "
+            f"learned run), at 44.1 kHz. The calibrated file is 32-bit float, its sample 1.0 "
+            f"the pressure in its name (never clipping); the listening file is 16-bit, its "
+            f"peak at {acoustics.LISTENING_PEAK_DBFS:g} dBFS, one gain for both halves, so "
+            f"the reduction is heard as it is.")
 
 
 def _acoustics_section(result: Mapping) -> str:
@@ -692,7 +717,8 @@ def differences(results: Mapping[str, dict]) -> str:
 
 def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mapping[str, float],
                  size_label: str) -> Path:
-    """report.md in ``folder``: introduction, the tables of every physics in ``results``
+    """report.md in ``folder``: the summary (``summary.py``), introduction, the tables of
+    every physics in ``results``
     (physics -> ``write_study_report``), the comparison with Table 5.1, links to the
     figures, the acoustic summary, the wall time of each stage (s) and the differences
     from the thesis. Links are relative to ``folder``."""
@@ -702,7 +728,11 @@ def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mappi
     def section(heading: str, draw: Callable[[Mapping], str]) -> str:
         return heading + "".join(draw(results[p]) + "\n" for p in order)
 
+    rows = {physics: result["rows"] for physics, result in results.items()}
+    receivers = next(iter(results.values()))["size"]["receivers"]
     text = "\n".join([
+        _heading(),
+        summary_section(rows, receivers, folder),
         _introduction(results, size_label),
         *(_results_section(results[p], folder) for p in order),
         _comparison_section(results),

@@ -101,35 +101,46 @@ def test_a_weighted_energy_of_tones():
         assert 10.0 * math.log10(weighted / plain) == pytest.approx(expected, abs=1.5e-3)
 
 
-def test_wav_round_trip_keeps_rate_length_and_energy(tmp_path):
+def test_audio_samples_keep_length_energy_and_peak():
     t = np.arange(2500) * DT
     pressure = 0.3 * np.exp(-t / 0.08) * np.sin(2.0 * math.pi * 400.0 * t)
-    path = acoustics.write_wav(tmp_path / "tone.wav", pressure, DT, rate=44100)
-    rate, samples = scipy.io.wavfile.read(path)
-    assert rate == 44100 and samples.dtype == np.float32
+    samples = acoustics.audio_samples(pressure, DT, rate=44100)
     assert samples.size == math.ceil(pressure.size * 441 / 50)
-    energy = float(np.sum(samples.astype(float) ** 2) / rate)
+    energy = float(np.sum(samples**2) / 44100)
     assert energy == pytest.approx(float(np.sum(pressure**2) * DT), rel=5e-5)  # 1.7e-5
     # Pa; measured +7.5e-3, the record resampled to 44.1 kHz
     assert np.max(np.abs(samples)) == pytest.approx(np.max(np.abs(pressure)), rel=0.02)
     high = _hann_tone(2000.0, duration=0.5)  # near the top of the band: the filter is flat
-    rate, samples = scipy.io.wavfile.read(acoustics.write_wav(tmp_path / "high.wav", high, DT))
-    energy = float(np.sum(samples.astype(float) ** 2) / rate)
+    energy = float(np.sum(acoustics.audio_samples(high, DT) ** 2) / 44100)
     assert energy == pytest.approx(float(np.sum(high**2) * DT), rel=2e-5)  # measured 6.9e-6
 
 
-def test_comparison_wav_is_both_records_with_a_gap(tmp_path):
+@pytest.mark.parametrize(("peak", "scale"), [(1.26, 2.0), (1.0, 2.0), (0.049, 0.05),
+                                             (9.0, 10.0), (5.0, 10.0), (3e-3, 5e-3)])
+def test_the_calibrated_scale_is_the_next_1_2_5_step_above_the_peak(peak, scale):
+    assert acoustics.calibrated_scale(peak) == pytest.approx(scale, rel=1e-12)
+
+
+def test_comparison_wavs_calibrated_and_for_listening(tmp_path):
     t = np.arange(2500) * DT
-    loud = np.exp(-t / 0.08) * np.sin(2.0 * math.pi * 400.0 * t)
-    path = acoustics.write_comparison_wav(tmp_path / "pair.wav", loud, 0.1 * loud, DT,
-                                          rate=44100, gap=0.5)
-    rate, samples = scipy.io.wavfile.read(path)
+    loud = 1.51 * np.exp(-t / 0.08) * np.sin(2.0 * math.pi * 400.0 * t)  # would clip at 1 Pa
+    wavs = acoustics.write_comparison_wavs(tmp_path / "pair", loud, 0.1 * loud, DT, gap=0.5)
+    assert wavs.calibrated.name == "pair-calibrated-2Pa.wav" and wavs.scale_pa == 2.0
     one = math.ceil(loud.size * 441 / 50)
-    assert rate == 44100 and samples.size == 2 * one + 22050
-    first = float(np.sum(samples[:one].astype(float) ** 2))
-    second = float(np.sum(samples[one + 22050:].astype(float) ** 2))
-    assert 10.0 * math.log10(first / second) == pytest.approx(20.0, abs=1.5e-9)  # 4.7e-10 dB
-    assert not np.any(samples[one:one + 22050])
+    pascals = np.concatenate([acoustics.audio_samples(loud, DT), np.zeros(22050),
+                              acoustics.audio_samples(0.1 * loud, DT)])
+    rate, calibrated = scipy.io.wavfile.read(wavs.calibrated)
+    assert rate == 44100 and calibrated.dtype == np.float32 and calibrated.size == 2 * one + 22050
+    assert np.max(np.abs(calibrated)) < 1.0  # no clipping
+    assert np.allclose(calibrated * wavs.scale_pa, pascals, rtol=0.0, atol=2e-7 * 2.0)
+    rate, listening = scipy.io.wavfile.read(wavs.listening)
+    assert rate == 44100 and listening.dtype == np.int16 and listening.size == calibrated.size
+    peak_dbfs = 20.0 * math.log10(np.max(np.abs(listening.astype(float))) / 32767.0)
+    assert peak_dbfs == pytest.approx(-1.0, abs=0.1)
+    first = float(np.sum(listening[:one].astype(float) ** 2))
+    second = float(np.sum(listening[one + 22050:].astype(float) ** 2))
+    assert 10.0 * math.log10(first / second) == pytest.approx(20.0, abs=0.01)  # one gain
+    assert not np.any(listening[one:one + 22050])
 
 
 def _is_png(path) -> bool:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.io.wavfile
 
-from orchestrator.study import report
+from orchestrator.study import acoustics, report
 from orchestrator.study.cases import QUICK, TABLE_5_1
 from orchestrator.study.thesis import run_study
 
@@ -144,14 +144,20 @@ def test_band_energies_add_up_to_the_broadband_energy(study, result):
             case.learning.final.reduction_db, abs=1e-9)
 
 
-def test_wav_reads_back_at_its_rate(study, result):
-    records, dt = study.listening_records(study.cases[0])
-    pressure = records["uncontrolled"]
-    for computed in result["cases"]:
-        rate, samples = scipy.io.wavfile.read(computed["acoustics"]["files"]["wav"])
-        assert rate == 44100 and samples.dtype == np.float32
-        seconds = 2 * pressure.shape[1] * dt + 0.5
-        assert samples.size == pytest.approx(seconds * rate, abs=1)  # measured 0.16
-        first = samples[:round(pressure.shape[1] * dt * rate)]
-        # measured +3.4e-2, the record resampled to 44.1 kHz
-        assert np.max(np.abs(first)) == pytest.approx(np.max(np.abs(pressure[0])), rel=0.05)
+def test_wavs_are_the_recorded_pressures_calibrated_and_for_listening(study, result):
+    for computed, case in zip(result["cases"], study.cases, strict=True):
+        records, dt = study.listening_records(case)
+        files, audio = computed["acoustics"]["files"], computed["acoustics"]["audio"]
+        pascals = np.concatenate([acoustics.audio_samples(records["uncontrolled"][0], dt),
+                                  np.zeros(round(audio["gap_s"] * 44100)),
+                                  acoustics.audio_samples(records["controlled"][0], dt)])
+        rate, calibrated = scipy.io.wavfile.read(files["wav_calibrated"])
+        assert rate == 44100 and calibrated.dtype == np.float32
+        name = f"-calibrated-{audio['calibrated_scale_pa']:g}Pa.wav"
+        assert str(files["wav_calibrated"]).endswith(name)
+        assert np.max(np.abs(calibrated)) < 1.0
+        scale = audio["calibrated_scale_pa"]
+        assert np.allclose(calibrated * scale, pascals, rtol=0.0, atol=1.2e-7 * scale)
+        rate, listening = scipy.io.wavfile.read(files["wav_listening"])
+        peak_dbfs = 20.0 * np.log10(np.max(np.abs(listening.astype(float))) / 32767.0)
+        assert rate == 44100 and abs(peak_dbfs + 1.0) < 0.1

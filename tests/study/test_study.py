@@ -4,6 +4,7 @@ acceptance figures it must hold (at full size: ``-m slow``)."""
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 import pytest
@@ -34,6 +35,39 @@ def test_every_case_of_both_physics_is_reported(study):
     assert "## Comparison with the thesis's Table 5.1" in text
     for (impact, control), value in TABLE_5_1.items():  # Table 5.1 beside ours, differences
         assert f"| {impact} | {control} | {value:.1f} |" in text.replace("*", "")
+
+
+def test_the_report_opens_with_the_summary_in_table_5_1_layout(study):
+    """The first table of report.md is the summary: impacts as rows, controls as columns,
+    every cell's numbers those of the table files; then the verdict and the plate map."""
+    text = (study / "report.md").read_text()
+    first_table = re.search(r"^\|.*(?:\n\|.*)*", text, re.MULTILINE)
+    assert first_table is not None and text.index("## Summary") < first_table.start()
+    lines = first_table.group(0).splitlines()
+    assert lines[0] == "| impact \\ control | C1 | C2 | C3 | C4 |" and len(lines) == 2 + 3
+    rows = {physics: read_rows(study / physics / "table.csv")
+            for physics in ("correct", "thesis-literal")}
+    for impact, line in enumerate(lines[2:], start=1):
+        cells = [cell.strip() for cell in line.strip("|").split("|")][1:]
+        assert len(cells) == 4
+        for control, cell in enumerate(cells, start=1):
+            values = dict(re.fullmatch(r"(.+) (-?\d+\.\d)", part).groups()
+                          for part in cell.split("<br>"))
+            correct, literal = rows["correct"][(impact, control)], \
+                rows["thesis-literal"][(impact, control)]
+            expected = {"thesis": TABLE_5_1[(impact, control)],
+                        "literal optimum": literal["exact_optimum_db"],
+                        "corrected optimum": correct["exact_optimum_db"],
+                        "effort-limited": correct["effort_penalty_db"]}
+            if correct["learning_runs"] > 1:
+                expected["learned co-simulation"] = correct["learning_db"]
+            assert set(values) == set(expected), (impact, control)
+            for label, value in expected.items():
+                assert float(values[label]) == pytest.approx(value, abs=0.051), label
+    summary = text[text.index("## Summary"):text.index("## The study")]
+    assert "within 1 dB of the thesis" in summary and "N rms" in summary
+    assert "![plate map](plate-map.png)" in summary and "C4 (0.455, 0.585) m" in summary
+    assert (study / "plate-map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_lms_and_accelerated_reach_the_optimum_off_the_impact_point(study):
