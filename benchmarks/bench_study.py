@@ -17,6 +17,7 @@ memory issue): at most 2 GB summed over the processes with two workers. Then how
 often each FMU was loaded and how often an instance was reset for another run.
 
     python benchmarks/bench_study.py [--physics correct|thesis-literal|both] [--quick]
+                                     [--jobs N]
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--physics", choices=("correct", "thesis-literal", "both"),
                         default="correct")
     parser.add_argument("--quick", action="store_true", help="the reduced-size study")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default: 2)")
     args = add_save_option(parser).parse_args()
     with saved(__file__, save=not args.no_save):
         benchmark(args)
@@ -60,7 +62,8 @@ def benchmark(args: argparse.Namespace) -> None:
         with Events(Path(folder) / "events.log") as events, \
                 Sampler() as sampler:
             wall, cpu = time.perf_counter(), cpu_seconds()
-            report = thesis.thesis_study(Path(folder) / "study", size, physics, jobs=2)
+            report = thesis.thesis_study(Path(folder) / "study", size, physics,
+                                         jobs=args.jobs)
             study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
         logged = events.read()
         memory = memory_summary(sampler, logged)
@@ -71,7 +74,7 @@ def benchmark(args: argparse.Namespace) -> None:
     base_wall, _ = median_run(runs)
     print(f"baseline: the median of those {len(runs)} runs, wall {base_wall:.2f} s")
     print(f"study thesis ({', '.join(physics)}, {'reduced' if args.quick else 'full'} size, "
-          f"2 processes)")
+          f"{args.jobs} worker processes)")
     print(timings, end="")
     print(f"  whole study: wall {study_wall:8.1f} s   cpu {study_cpu:8.1f} s   "
           f"= {study_wall / base_wall:6.1f} baseline runs (goal: at most 25)")
