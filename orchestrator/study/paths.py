@@ -358,7 +358,7 @@ def channels(primary: Pressures | None, secondary: Pressures, origin: int = 0) -
 class NodeRecords:
     """The channels' records (R G, n - start) in Pa from interval ``start`` (channel
     r G + g is receiver r at node g), a chunk of channels at a time (``rows``), not
-    held whole: the records of a run whose form is made once (0.2 GB at full size)."""
+    held whole (0.2 GB at full size): read through ``Pressures.node_block``."""
 
     def __init__(self, pressures: Pressures, start: int) -> None:
         self.pressures, self.start = pressures, start
