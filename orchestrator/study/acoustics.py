@@ -33,7 +33,7 @@ import scipy.io.wavfile
 import scipy.signal
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.tri import Triangulation
+from matplotlib.patches import Circle
 
 from fmus.physics.radiation import ENERGY_REFERENCE, LEVEL_FLOOR
 
@@ -43,6 +43,11 @@ BAND_RATIO = 10.0 ** 0.1  # G^(1/3) with the base-10 octave ratio G = 10^(3/10)
 _NOMINAL_MANTISSAS = (1000, 1250, 1600, 2000, 2500, 3150, 4000, 5000, 6300, 8000)
 _RECEIVER_CHUNK = 64  # receivers transformed at a time (bounds the memory of the rfft)
 MAP_SPAN = 40.0  # dB shown below the highest level of a directivity map
+MAP_PIXELS = 241  # per side of a directivity map's interpolated image
+POWER_REFERENCE = 1e-12  # W, of the radiated power's level
+POWER_SPAN = 80.0  # dB shown below the highest radiated power level
+PRESSURE_ZOOM = 0.05  # s, the pressure panel: the first ring of the plate after the impact
+ADDED = 3.0  # dB, a band where control adds more than this is flagged
 RESAMPLING_HALF_LENGTH = 40  # resampling filter half-length, in samples of the slower rate
 RESAMPLING_BETA = 10.0  # Kaiser window of the resampling filter
 
@@ -102,6 +107,13 @@ def third_octave_bands(low: float = 25.0, high: float = 2000.0) -> ThirdOctaveBa
     return ThirdOctaveBands(index, midband, nominal, edges)
 
 
+def highest_band_below(limit: float) -> float:
+    """The midband (Hz) of the highest one-third-octave band whose upper edge is at or below
+    ``limit`` Hz (e.g. 2000 Hz for a model that keeps frequencies below 2.5 kHz)."""
+    last = math.floor(10.0 * math.log10(limit / REFERENCE_FREQUENCY) - 0.5 + 1e-9)
+    return REFERENCE_FREQUENCY * 10.0 ** (last / 10.0)
+
+
 def _records(pressure: np.ndarray, dt: float,
              weights: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     p = np.asarray(pressure, dtype=float)
@@ -129,6 +141,14 @@ def receiver_energies(pressure: np.ndarray, dt: float, weights: np.ndarray | flo
     (R,) in J; their sum is the broadband energy E."""
     p, w = _records(pressure, dt, weights)
     return w * np.einsum("rn,rn->r", p, p) * dt / impedance
+
+
+def radiated_power(pressure: np.ndarray, weights: np.ndarray | float,
+                   impedance: float = IMPEDANCE) -> np.ndarray:
+    """Power through the receivers at each sample, sum_r w_r p_r(n)^2 / (rho0 c0), (n,) in
+    W; its sum times dt is the broadband energy E."""
+    p, w = _records(pressure, 1.0, weights)
+    return np.einsum("r,rn->n", w, p * p) / impedance
 
 
 def broadband_energy(pressure: np.ndarray, dt: float, weights: np.ndarray | float,
@@ -425,13 +445,43 @@ def equal_area_projection(positions: np.ndarray,
     x = np.asarray(positions, dtype=float)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"positions must be (R, 3) in m, got shape {x.shape}")
-    if centre is None:
-        centre = hemisphere_centre(x) if len(x) >= 4 else [*x[:, :2].mean(0), 0.0]
-    r = x - np.asarray(centre, dtype=float)
-    theta = np.arccos(np.clip(r[:, 2] / np.linalg.norm(r, axis=1), -1.0, 1.0))
+    r = directions(x, centre)
+    theta = np.arccos(np.clip(r[:, 2], -1.0, 1.0))
     radius = math.sqrt(2.0) * np.sin(theta / 2.0)
     azimuth = np.arctan2(r[:, 1], r[:, 0])
     return radius * np.cos(azimuth), radius * np.sin(azimuth)
+
+
+def directions(positions: np.ndarray,
+               centre: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+    """Unit vectors (R, 3) from ``centre`` (default: fitted) to receivers (R, 3) in m."""
+    x = np.asarray(positions, dtype=float)
+    if centre is None:
+        centre = hemisphere_centre(x) if len(x) >= 4 else [*x[:, :2].mean(0), 0.0]
+    r = x - np.asarray(centre, dtype=float)
+    return r / np.linalg.norm(r, axis=1)[:, None]
+
+
+def disc_image(positions: np.ndarray, values: np.ndarray,
+               centre: Sequence[float] | np.ndarray | None = None,
+               pixels: int = MAP_PIXELS) -> np.ndarray:
+    """``values`` at receivers (R >= 4, 3) interpolated over the hemisphere (a thin-plate
+    spline in the directions, exact at the receivers) on a ``pixels`` square image of
+    the equal-area disc (rows from y = -1 up; NaN outside the disc)."""
+    from scipy.interpolate import RBFInterpolator
+
+    axis = np.linspace(-1.0, 1.0, pixels)
+    gx, gy = np.meshgrid(axis, axis)
+    rho = np.hypot(gx, gy)
+    inside = rho <= 1.0
+    theta = 2.0 * np.arcsin(np.minimum(rho[inside], 1.0) / math.sqrt(2.0))
+    azimuth = np.arctan2(gy[inside], gx[inside])
+    wanted = np.column_stack([np.sin(theta) * np.cos(azimuth), np.sin(theta) * np.sin(azimuth),
+                              np.cos(theta)])
+    image = np.full(gx.shape, np.nan)
+    image[inside] = RBFInterpolator(directions(positions, centre), values,
+                                    kernel="thin_plate_spline")(wanted)
+    return image
 
 
 def directivity_maps(positions: np.ndarray, weights: np.ndarray,
@@ -444,8 +494,9 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
     ``energies`` maps a label to the energy through each receiver (R,) in J (e.g.
     ``receiver_energies``); drawn is E_r / w_r in dB re 1 pJ/m^2 on the Lambert
     equal-area projection seen from above (``equal_area_projection``: zenith at the
-    centre, rim at radius 1, rings at 30 and 60 deg), interpolated over the receivers'
-    Delaunay triangles. The scale spans ``span`` dB below the highest level of all panels.
+    centre, rim at radius 1, rings at 30 and 60 deg), interpolated smoothly over the
+    hemisphere (``disc_image``; receivers as dots). The scale spans ``span`` dB below the
+    highest level of all panels.
     """
     if not energies:
         raise ValueError("energies must name at least one set of receiver energies")
@@ -462,15 +513,17 @@ def directivity_maps(positions: np.ndarray, weights: np.ndarray,
     fixed_layout(figure, left=0.04, bottom=0.31, right=1.17, top=0.62, gap=0.1)
     width, height = figure.get_size_inches()
     scale = figure.add_axes((1.0 - 0.75 / width, 0.24 / height, 0.21 / width, 4.01 / height))
-    triangulation = Triangulation(x, y) if len(x) >= 3 else None
+    smooth = len(x) >= 4
     ring = np.linspace(0.0, 2.0 * math.pi, 361)
     image = None
     for ax, (label, level) in zip(axes, levels.items(), strict=True):
         shown = np.clip(level, vmin, vmax)
-        if triangulation is not None:
-            image = ax.tripcolor(triangulation, shown, shading="gouraud", cmap="viridis",
-                                 vmin=vmin, vmax=vmax)
-        scatter = ax.scatter(x, y, c=shown, s=4 if triangulation is not None else 40,
+        if smooth:
+            picture = np.clip(disc_image(positions, level, centre), vmin, vmax)
+            image = ax.imshow(picture, extent=(-1.0, 1.0, -1.0, 1.0), origin="lower",
+                              cmap="viridis", vmin=vmin, vmax=vmax, interpolation="bilinear")
+            image.set_clip_path(Circle((0.0, 0.0), 1.0, transform=ax.transData))
+        scatter = ax.scatter(x, y, c=shown, s=2 if smooth else 40,
                              cmap="viridis", vmin=vmin, vmax=vmax, linewidths=0)
         image = image if image is not None else scatter
         for angle in (30.0, 60.0, 90.0):
@@ -536,10 +589,11 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[float]],
 
 
 def band_plot(centres: np.ndarray, energies_by_label: Mapping[str, np.ndarray],
-              path: str | Path, title: str = "") -> Path:
+              path: str | Path, title: str = "", note: str = "") -> Path:
     """PNG bar chart of one-third-octave band levels in dB re 1 pJ, bars grouped per band
-    (nominal ``centres`` in Hz), one colour per label (e.g. uncontrolled, controlled);
-    return the path."""
+    (nominal ``centres`` in Hz), one colour per label (e.g. uncontrolled, controlled), the
+    bands where the last label adds more than ADDED dB to the first marked with the
+    difference; ``note`` (e.g. the band the model resolves) under the title."""
     _, rows = band_table(centres, energies_by_label)
     labels = list(energies_by_label)
     levels = np.array([row[1:1 + len(labels)] for row in rows]).reshape(len(rows), len(labels))
@@ -550,18 +604,65 @@ def band_plot(centres: np.ndarray, energies_by_label: Mapping[str, np.ndarray],
     figure = Figure(figsize=(max(6.0, 0.45 * len(rows) + 2.0), 4.0))
     ax = figure.subplots()
     fixed_layout(figure, left=0.62, bottom=0.71 if len(rows) > 12 else 0.48, right=0.05,
-                 top=0.26)
+                 top=0.26 if not note else 0.5)
     place = np.arange(len(rows))
     width = 0.8 / len(labels)
     for j, label in enumerate(labels):
         ax.bar(place + (j - (len(labels) - 1) / 2.0) * width,
                np.maximum(levels[:, j], floor) - floor, width, bottom=floor, label=label)
+    for centre, added in added_bands(centres, energies_by_label):
+        j = int(np.flatnonzero(np.asarray(centres) == centre)[0])
+        ax.annotate(f"+{added:.0f} dB", (place[j], min(float(levels[j].max()), top) + 1.0),
+                    ha="center", va="bottom", fontsize=7, color="C3", rotation=90)
+    ax.plot([], [], "s", color="C3", markersize=4,
+            label=f"+N dB: control adds more than {ADDED:g} dB")
     ax.set_xticks(place, [f"{row[0]:g}" for row in rows], rotation=90 if len(rows) > 12 else 0)
     ax.set_xlabel("one-third-octave band (Hz)")
     ax.set_ylabel("energy (dB re 1 pJ)")
-    ax.set_ylim(floor, top + 5.0)
+    ax.set_ylim(floor, top + 12.0)
     ax.grid(axis="y", linewidth=0.4)
-    ax.legend()
-    if title:
-        ax.set_title(title)
+    ax.legend(fontsize=8)
+    if title or note:
+        ax.set_title("\n".join(t for t in (title, note) if t), fontsize=9 if note else None)
     return save_figure(figure, path)
+
+
+def time_figure(dt: float, pressure: Mapping[str, np.ndarray], power: Mapping[str, np.ndarray],
+                receiver: str, path: str | Path, title: str = "",
+                zoom: float = PRESSURE_ZOOM) -> Path:
+    """PNG of one receiver's pressure (Pa, first ``zoom`` s) and the radiated power (dB re
+    1 pW, whole record) against time from the record's start (s), one line per label
+    (e.g. uncontrolled, controlled) on each axis; ``receiver`` names where it is heard."""
+    figure = Figure(figsize=(9.0, 6.5))
+    axes = figure.subplots(2, 1)
+    fixed_layout(figure, left=0.9, bottom=0.5, right=0.15, top=0.62, gap=0.75)
+    styles = ({"linewidth": 1.0}, {"linewidth": 0.9, "alpha": 0.85})
+    for (label, p), style in zip(pressure.items(), styles * len(pressure), strict=False):
+        t = np.arange(p.size) * dt
+        keep = t <= zoom
+        axes[0].plot(t[keep], p[keep], label=label, **style)
+    levels = {label: 10.0 * np.log10(np.maximum(w, 1e-300) / POWER_REFERENCE)
+              for label, w in power.items()}
+    top = max(float(level.max()) for level in levels.values())
+    for (label, level), style in zip(levels.items(), styles * len(levels), strict=False):
+        axes[1].plot(np.arange(level.size) * dt, level, label=label, **style)
+    axes[0].set(xlabel="time (s)", ylabel="pressure (Pa)",
+                title=f"pressure at {receiver}, first {zoom:g} s")
+    axes[1].set(xlabel="time (s)", ylabel="radiated power\n(dB re 1 pW)",
+                title="power radiated through the receivers' hemisphere",
+                ylim=(10.0 * math.floor((top - POWER_SPAN) / 10.0), 10.0 * math.ceil(top / 10.0)))
+    for ax in axes:
+        ax.grid(linewidth=0.4)
+        ax.legend(fontsize=8, loc="upper right")
+    if title:
+        figure.suptitle(title)
+    return save_figure(figure, path)
+
+
+def added_bands(centres: np.ndarray, energies_by_label: Mapping[str, np.ndarray],
+                threshold: float = ADDED) -> list[tuple[float, float]]:
+    """The bands (nominal Hz) where the last label's energy exceeds the first's by more
+    than ``threshold`` dB, with that difference (dB): where control adds sound."""
+    energies = [np.asarray(e, dtype=float) for e in energies_by_label.values()]
+    added = level_db(energies[-1]) - level_db(energies[0])
+    return [(float(c), float(d)) for c, d in zip(centres, added, strict=True) if d > threshold]

@@ -55,6 +55,7 @@ class Identification:
     lms: Iterates
     accelerated: Iterates
     optimum: np.ndarray
+    penalised: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the effort-limited, N
     latency: dict[float, float] = field(default_factory=dict)
     effort: dict[str, float] = field(default_factory=dict)
     peak: dict[str, float] = field(default_factory=dict)
@@ -104,9 +105,9 @@ def identify(form: QuadraticForm, sample_period: float, sampled_weight: float,
         late = first + round(latency / sample_period)
         result.latency[latency] = result.reduction(exact_optimum(form, late))
     weight = options.effort * float(form.column[0])
-    penalised = exact_optimum(form, first, effort=weight)
+    result.penalised = penalised = exact_optimum(form, first, effort=weight)
     result.effort = {"weight_j_per_n2": weight, "reduction_db": result.reduction(penalised),
-                     "rms_n": rms(penalised)}
+                     "rms_n": rms(penalised), "peak_n": float(np.abs(penalised).max())}
     limit = options.peak * float(np.abs(optimum).max())
     limited = peak_limited_optimum(form, limit, first, start=optimum)
     result.peak = {"limit_n": limit, "reduction_db": result.reduction(limited),

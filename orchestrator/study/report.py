@@ -32,22 +32,29 @@ from fmus.physics.materials import Plate
 from . import acoustics
 from .acoustics import fixed_layout, save_figure
 from .cases import FULL, TABLE_5_1, Case, Size, Study
-from .identification import reduction_db
+from .identification import reduction_db, rms
 from .summary import summary_section
 
 DIGITS = 1  # decimals of every dB value in the Markdown tables and text (the thesis's 0.1 dB)
 FORCE_DIGITS = 1  # decimals of forces in N
-ZOOM = 0.1  # s, the detail panel of the force figures (the thesis's first 0.1 s)
+IMPACT_ZOOM = 5e-3  # s, the force figures' panel over the impact (it lasts about 0.5 ms)
 CLOSE = 1.0  # dB, "within" of the comparison with the thesis's Table 5.1
 REDUCTION = "dB re the uncontrolled energy"
 LEVEL = "dB re 1 pJ"
 NOTE = (f"Reductions in {REDUCTION} (negative: quieter), forces in N; collocated cases "
-        f"(control at the impact point) in italics, as the thesis marks its trivial cases.")
+        f"(control at the impact point) in italics, as the thesis marks its trivial cases. "
+        f"The effort-limited optimum (an effort penalty of 0.1 of T's diagonal) is the force "
+        f"a user can build; the unconstrained exact optimum is the bound of one point force, "
+        f"its force's slowly varying part, which the plate barely radiates, set by "
+        f"round-off. The coupled verification and iterative learning play the bound's force "
+        f"in the full co-simulation.")
 MAIN_COLUMNS = (  # row key, header ({n}: the thesis LMS's iterations)
     ("thesis_table_5_1_db", "thesis Table 5.1"), ("thesis_lms_db", "thesis LMS ({n} it.)"),
-    ("accelerated_db", "accelerated (CG)"), ("exact_optimum_db", "exact optimum"),
-    ("coupled_db", "coupled verification"), ("learning_db", "iterative learning"),
-    ("force_rms_n", "force rms (N)"), ("force_peak_n", "force peak (N)"))
+    ("accelerated_db", "accelerated (CG)"), ("effort_penalty_db", "**effort-limited optimum**"),
+    ("effort_rms_n", "its force rms (N)"), ("effort_peak_n", "its force peak (N)"),
+    ("exact_optimum_db", "unconstrained bound"), ("optimum_rms_n", "bound's force rms (N)"),
+    ("coupled_db", "coupled verification of the bound"), ("learning_db", "iterative learning"),
+    ("force_rms_n", "learned force rms (N)"))
 CONSTRAINED_COLUMNS = (
     ("exact_optimum_db", "exact optimum"), ("eq246_lms_db", "LMS at the eq. 2.46 step"),
     ("latency_0.2ms_db", "latency 0.2 ms"),
@@ -74,7 +81,10 @@ def case_row(study: Study, case: Case) -> Row:
     ident = case.identification
     return {**case.row(), "physics": study.physics,
             "lms_iterations": ident.lms.records.shape[0] - 1,
-            "effort_rms_n": ident.effort["rms_n"], "peak_limit_n": ident.peak["limit_n"]}
+            "effort_rms_n": ident.effort["rms_n"], "effort_peak_n": ident.effort["peak_n"],
+            "optimum_rms_n": rms(ident.optimum),
+            "optimum_peak_n": float(np.abs(ident.optimum).max()),
+            "peak_limit_n": ident.peak["limit_n"]}
 
 
 def collocated(row: Mapping) -> bool:
@@ -122,7 +132,8 @@ def _case_table(rows: Sequence[Row], columns: Sequence[tuple[str, str]]) -> str:
 
 def results_table(rows: Sequence[Row]) -> str:
     """Markdown: one line per case, Table 5.1 beside every method (dB re the uncontrolled
-    energy) and the final learned record's rms and peak (N)."""
+    energy), the effort-limited optimum first with its force's rms and peak (N), the
+    unconstrained bound's and the final learned record's rms (N)."""
     return _case_table(rows, MAIN_COLUMNS)
 
 
@@ -185,50 +196,76 @@ def _title(case: Case, physics: str) -> str:
     return f"{physics}: impact {case.impact}, control {case.control}{kind}"
 
 
+def force_spectrum(record: np.ndarray, sample_period: float) -> tuple[np.ndarray, np.ndarray]:
+    """The amplitude spectrum of a force record (N every ``sample_period`` s): frequencies
+    (Hz, 0 excluded, to Nyquist) and |T sum_j x_j exp(-2 pi i f t_j)| in N/Hz."""
+    x = np.asarray(record, dtype=float)
+    frequency = np.fft.rfftfreq(x.size, sample_period)[1:]
+    return frequency, sample_period * np.abs(np.fft.rfft(x))[1:]
+
+
 def force_figure(case: Case, sample_period: float, path: str | Path, physics: str = "") -> Path:
-    """PNG of the active force (N) against time (s) from the impact, whole record above and
-    its first ZOOM s below (a tenth of a shorter record): the exact optimum, the thesis LMS
-    after its last iteration and the final learned record. Record sample j is
-    the force at the j-th macro grid point from the first at or after the contact's onset
-    (less than T after it)."""
+    """PNG of the active forces (N) against time (s) from the impact, over the impact
+    (0 to IMPACT_ZOOM s) and over the whole record, and their amplitude spectra (dB re
+    1 N/Hz): the effort-limited optimum, the force a user can build, on the left; the
+    unconstrained bound and the final learned record (played in the co-simulation) on the
+    right, on scales of their own. Record sample j is the force at the j-th macro grid
+    point from the first at or after the contact's onset (less than T after it), linear
+    in between as the controller plays it."""
     ident, final = case.identification, case.learning.final
-    records = (
-        (f"exact optimum ({number(ident.optimum_db)} {REDUCTION}, linear model)",
-         ident.optimum, {"linewidth": 1.4}),
-        (f"thesis LMS, {ident.lms.records.shape[0] - 1} iterations ({number(ident.lms_db)}"
-         f" {REDUCTION}, linear model)", ident.lms.records[-1], {"linewidth": 1.0}),
+    headline = (f"effort-limited optimum ({number(ident.effort['reduction_db'])} {REDUCTION}"
+                f", linear model)", ident.penalised, {"linewidth": 1.4, "color": "C2"})
+    bounds = (
+        (f"unconstrained bound ({number(ident.optimum_db)} {REDUCTION}, linear model)",
+         ident.optimum, {"linewidth": 1.2, "color": "C0"}),
         (f"iterative learning, final coupled run ({number(final.reduction_db)} {REDUCTION})",
-         final.record, {"linewidth": 1.0, "linestyle": "--"}))
+         final.record, {"linewidth": 1.0, "linestyle": "--", "color": "C1"}))
     duration = ident.optimum.size * sample_period
-    zoom = ZOOM if duration > ZOOM else 0.1 * duration
-    figure = Figure(figsize=(9.0, 6.5))
-    axes = figure.subplots(2, 1)
-    fixed_layout(figure, left=0.8, bottom=0.48, right=0.05, top=0.62, gap=0.73)
-    for ax, span in zip(axes, (math.inf, zoom), strict=True):
-        for label, record, style in records:
-            t = np.arange(record.size) * sample_period
-            keep = t <= span + 1e-9 * sample_period
-            ax.plot(t[keep], record[keep], label=label, **style)
-        ax.set_xlabel("time from the impact (s)")
-        ax.set_ylabel("active force (N)")
-        ax.grid(linewidth=0.4)
-    axes[0].set_title("whole record")
-    axes[1].set_title(f"first {zoom:g} s")
-    axes[0].legend(fontsize=8)
+    zoom = min(IMPACT_ZOOM, duration)
+    figure = Figure(figsize=(11.0, 9.0))
+    grid = figure.add_gridspec(3, 2, left=0.08, right=0.98, bottom=0.06, top=0.9,
+                               hspace=0.5, wspace=0.22)
+    for column, records in enumerate(((headline,), bounds)):
+        for row, (span, title) in enumerate(((zoom, f"over the impact, first {1e3 * zoom:g} ms"),
+                                             (math.inf, "whole record"))):
+            ax = figure.add_subplot(grid[row, column])
+            for label, record, style in records:
+                t = np.arange(record.size) * sample_period
+                keep = t <= span + 1e-9 * sample_period
+                ax.plot(t[keep] * (1e3 if row == 0 else 1.0), record[keep], label=label,
+                        **style)
+            ax.set_xlabel("time from the impact (ms)" if row == 0 else
+                          "time from the impact (s)")
+            ax.set_ylabel("active force (N)")
+            ax.set_title(title, fontsize=10)
+            ax.grid(linewidth=0.4)
+            if row == 0:
+                ax.legend(fontsize=7, loc="upper right")
+    ax = figure.add_subplot(grid[2, :])
+    for label, record, style in (headline, *bounds):
+        frequency, amplitude = force_spectrum(record, sample_period)
+        ax.semilogx(frequency, 20.0 * np.log10(np.maximum(amplitude, 1e-300)),
+                    label=label.split(" (")[0], **style)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("force spectrum\n(dB re 1 N/Hz)")
+    ax.set_title("amplitude spectra of the records", fontsize=10)
+    ax.grid(linewidth=0.4, which="both")
+    ax.legend(fontsize=7)
     figure.suptitle(_title(case, physics))
     return save_figure(figure, path)
 
 
 def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
     """PNG of the thesis LMS's relative error per iteration: one thin line per receiver
-    (its energy in dB re its uncontrolled energy) and the total (dB re the uncontrolled
-    radiated energy) in a thick line."""
+    (its energy in dB re its uncontrolled energy), the total (dB re the uncontrolled
+    radiated energy) in a thick line, and the exact optimum's total, where it converges
+    to, as a dashed line."""
     lms = case.identification.lms
     iterations = np.arange(lms.energy.size)
     receivers = lms.relative_error.shape[1]
-    figure = Figure(figsize=(7.0, 4.5))
+    figure = Figure(figsize=(7.5, 4.8))
     ax = figure.subplots()
-    fixed_layout(figure, left=0.75, bottom=0.48, right=0.18, top=0.26)
+    fixed_layout(figure, left=1.0, bottom=0.52, right=0.2, top=0.3)
     levels = acoustics.level_db(lms.relative_error, reference=1.0)  # (iterations, R)
     lines = np.stack([np.broadcast_to(iterations[:, None], levels.shape), levels], axis=-1)
     ax.add_collection(LineCollection(  # one artist for all receivers: drawn in one pass
@@ -238,6 +275,9 @@ def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
     ax.plot([], [], color="C0", linewidth=0.5, label=f"each of {receivers} receivers")
     ax.plot(iterations, lms.reduction_db, color="black", linewidth=2.5,
             label=f"total ({REDUCTION})")
+    optimum = case.identification.optimum_db
+    ax.axhline(optimum, color="C3", linewidth=1.5, linestyle="--",
+               label=f"exact optimum, total ({number(optimum)} dB)")
     ax.set_xlabel("iteration")
     ax.set_ylabel("relative error\n(dB re the receiver's uncontrolled energy)")
     ax.set_xlim(0, iterations[-1])
@@ -273,12 +313,13 @@ def summary_figure(rows: Sequence[Row], path: str | Path, title: str = "") -> Pa
 
 
 def record_acoustics(pressure: np.ndarray, dt: float, areas: np.ndarray,
-                     impedance: float) -> dict:
+                     impedance: float, high: float | None = None) -> dict:
     """The numbers of pressure records (R, n) Pa at ``dt`` s through receiver ``areas``
-    (R,) m^2: one-third-octave band energies (J) and levels (dB re 1 pJ) with the energy
-    below and above the bands (J), broadband and A-weighted energies (J, dB re 1 pJ)."""
+    (R,) m^2: one-third-octave band energies (J) and levels (dB re 1 pJ) from 25 Hz to
+    the band at ``high`` Hz (default: the last below Nyquist) with the energy below and
+    above the bands (J), broadband and A-weighted energies (J, dB re 1 pJ)."""
     spectrum = acoustics.energy_spectrum(pressure, dt, areas, impedance)
-    bands = acoustics.spectrum_bands(*spectrum, dt)
+    bands = acoustics.spectrum_bands(*spectrum, dt, high=high)
     broadband = acoustics.broadband_energy(pressure, dt, areas, impedance)
     weighted = acoustics.spectrum_a_weighted(*spectrum)
     return {"bands_hz": bands.bands.nominal.tolist(), "band_energy_j": bands.energy.tolist(),
@@ -297,10 +338,13 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
     uncontrolled record's numbers are made once per impact (``Study.once``)."""
     primary = study.primary[case.impact]
     records, T = study.listening_records(case)
+    kept = float(case.scenario.parameters["radiator"]["acoustic_frequency_limit"])
+    high = acoustics.highest_band_below(kept)
 
-    def measured(p: np.ndarray) -> tuple[dict, np.ndarray]:
-        return (record_acoustics(p, T, primary.areas, primary.impedance),
-                acoustics.receiver_energies(p, T, primary.areas, primary.impedance))
+    def measured(p: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+        return (record_acoustics(p, T, primary.areas, primary.impedance, high),
+                acoustics.receiver_energies(p, T, primary.areas, primary.impedance),
+                acoustics.radiated_power(p, primary.areas, primary.impedance))
 
     # the uncontrolled acoustics are shared by the impact's cases
     found = {"uncontrolled": study.once(("acoustics", case.impact),
@@ -308,18 +352,28 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
              "controlled": measured(records["controlled"])}
     numbers = {label: values[0] for label, values in found.items()}
     receiver = {label: values[1] for label, values in found.items()}
+    power = {label: values[2] for label, values in found.items()}
     stem, title = Path(folder) / case_stem(case), _title(case, study.physics)
     bands_hz = np.array(numbers["uncontrolled"]["bands_hz"])
     energies = {label: np.array(n["band_energy_j"]) for label, n in numbers.items()}
+    added = acoustics.added_bands(bands_hz, energies)
+    resolved = (f"bands to {high:g} Hz: the radiator keeps the plate's modes below "
+                f"{kept:g} Hz")
     band_md = Path(f"{stem}-bands.md")
     band_md.write_text(f"# One-third-octave band energies, {title}\n\nLevels in {LEVEL}, "
-                       f"from the pressure records sampled every {T:g} s."
+                       f"from the pressure records sampled every {T:g} s; {resolved}. "
+                       f"{_added_text(added)}"
                        f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
                                                                                 energies)))
     wavs = acoustics.write_comparison_wavs(f"{stem}-receiver-1", records["uncontrolled"][0],
                                            records["controlled"][0], T)
+    x, y, z = primary.positions[0]
+    heard = f"receiver 1 ({x:.2f}, {y:.2f}, {z:.2f}) m"
     files = {
-        "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title),
+        "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title,
+                                     resolved),
+        "time": acoustics.time_figure(T, {label: r[0] for label, r in records.items()}, power,
+                                      heard, f"{stem}-time.png", title),
         "band_table": band_md,
         "directivity": acoustics.directivity_maps(primary.positions, primary.areas, receiver,
                                                   f"{stem}-directivity.png", title),
@@ -331,12 +385,21 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
              "calibrated_scale_pa": wavs.scale_pa, "listening_gain_per_pa": wavs.gain,
              "gap_s": wavs.gap_s}
     return {"impact": case.impact, "control": case.control, **numbers, "audio": audio,
+            "added_bands": added, "resolved_hz": high,
             "broadband_reduction_db": reduction_db(c["broadband_j"], u["broadband_j"]),
             "a_weighted_reduction_db": reduction_db(c["a_weighted_j"], u["a_weighted_j"]),
             "radiator_energy_j": radiator,
             "radiator_reduction_db": reduction_db(radiator["controlled"],
                                                   radiator["uncontrolled"]),
             "files": files}
+
+
+def _added_text(added: Sequence[tuple[float, float]]) -> str:
+    """The bands where control adds more than ADDED dB, as a sentence."""
+    if not added:
+        return f"Control adds more than {acoustics.ADDED:g} dB in no band."
+    return (f"Control adds more than {acoustics.ADDED:g} dB in the band(s) "
+            + ", ".join(f"{c:g} Hz (+{d:.1f} dB)" for c, d in added) + ".")
 
 
 def acoustic_rows(cases: Sequence[Mapping]) -> list[Row]:
@@ -460,6 +523,7 @@ def _figures_section(result: Mapping, folder: Path) -> str:
     for case in result["cases"]:
         files = case["acoustics"]["files"]
         lines.append([f"{case['impact']}-{case['control']}", _link("force", case["force"], folder),
+                      _link("pressure and power", files["time"], folder),
                       _link("relative error", case["error"], folder),
                       _link("bands", files["bands"], folder),
                       _link("band table", files["band_table"], folder),
@@ -468,7 +532,7 @@ def _figures_section(result: Mapping, folder: Path) -> str:
                       _link(f"1.0 = {case['acoustics']['audio']['calibrated_scale_pa']:g} Pa",
                             files["wav_calibrated"], folder)])
     return (f"### {result['physics']}\n\n"
-            + markdown(["case", "active force", "LMS error", "bands", "band table",
+            + markdown(["case", "active force", "over time", "LMS error", "bands", "band table",
                         "directivity", "WAV for listening", "WAV calibrated"], lines)
             + "\n\n" + _audio_note(result))
 
@@ -486,25 +550,40 @@ def _audio_note(result: Mapping) -> str:
             f"the reduction is heard as it is.")
 
 
+_UNIFORM = ("\nThe thesis-literal directivity maps are uniform by the thesis's model, not by "
+            "their drawing: every element is heard with the one delay from the plate's centre, "
+            "so every far receiver hears the plate's net volume acceleration, nearly the same "
+            "signal at the same distance in every direction.\n")
+
+
 def _acoustics_section(result: Mapping) -> str:
     lines = [[f"{a['impact']}-{a['control']}", number(a["uncontrolled"]["broadband_db"]),
               number(a["controlled"]["broadband_db"]), number(a["broadband_reduction_db"]),
               number(a["uncontrolled"]["a_weighted_db"]), number(a["controlled"]["a_weighted_db"]),
               number(a["a_weighted_reduction_db"]), number(a["radiator_reduction_db"])]
              for a in (case["acoustics"] for case in result["cases"])]
+    added = [f"{a['impact']}-{a['control']}: " + _added_text(a["added_bands"])
+             for a in (case["acoustics"] for case in result["cases"]) if a["added_bands"]]
+    resolved = result["cases"][0]["acoustics"]["resolved_hz"] if result["cases"] else math.nan
+    flagged = ("\n\nBands where control adds sound (one-third-octave bands to "
+               f"{resolved:g} Hz, the band the model resolves):\n\n"
+               + "".join(f"- {line}\n" for line in added)) if added else (
+        f"\n\nIn no case does control add more than {acoustics.ADDED:g} dB in a band.\n")
     return (f"### {result['physics']}\n\n"
             + markdown(["case", f"uncontrolled ({LEVEL})", f"controlled ({LEVEL})",
                         f"reduction ({REDUCTION})", f"A-weighted uncontrolled ({LEVEL})",
                         f"A-weighted controlled ({LEVEL})",
                         f"A-weighted reduction ({REDUCTION}, A-weighted)",
-                        f"radiator's reduction ({REDUCTION})"], lines))
+                        f"radiator's reduction ({REDUCTION})"], lines) + flagged
+            + (_UNIFORM if result["physics"] == "thesis-literal" else ""))
 
 
 def _timings_section(timings: Mapping[str, float]) -> str:
     lines = [[stage, number(seconds)] for stage, seconds in timings.items()]
-    return ("## Wall time\n\nEach stage as the study driver timed it (no total here: stages "
-            "of physics run in parallel overlap).\n\n" + markdown(["stage", "wall time (s)"],
-                                                                  lines))
+    return ("## Wall time\n\nEach stage's time summed over the cases of both physics, as "
+            "the study driver timed it; the workers run cases side by side, so the stages add "
+            "to more than the whole study's wall time, given last.\n\n"
+            + markdown(["stage", "time (s)"], lines))
 
 
 # ---------------------------------------------------------------------------- differences
@@ -737,8 +816,11 @@ def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mappi
         *(_results_section(results[p], folder) for p in order),
         _comparison_section(results),
         section("## Figures per case\n\nAs the thesis's figures 4.4 to 4.15: the active "
-                "force (whole record, first 0.1 s) and the LMS's relative error per "
-                "iteration; with the acoustics of the final learned run.\n\n",
+                "forces (over the impact, the first 5 ms, and the whole record, with their "
+                "spectra; the effort-limited optimum beside the unconstrained bound and the "
+                "learned record), the pressure at receiver 1 and the radiated power against "
+                "time, and the LMS's relative error per iteration with the exact optimum; "
+                "with the acoustics of the final learned run.\n\n",
                 lambda r: _figures_section(r, folder)),
         section(f"## Acoustics\n\nFinal learned run against the uncontrolled impact, from "
                 f"the radiator FMU's pressures every 50 us (a quarter of the macro step, "

@@ -17,7 +17,9 @@ from pathlib import Path
 from orchestrator.impact.scenario import read_toml
 
 KIND_TABLES = {"placement": ("placement",), "scenario": ("scenario", "grid", "case")}
-SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet", "workers": 0}
+SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet", "workers": 0,
+              "worker_memory": 1.0}
+MAX_WORKER_MEMORY = 1024.0  # GB
 TABLE_FORMATS = ("parquet", "csv")
 MAX_CASES = 200_000  # cases of one sweep at most (a grid's combinations and the rest)
 
@@ -36,6 +38,7 @@ class Sweep:
     form: str  # table format: parquet or csv
     workers: int  # LocalCluster worker processes; 0 for one per core
     tables: dict = field(default_factory=dict)
+    worker_memory: float = SWEEP_KEYS["worker_memory"]  # GB a LocalCluster worker holds; 0: any
 
 
 def check_keys(sweep: Sweep, table: str, given: object, allowed: dict) -> None:
@@ -83,8 +86,13 @@ def load_sweep(path: str | Path) -> Sweep:
     if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 1024:
         raise SweepError(f"{path}: [sweep] workers = {workers!r} must be a whole number in "
                          f"0..1024 (0: one per core)")
+    memory = values["worker_memory"]
+    if (isinstance(memory, bool) or not isinstance(memory, int | float)
+            or not 0 <= memory <= MAX_WORKER_MEMORY):
+        raise SweepError(f"{path}: [sweep] worker_memory = {memory!r} must be a number of GB "
+                         f"in 0..{MAX_WORKER_MEMORY:g} (0: no limit)")
     return Sweep(path, values["name"], kind, values["format"], workers,
-                 {k: v for k, v in data.items() if k != "sweep"})
+                 {k: v for k, v in data.items() if k != "sweep"}, float(memory))
 
 
 def check_count(sweep: Sweep, count: int, what: str) -> None:

@@ -49,7 +49,7 @@ def run_sweep(path: str | Path, folder: Path | None = None, scheduler: str | Non
         start(folder, plan)  # a folder holding another sweep is refused before any cluster
         ensure_fmus()  # built once here, not by every worker at once
         count = workers or sweep.workers or os.cpu_count()
-        with connect(scheduler, count) as client:
+        with connect(scheduler, count, sweep.worker_memory) as client:
             outcome = run_cases(client, folder, plan, sweep.form, say)
         for line in plan.finish(folder, outcome.rows):
             say(line)

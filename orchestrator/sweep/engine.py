@@ -120,6 +120,7 @@ def share(client: Client, name: str, value: Any) -> Future:
     return client.scatter({key: value}, broadcast=True)[key]
 
 
+TARGET, SPILL = 0.5, 0.6  # of a worker's memory limit: held results spilled down to TARGET
 QUIET_LOGGERS = ("distributed", "tornado", "bokeh")
 _quiet_lock = threading.Lock()
 _quiet: dict[str, Any] = {"depth": 0, "levels": {}, "filters": []}
@@ -175,10 +176,13 @@ def hushed() -> Iterator[None]:
 
 
 @contextmanager
-def connect(scheduler: str | None = None, workers: int | None = None) -> Iterator[Client]:
+def connect(scheduler: str | None = None, workers: int | None = None,
+            memory: float = 0.0) -> Iterator[Client]:
     """A client of the cluster at ``scheduler`` (an address such as tcp://host:8786; else
     Dask's configuration ``scheduler-address``, if set), or of a LocalCluster of
-    ``workers`` processes (default: one per core), one thread each."""
+    ``workers`` processes (default: one per core), one thread each. A LocalCluster worker
+    whose process passes SPILL of ``memory`` GB (0: no limit) moves the results it holds
+    to its local disk (Dask's spilling), down to TARGET; it is never paused or killed."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -196,8 +200,14 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
                                  f"{reason}") from None
         else:
             count = workers or os.cpu_count() or 1
-            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+            limits = {"distributed.worker.memory.target": TARGET,
+                      "distributed.worker.memory.spill": SPILL,
+                      "distributed.worker.memory.pause": False,
+                      "distributed.worker.memory.terminate": False}
+            with dask.config.set(limits):  # the nanny hands this configuration to its worker
+                cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR,
+                                       memory_limit=int(memory * 1e9) if memory else 0)
             client = Client(cluster)
             client.wait_for_workers(count)  # data scattered now reaches every worker
         try:

@@ -35,6 +35,7 @@ from .engine import CaseResult, Plan, npy_bytes, share, submit
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
 RECEIVER_CHUNK = 33  # receivers per correlation task at most, in equal chunks (513: 16)
+FREQUENCY_BLOCK = 256  # frequencies per product block: (256, Q, Q) complex, 9 MB at Q = 48
 RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
 SIZES = {"full": cases.FULL, "quick": cases.QUICK}
 SETTINGS = {"physics": "correct", "size": "full", "grid": [20, 20], "impacts": [1, 2, 3],
@@ -205,26 +206,32 @@ def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -
     owner = np.repeat(np.arange(len(modes)), [m.basis.shape[1] for m in modes])
     blocks = (owner == np.arange(len(modes))[:, None]).astype(float)  # (K, Q) 1: a of k
     onto = first.node_weights[:, None] * basis  # (G, Q) s
+    mass = basis.T @ onto  # M (Q, Q)
     z = np.concatenate([m.coefficients[:, :, 1:] for m in modes], axis=1)  # (R, Q, L)
     d = [p.nodes for p in primaries]  # (R, G, n) each
     size = scipy.fft.next_fast_len(max(max(x.shape[2] for x in d), z.shape[2] + length - 1),
                                    real=True)
     frequencies = size // 2 + 1
     spectra = np.ascontiguousarray(scipy.fft.rfft(z, size, axis=2).transpose(2, 0, 1))  # F R Q
-    weighted = spectra.conj()
-    weighted *= receiver[:, None]
-    products = spectra.transpose(0, 2, 1) @ weighted  # (F, Q, Q)
-    products *= basis.T @ onto  # M
-    by_mode = (products.reshape(-1, owner.size) @ blocks.T).reshape(frequencies, owner.size, -1)
-    cross = scipy.fft.irfft(blocks @ by_mode, size, axis=0)[:length]  # (N, K, K)
+    del z
     primary = np.empty((frequencies, receiver.size, len(d), basis.shape[0]), dtype=complex)
     for i, x in enumerate(d):
         primary[:, :, i, :] = scipy.fft.rfft(x, size, axis=2).transpose(2, 0, 1)
-    by_node = weighted.transpose(0, 2, 1) @ primary.reshape(frequencies, receiver.size, -1)
-    linear = np.einsum("fqig,gq->ifq", by_node.reshape(frequencies, owner.size, len(d), -1),
-                       onto) @ blocks.T  # (I, F, K)
+    cross = np.empty((frequencies, len(modes), len(modes)), dtype=complex)
+    linear = np.empty((len(d), frequencies, len(modes)), dtype=complex)
+    for f in range(0, frequencies, FREQUENCY_BLOCK):  # the (F, Q, Q) products a block at a time
+        band = slice(f, f + FREQUENCY_BLOCK)
+        weighted = spectra[band].conj() * receiver[:, None]
+        products = spectra[band].transpose(0, 2, 1) @ weighted  # (f, Q, Q)
+        products *= mass
+        cross[band] = blocks @ (products @ blocks.T)
+        by_node = weighted.transpose(0, 2, 1) @ primary[band].reshape(
+            weighted.shape[0], receiver.size, -1)  # (f, Q, I G)
+        linear[:, band] = np.einsum("fqig,gq->ifq", by_node.reshape(
+            weighted.shape[0], owner.size, len(d), -1), onto) @ blocks.T  # (I, f, K)
     e0 = np.array([receiver @ (np.sum(x * x, axis=2) @ first.node_weights) for x in d])
-    return Correlations(cross, scipy.fft.irfft(linear, size, axis=1)[:, :length], e0)
+    return Correlations(scipy.fft.irfft(cross, size, axis=0)[:length],
+                        scipy.fft.irfft(linear, size, axis=1)[:, :length], e0)
 
 
 def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) -> Future:

@@ -183,3 +183,59 @@ def test_equal_area_projection_of_the_hemisphere():
     assert radius.max() <= 1.0
     # equal-area: golden-spiral points stand for equal areas, so radius^2 is uniform in i
     np.testing.assert_allclose(radius**2, (np.arange(513) + 0.5) / 513, atol=4e-15)  # 1.2e-15
+
+
+def test_the_smooth_map_passes_through_the_receivers_and_follows_a_smooth_field():
+    receivers = hemisphere(129)
+    d = acoustics.directions(receivers.positions)
+    field = 60.0 + 10.0 * d[:, 0] - 5.0 * d[:, 2] ** 2  # dB, smooth over the hemisphere
+    image = acoustics.disc_image(receivers.positions, field, pixels=101)
+    x, y = acoustics.equal_area_projection(receivers.positions)
+    axis = np.linspace(-1.0, 1.0, 101)
+    # a receiver near the disc's centre and one near its rim, read at their nearest pixel
+    for r in (int(np.argmin(np.hypot(x, y))), int(np.argmin(np.abs(np.hypot(x, y) - 0.8)))):
+        i, j = int(np.argmin(np.abs(axis - y[r]))), int(np.argmin(np.abs(axis - x[r])))
+        assert image[i, j] == pytest.approx(field[r], abs=0.5)  # one pixel away at most
+    inside = ~np.isnan(image)
+    assert np.isnan(image[0, 0]) and inside[50, 50]
+    gx, gy = np.meshgrid(axis, axis)
+    rho = np.hypot(gx, gy)[inside]
+    theta = 2.0 * np.arcsin(np.minimum(rho, 1.0) / math.sqrt(2.0))
+    azimuth = np.arctan2(gy, gx)[inside]
+    exact = 60.0 + 10.0 * np.sin(theta) * np.cos(azimuth) - 5.0 * np.cos(theta) ** 2
+    assert np.max(np.abs(image[inside] - exact)) < 0.2  # dB, between the receivers too
+
+
+def test_radiated_power_sums_to_the_broadband_energy():
+    rng = np.random.default_rng(3)
+    p, w = rng.standard_normal((5, 400)), rng.random(5)
+    power = acoustics.radiated_power(p, w, IMPEDANCE)
+    assert power.shape == (400,)
+    assert power.sum() * DT == pytest.approx(acoustics.broadband_energy(p, DT, w, IMPEDANCE),
+                                             rel=1e-13)
+
+
+def test_bands_where_control_adds_more_than_3_db_are_found():
+    centres = np.array([25.0, 31.5, 40.0])
+    energies = {"uncontrolled": np.array([1e-6, 1e-6, 1e-6]),
+                "controlled": np.array([1e-3, 1.9e-6, 2.1e-6])}  # +30, +2.8, +3.2 dB
+    assert [c for c, _ in acoustics.added_bands(centres, energies)] == [25.0, 40.0]
+    assert acoustics.added_bands(centres, energies)[0][1] == pytest.approx(30.0)
+
+
+@pytest.mark.parametrize(("limit", "band"), [(2500.0, 2000.0), (2239.0, 2000.0),
+                                             (2238.0, 1600.0), (10000.0, 8000.0)])
+def test_the_highest_band_is_the_last_wholly_below_the_kept_frequency(limit, band):
+    centre = acoustics.highest_band_below(limit)
+    upper = centre * 10.0 ** 0.05
+    assert upper <= limit + 1e-9 * limit and upper * 10.0 ** 0.1 > limit
+    assert acoustics.nominal_frequency(round(10.0 * math.log10(centre / 1000.0))) == band
+
+
+def test_the_time_figure_is_written(tmp_path):
+    t = np.arange(5000) * DT
+    p = np.exp(-t / 0.05) * np.sin(2.0 * math.pi * 200.0 * t)
+    path = acoustics.time_figure(DT, {"uncontrolled": p, "controlled": 0.3 * p},
+                                 {"uncontrolled": p**2, "controlled": 0.09 * p**2},
+                                 "receiver 1", tmp_path / "time.png")
+    assert _is_png(path)

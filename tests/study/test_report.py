@@ -73,10 +73,12 @@ def test_every_figure_is_a_png(result):
     figures = [result["summary_figure"]]
     for case in result["cases"]:
         files = case["acoustics"]["files"]
-        figures += [case["force"], case["error"], files["bands"], files["directivity"]]
+        figures += [case["force"], case["error"], files["bands"], files["directivity"],
+                    files["time"]]
         assert case["force"].name == f"case-{case['impact']}-{case['control']}-force.png"
         assert case["error"].name == f"case-{case['impact']}-{case['control']}-error.png"
-    assert len(figures) == 1 + 4 * len(CASES)
+        assert files["time"].name == f"case-{case['impact']}-{case['control']}-time.png"
+    assert len(figures) == 1 + 5 * len(CASES)
     for path in figures:
         assert path.read_bytes()[:8] == PNG, path
 
@@ -103,7 +105,7 @@ def test_report_links_only_to_files_that_exist(result, tmp_path):
                                "quick")
     text = path.read_text()
     links = re.findall(r"\]\(([^)]+)\)", text)
-    assert len(links) >= 2 * (3 + 6 * len(CASES))  # tables, summary, per case 6 files
+    assert len(links) >= 2 * (3 + 7 * len(CASES))  # tables, summary, per case 7 files
     for link in links:
         assert not link.startswith("/") and (folder / link).is_file(), link
     assert "placeholder" not in text.lower() and "TODO" not in text
@@ -161,3 +163,44 @@ def test_wavs_are_the_recorded_pressures_calibrated_and_for_listening(study, res
         rate, listening = scipy.io.wavfile.read(files["wav_listening"])
         peak_dbfs = 20.0 * np.log10(np.max(np.abs(listening.astype(float))) / 32767.0)
         assert rate == 44100 and abs(peak_dbfs + 1.0) < 0.1
+
+
+def test_the_effort_limited_force_heads_the_case_table(study, result):
+    header = result["tables"]["md"].read_text().split("\n\n")[1].splitlines()[0]
+    titles = [cell.strip() for cell in header.strip("|").split("|")]
+    assert titles.index("**effort-limited optimum**") < titles.index("unconstrained bound")
+    for row, case in zip(result["rows"], study.cases, strict=True):
+        ident = case.identification
+        assert row["effort_rms_n"] == pytest.approx(float(np.sqrt(np.mean(ident.penalised**2))))
+        assert row["effort_peak_n"] == float(np.abs(ident.penalised).max())
+        assert row["effort_penalty_db"] == pytest.approx(ident.reduction(ident.penalised))
+        assert row["effort_rms_n"] < row["optimum_rms_n"]  # the penalty costs force
+        assert row["effort_penalty_db"] >= row["exact_optimum_db"]  # and some reduction
+
+
+def test_a_force_spectrum_is_the_record_s_fourier_transform():
+    T, n = 2e-4, 1000
+    impulse = np.zeros(n)
+    impulse[0] = 3.0
+    frequency, amplitude = report.force_spectrum(impulse, T)
+    assert frequency[0] == pytest.approx(1.0 / (n * T)) and frequency[-1] == pytest.approx(2500.0)
+    assert np.allclose(amplitude, 3.0 * T, rtol=1e-12)  # N/Hz, flat
+    tone = np.cos(2.0 * math.pi * 50.0 * np.arange(n) * T)  # 50 Hz, a whole number of periods
+    frequency, amplitude = report.force_spectrum(tone, T)
+    assert frequency[np.argmax(amplitude)] == pytest.approx(50.0)
+    assert amplitude.max() == pytest.approx(n * T / 2.0, rel=1e-12)
+
+
+def test_bands_stop_at_the_band_the_radiator_resolves(result):
+    for case in result["cases"]:
+        acoustic = case["acoustics"]
+        assert acoustic["resolved_hz"] == pytest.approx(1995.26, rel=1e-5)  # kept: 2.5 kHz
+        assert acoustic["uncontrolled"]["bands_hz"][-1] == 2000.0
+        energies = {label: np.array(acoustic[label]["band_energy_j"])
+                    for label in ("uncontrolled", "controlled")}
+        added = acoustics.added_bands(np.array(acoustic["uncontrolled"]["bands_hz"]), energies)
+        assert acoustic["added_bands"] == added
+        text = acoustic["files"]["band_table"].read_text()
+        assert "the radiator keeps the plate's modes below 2500 Hz" in text
+        for centre, _ in added:
+            assert f"{centre:g} Hz (+" in text

@@ -46,6 +46,32 @@ def test_workers_run_blas_on_one_thread(client):
             [pool for pool in info if pool["user_api"] == "blas"])
 
 
+def _held(size: int, seed: int):
+    import numpy as np
+
+    return np.random.default_rng(seed).standard_normal(size)
+
+
+def _digest(*arrays) -> str:
+    import hashlib
+
+    return hashlib.sha256(b"".join(a.tobytes() for a in arrays)).hexdigest()
+
+
+def test_a_worker_past_its_memory_limit_spills_what_it_holds_and_answers_the_same():
+    import numpy as np
+
+    size = 12_500_000  # 100 MB each, 300 MB held: past 60 % of a 0.3 GB limit
+    with connect(None, 1, memory=0.3) as small:
+        held = [small.submit(_held, size, seed) for seed in range(3)]
+        digest = small.submit(_digest, *held).result()
+        spilled = small.run(lambda dask_worker: len(dask_worker.data.slow))
+        limits = small.run(lambda dask_worker: dask_worker.memory_manager.memory_limit)
+    assert list(limits.values()) == [300_000_000]
+    assert list(spilled.values())[0] >= 1  # on the worker's disk
+    assert digest == _digest(*(_held(size, seed) for seed in range(3)))  # read back whole
+
+
 def test_worker_killed_mid_sweep_loses_no_case(client, fresh, tmp_path):
     plan, folder, expected = fresh
     victim = "impact-2-grid-002-002"
