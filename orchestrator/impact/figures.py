@@ -25,7 +25,8 @@ SPECTRUM_STEP = 1e-6  # s, uniform grid the contact force is resampled onto
 SPECTRUM_RESOLUTION = 10.0  # Hz, reached by zero padding
 SPECTRUM_LIMIT = 10e3  # Hz, upper end of the spectrum figure
 LEVEL_SPAN = 120.0  # dB shown below the peak of a level plot
-FIGURES = ("contact_force", "viscous_force", "force_spectrum", "radiated_power", "pressure")
+FIGURES = ("contact_force", "viscous_force", "force_spectrum", "radiated_power", "pressure",
+           "controller")
 
 
 def force_spectrum(time: np.ndarray, force: np.ndarray, step: float = SPECTRUM_STEP,
@@ -78,6 +79,9 @@ def plot_run(result: RunResult, folder: Path) -> list[Path]:
     if len(acoustics.time):
         drawn["radiated_power"] = _power_figure(name, acoustics)
         drawn["pressure"] = _pressure_figure(name, acoustics)
+    learned = result.summary.get("controller")
+    if learned and learned["updates"]:
+        drawn["controller"] = _controller_figure(name, acoustics, learned)
     written = []
     for stem in FIGURES:
         path = folder / f"{stem}.png"
@@ -146,6 +150,33 @@ def _pressure_figure(name: str, acoustics: MemoryObserver) -> Figure:
     ax.set_ylabel("sound pressure (Pa)")
     if columns:
         ax.legend()
+    return figure
+
+
+def _controller_figure(name: str, acoustics: MemoryObserver, learned: dict) -> Figure:
+    """The LMS controller's learning per period: the reduction so far (the period's
+    radiated energy, dB re the first period's) and the error energy it measured (dB re
+    its first); the energy of the force it played; the force against time."""
+    figure = Figure(figsize=(7.0, 8.0), layout="constrained")
+    energies, effort, force = figure.subplots(3, 1)
+    periods = np.arange(1, len(learned["radiated_energy_j"]) + 1)
+    energies.plot(periods, learned["reduction_db_re_first_period"], "o-",
+                  label="radiated in the period (the radiator)")
+    measured = np.asarray(learned["period_energy_j"], dtype=float)
+    if measured.size and measured[0] > 0.0:
+        energies.plot(periods, 10.0 * np.log10(np.maximum(measured, 1e-300) / measured[0]),
+                      "s--", label="error energy the controller measured")
+    energies.set(xlabel="period (one LMS update at its end)",
+                 ylabel="energy\n(dB re the first period's)",
+                 title=f"{name}: what the LMS controller learned, period by period")
+    energies.legend(fontsize=8)
+    effort.plot(periods, learned["force_energy_n2_s"], "o-")
+    effort.set(xlabel="period", ylabel="force energy (N² s)",
+               title="energy of the force it played in each period")
+    force.plot(acoustics.time, acoustics["controller.active_force"], lw=0.8)
+    force.set(xlabel="time (s)", ylabel="active force (N)", title="the force it played")
+    for ax in (energies, effort, force):
+        ax.grid(True, alpha=0.3)
     return figure
 
 

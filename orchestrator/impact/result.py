@@ -13,6 +13,8 @@ CONTACT_VARIABLES = ("contact.contact_force", "contact.hertz_force", "contact.vi
                      "contact.indentation", "contact.sphere_position", "contact.sphere_velocity",
                      "plate.impact_displacement", "plate.impact_velocity")
 SERIES_FILES = ("contact.csv", "contact.mat", "acoustics.csv", "acoustics.mat")
+CONTROLLER_VARIABLES = ("controller.active_force", "controller.iteration",
+                        "controller.period_energy", "controller.period_index")
 
 
 @dataclass
@@ -32,7 +34,8 @@ def acoustic_variables(scenario: Scenario) -> tuple[str, ...]:
     sphere = ("sphere_radiator.power", "sphere_radiator.energy",
               *(f"sphere_radiator.pressure[{r}]" for r in scenario.run["receivers"])
               ) if "sphere_radiator" in scenario.components else ()
+    controller = CONTROLLER_VARIABLES if "controller" in scenario.components else ()
     return ("radiator.power", "radiator.energy", "radiator.power_level",
-            "radiator.energy_level", *pressures, *sphere)
+            "radiator.energy_level", *pressures, *sphere, *controller)
 
 

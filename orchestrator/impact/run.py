@@ -153,5 +153,31 @@ def summarize(scenario: Scenario, contact: MemoryObserver, acoustics: MemoryObse
             summary["acceleration_noise_energy_j"] = sphere
             total = sphere + energy
             summary["acceleration_noise_share"] = sphere / total if total > 0.0 else None
+        if "controller.iteration" in acoustics.names:
+            summary["controller"] = controller_periods(acoustics)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in summary.items()}
+
+
+def controller_periods(acoustics: MemoryObserver) -> dict:
+    """What the LMS controller learned, period by period (a period ends at each update
+    k = 1, 2, ...; the first starts with the run): the error energy it measured in the
+    period the update was made from (J), the energy of the force it played (N^2 s, the
+    integral of f^2 over the period's samples), the radiator's energy radiated in the
+    period (J) and the reduction so far (the period's radiated energy in dB re the
+    first period's)."""
+    time, iteration = acoustics.time, acoustics["controller.iteration"]
+    updates = np.flatnonzero(np.diff(iteration) > 0) + 1  # the first sample after each update
+    bounds = np.concatenate([[0], updates])
+    force = acoustics["controller.active_force"]
+    dt = np.diff(time, prepend=time[0])
+    force_energy = [float(np.sum(force[a:b] ** 2 * dt[a:b]))
+                    for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    radiated = np.diff(np.concatenate([[0.0], acoustics["radiator.energy"][updates]]))
+    first = radiated[0] if radiated.size and radiated[0] > 0.0 else math.nan
+    return {"updates": int(iteration[-1]),
+            "update_time_s": time[updates].tolist(),
+            "period_energy_j": acoustics["controller.period_energy"][updates].tolist(),
+            "force_energy_n2_s": force_energy,
+            "radiated_energy_j": radiated.tolist(),
+            "reduction_db_re_first_period": (10.0 * np.log10(radiated / first)).tolist()}

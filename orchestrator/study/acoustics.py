@@ -108,10 +108,10 @@ def third_octave_bands(low: float = 25.0, high: float = 2000.0) -> ThirdOctaveBa
 
 
 def highest_band_below(limit: float) -> float:
-    """The midband (Hz) of the highest one-third-octave band whose upper edge is at or below
-    ``limit`` Hz (e.g. 2000 Hz for a model that keeps frequencies below 2.5 kHz)."""
-    last = math.floor(10.0 * math.log10(limit / REFERENCE_FREQUENCY) - 0.5 + 1e-9)
-    return REFERENCE_FREQUENCY * 10.0 ** (last / 10.0)
+    """The nominal midband (Hz) of the highest one-third-octave band whose upper edge is at
+    or below ``limit`` Hz (e.g. 2000 Hz for a model that keeps frequencies below 2.5 kHz)."""
+    return nominal_frequency(math.floor(10.0 * math.log10(limit / REFERENCE_FREQUENCY)
+                                        - 0.5 + 1e-9))
 
 
 def _records(pressure: np.ndarray, dt: float,

@@ -243,6 +243,7 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     tables and report.md. A case that fails is left out and named; the rest is reported."""
     from multiprocessing import get_all_start_methods, get_context
 
+    from .html import write_html
     from .report import physics_report, write_report
 
     unknown = [name for name in physics if name not in PHYSICS]
@@ -302,6 +303,7 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
                                                 for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
     report = write_report(folder, results, timings, label)
+    write_html(report)
     if failures:  # what finished is on disk and in the report; the failure is not hidden
         raise StudyError(f"report {report} written without " + "; ".join(failures))
     return report

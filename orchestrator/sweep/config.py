@@ -17,8 +17,9 @@ from pathlib import Path
 from orchestrator.impact.scenario import read_toml
 
 KIND_TABLES = {"placement": ("placement",), "scenario": ("scenario", "grid", "case")}
+WORKER_MEMORY = 1.0  # GB a LocalCluster worker holds before spilling, by default
 SWEEP_KEYS = {"name": "", "kind": "", "description": "", "format": "parquet", "workers": 0,
-              "worker_memory": 1.0}
+              "worker_memory": WORKER_MEMORY}
 MAX_WORKER_MEMORY = 1024.0  # GB
 TABLE_FORMATS = ("parquet", "csv")
 MAX_CASES = 200_000  # cases of one sweep at most (a grid's combinations and the rest)
@@ -38,7 +39,7 @@ class Sweep:
     form: str  # table format: parquet or csv
     workers: int  # LocalCluster worker processes; 0 for one per core
     tables: dict = field(default_factory=dict)
-    worker_memory: float = SWEEP_KEYS["worker_memory"]  # GB a LocalCluster worker holds; 0: any
+    worker_memory: float = WORKER_MEMORY  # GB; 0: no limit
 
 
 def check_keys(sweep: Sweep, table: str, given: object, allowed: dict) -> None:

@@ -34,7 +34,7 @@ from .config import Sweep, SweepError, check_count, check_keys
 from .engine import CaseResult, Plan, npy_bytes, share, submit
 
 REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
-RECEIVER_CHUNK = 33  # receivers per correlation task at most, in equal chunks (513: 16)
+RECEIVER_CHUNK = 17  # receivers per correlation task at most, in equal chunks (513: 31)
 FREQUENCY_BLOCK = 256  # frequencies per product block: (256, Q, Q) complex, 9 MB at Q = 48
 RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
 SIZES = {"full": cases.FULL, "quick": cases.QUICK}
@@ -62,9 +62,10 @@ class Primary:
                    pressures.areas / pressures.impedance, pressures.node_weights, origin)
 
     def receivers(self, rows: slice) -> Primary:
-        """The record of the receivers ``rows`` alone."""
-        return dataclasses.replace(self, nodes=self.nodes[rows],
-                                   receiver_weights=self.receiver_weights[rows])
+        """The record of the receivers ``rows`` alone (a copy: a view would keep the
+        whole record in memory as long as the part is held)."""
+        return dataclasses.replace(self, nodes=self.nodes[rows].copy(),
+                                   receiver_weights=self.receiver_weights[rows].copy())
 
 
 @dataclass(frozen=True)
@@ -92,8 +93,8 @@ class ModePath:
         return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients))
 
     def receivers(self, rows: slice) -> ModePath:
-        """The path of the receivers ``rows`` alone."""
-        return dataclasses.replace(self, coefficients=self.coefficients[rows])
+        """The path of the receivers ``rows`` alone (a copy, as ``Primary.receivers``)."""
+        return dataclasses.replace(self, coefficients=self.coefficients[rows].copy())
 
 
 @dataclass(frozen=True)

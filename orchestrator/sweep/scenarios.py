@@ -12,11 +12,14 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import re
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from orchestrator.cosim import instances
 from orchestrator.impact.run import run_scenario
@@ -29,6 +32,71 @@ if TYPE_CHECKING:
     from distributed import Client, Future
 
 CHECK_REPORT = 5.0  # s between the lines saying how far the check of the cases is
+NAME_LENGTH = 96  # characters of a case folder's name at most
+RESULTS = (("peak_contact_force_n", "peak contact force (N)"),
+           ("contact_duration_s", "contact duration (s)"),
+           ("rebound_velocity_m_s", "rebound velocity (m/s)"),
+           ("radiated_energy_db_re_1pj", "radiated energy (dB re 1 pJ)"))
+RESULTS_FIGURE = "results.png"
+
+
+def case_name(number: int, case: dict) -> str:
+    """A case folder's name: its number, then its values (``0003-contact.drop_height=0.05``),
+    characters a file system may refuse replaced by "_", cut to NAME_LENGTH."""
+    values = "-".join(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+                      for key, value in case.items())
+    safe = re.sub(r"[^A-Za-z0-9._=+-]", "_", values)
+    return f"{number:04d}" + (f"-{safe}"[:NAME_LENGTH - 4] if safe else "")
+
+
+def results_figure(folder: Path, rows: dict[str, dict], swept: list[str]) -> list[str]:
+    """``results.png`` in ``folder``: each headline result (RESULTS) against the swept
+    keys with numbers: a line over one, a map over two (the first across, the second up;
+    with more, one line per case); against the case when none varies. Returns what to
+    print."""
+    from matplotlib.figure import Figure
+
+    shown = [(key, label) for key, label in RESULTS
+             if any(_number(row.get(key)) for row in rows.values())]
+    if not rows or not shown:
+        return []
+    numeric = [k for k in swept if len({row.get(k) for row in rows.values()}) > 1
+               and all(_number(row.get(k)) for row in rows.values())]
+    figure = Figure(figsize=(7.0, 2.6 * len(shown) + 0.8), layout="constrained")
+    axes = figure.subplots(len(shown), 1, squeeze=False)[:, 0]
+    for ax, (key, label) in zip(axes, shown, strict=True):
+        value = {case: row[key] if _number(row.get(key)) else math.nan
+                 for case, row in rows.items()}
+        if len(numeric) == 2:
+            across, up = (sorted({row[k] for row in rows.values()}) for k in numeric)
+            grid = np.full((len(up), len(across)), math.nan)
+            for case, row in rows.items():
+                grid[up.index(row[numeric[1]]), across.index(row[numeric[0]])] = value[case]
+            mesh = ax.pcolormesh(np.arange(len(across) + 1), np.arange(len(up) + 1), grid,
+                                 cmap="viridis")
+            ax.set_xticks(np.arange(len(across)) + 0.5, [f"{v:g}" for v in across])
+            ax.set_yticks(np.arange(len(up)) + 0.5, [f"{v:g}" for v in up])
+            ax.set(xlabel=numeric[0], ylabel=numeric[1])
+            figure.colorbar(mesh, ax=ax, label=label)
+        elif len(numeric) == 1:
+            order = sorted(rows, key=lambda case: rows[case][numeric[0]])
+            ax.plot([rows[c][numeric[0]] for c in order], [value[c] for c in order], "o-")
+            ax.set(xlabel=numeric[0], ylabel=label)
+        else:
+            ax.plot(range(len(rows)), list(value.values()), "o")
+            ax.set_xticks(range(len(rows)), list(rows), rotation=90, fontsize=6)
+            ax.set(xlabel="case", ylabel=label)
+        ax.grid(linewidth=0.4)
+    drawn = ({2: "maps", 1: "lines"}.get(len(numeric), "points")
+             + (f" against {' and '.join(numeric)}" if 0 < len(numeric) <= 2 else " by case"))
+    figure.suptitle(f"{len(rows)} runs: {drawn}")
+    path = folder / RESULTS_FIGURE
+    figure.savefig(path, dpi=120)
+    return [f"figure           {path} ({drawn})"]
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def case_tables(base: dict, case: dict) -> dict:
@@ -93,7 +161,7 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
         + (f" (grid {sizes})" if grid else "") + "; checking each as a scenario")
     combos = [dict(zip(grid, values, strict=True))
               for values in itertools.product(*grid.values())] if grid else []
-    cases = {f"case-{n:04d}": dict(case)
+    cases = {case_name(n, case): dict(case)
              for n, case in enumerate([*combos, *listed], start=1)}
     name = base.get("run", {}).get("name", "impact")
     reported = time.monotonic()
@@ -116,8 +184,9 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
     def prepare(client: Client, shared: Path) -> Future:
         return share(client, "scenario-base", base)
 
+    swept = list(dict.fromkeys(key for case in [*combos, *listed] for key in case))
     return Plan("scenario", cases, evaluate, prepare, describe, {"base": base, "cases": cases},
-                lambda folder, rows: [], {"base": base})
+                lambda folder, rows: results_figure(folder, rows, swept), {"base": base})
 
 
 def describe(row: dict) -> str:

@@ -226,10 +226,9 @@ def test_bands_where_control_adds_more_than_3_db_are_found():
 @pytest.mark.parametrize(("limit", "band"), [(2500.0, 2000.0), (2239.0, 2000.0),
                                              (2238.0, 1600.0), (10000.0, 8000.0)])
 def test_the_highest_band_is_the_last_wholly_below_the_kept_frequency(limit, band):
-    centre = acoustics.highest_band_below(limit)
-    upper = centre * 10.0 ** 0.05
-    assert upper <= limit + 1e-9 * limit and upper * 10.0 ** 0.1 > limit
-    assert acoustics.nominal_frequency(round(10.0 * math.log10(centre / 1000.0))) == band
+    assert acoustics.highest_band_below(limit) == band
+    bands = acoustics.third_octave_bands(band, band)
+    assert bands.edges[1] <= limit < bands.edges[1] * 10.0 ** 0.1  # the next band's top
 
 
 def test_the_time_figure_is_written(tmp_path):

@@ -194,7 +194,7 @@ def test_a_force_spectrum_is_the_record_s_fourier_transform():
 def test_bands_stop_at_the_band_the_radiator_resolves(result):
     for case in result["cases"]:
         acoustic = case["acoustics"]
-        assert acoustic["resolved_hz"] == pytest.approx(1995.26, rel=1e-5)  # kept: 2.5 kHz
+        assert acoustic["resolved_hz"] == 2000.0  # kept: 2.5 kHz
         assert acoustic["uncontrolled"]["bands_hz"][-1] == 2000.0
         energies = {label: np.array(acoustic[label]["band_energy_j"])
                     for label in ("uncontrolled", "controlled")}

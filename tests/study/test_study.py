@@ -70,6 +70,30 @@ def test_the_report_opens_with_the_summary_in_table_5_1_layout(study):
     assert (study / "plate-map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_each_case_links_its_figures_and_lists_where_control_adds_sound(study):
+    """Per case and physics: the time, force (impact zoom, record, spectra) and band
+    figures exist and are linked; no band passes the radiator's highest kept frequency
+    (2.5 kHz: the last band is 2 kHz); every band where control adds more than 3 dB,
+    read from the band table, is listed in report.md."""
+    text = (study / "report.md").read_text()
+    acoustics = text[text.index("## Acoustics"):text.index("## Wall time")]
+    for physics in ("correct", "thesis-literal"):
+        listed = acoustics[acoustics.index(f"### {physics}"):]
+        for impact, control in TABLE_5_1:
+            stem = f"{physics}/case-{impact}-{control}"
+            for suffix in ("time", "force", "bands", "directivity", "error"):
+                assert f"]({stem}-{suffix}.png)" in text, (stem, suffix)
+                assert (study / f"{stem}-{suffix}.png").read_bytes()[:4] == b"\x89PNG"
+            bands = (study / f"{stem}-bands.md").read_text()
+            body = [line.split("|")[1:-1] for line in bands.splitlines()
+                    if re.match(r"\| \d", line)]
+            centres = [float(cells[0]) for cells in body]
+            assert centres[-1] == 2000.0 and max(centres) * 10 ** 0.05 <= 2500.0
+            for cells in body:
+                if float(cells[3]) > 3.0:  # controlled minus uncontrolled, dB
+                    assert f"{float(cells[0]):g} Hz (+" in listed.split("\n### ")[0], (stem, cells)
+
+
 def test_lms_and_accelerated_reach_the_optimum_off_the_impact_point(study):
     """Correct physics, non-collocated: the thesis's LMS after 100 iterations within 1.5 dB
     of the exact optimum, conjugate gradient within 0.25 dB in at most 100 iterations."""
@@ -114,3 +138,44 @@ def test_collocated_case_at_full_size(tmp_path):
     assert row["learning_db"] <= -20.0
     assert row["learning_db"] <= row["coupled_db"]
     assert abs(row["learning_db"] - row["exact_optimum_db"]) < 1.0
+
+
+def test_the_html_report_embeds_every_figure_and_breaks_no_reference(study):
+    """report.html: every image a PNG data URI that decodes, every in-page link to a figure
+    that exists, every other link to a file of the study; the same tables as report.md."""
+    import base64
+    from html.parser import HTMLParser
+
+    class Read(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.images: list[str] = []
+            self.links: list[str] = []
+            self.ids: set[str] = set()
+            self.rows = 0
+
+        def handle_starttag(self, tag, attrs):
+            found = dict(attrs)
+            if tag == "img":
+                self.images.append(found["src"])
+            if tag == "a":
+                self.links.append(found["href"])
+            if "id" in found:
+                self.ids.add(found["id"])
+            self.rows += tag == "tr"
+
+    page = Read()
+    page.feed((study / "report.html").read_text())
+    assert len(page.images) >= 3 + 5 * 24  # plate map, two summaries, figures per case
+    for src in page.images:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    for href in page.links:
+        if href.startswith("#"):
+            assert href[1:] in page.ids, href
+        else:
+            assert (study / href).is_file(), href
+    markdown_rows = sum(line.startswith("|") and not line.startswith("|---")
+                        and not line.startswith("| ---")
+                        for line in (study / "report.md").read_text().splitlines())
+    assert page.rows == markdown_rows

@@ -59,7 +59,6 @@ def _digest(*arrays) -> str:
 
 
 def test_a_worker_past_its_memory_limit_spills_what_it_holds_and_answers_the_same():
-    import numpy as np
 
     size = 12_500_000  # 100 MB each, 300 MB held: past 60 % of a 0.3 GB limit
     with connect(None, 1, memory=0.3) as small:
@@ -141,7 +140,8 @@ def test_scenario_sweep_runs_each_case_into_its_folder(client, tmp_path):
         '[radiator]\nreceiver_count = 4\n')
     plan = sweep_plan(load_sweep(sweep))
     outcome = run_cases(client, tmp_path / "out", plan, "csv", say=lambda _: None)
-    low, high = (outcome.rows[case] for case in ("case-0001", "case-0002"))
+    low, high = (outcome.rows[case] for case in ("0001-contact.drop_height=0.001",
+                                                 "0002-contact.drop_height=0.004"))
     assert (low["contact.drop_height"], high["contact.drop_height"]) == (0.001, 0.004)
     assert high["peak_contact_force_n"] > 1.5 * low["peak_contact_force_n"]
     for case, row in outcome.rows.items():
@@ -149,6 +149,36 @@ def test_scenario_sweep_runs_each_case_into_its_folder(client, tmp_path):
         assert summary["peak_contact_force_n"] == row["peak_contact_force_n"]
         assert (tmp_path / "out" / "cases" / case / "contact.csv").stat().st_size > 0
     assert (tmp_path / "out" / "results.csv").read_text().count("\n") == 3
+    lines = plan.finish(tmp_path / "out", outcome.rows)
+    figure = tmp_path / "out" / "results.png"
+    assert lines == [f"figure           {figure} (lines against contact.drop_height)"]
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_sweep_over_two_keys_draws_maps_and_over_none_points(tmp_path):
+    from orchestrator.sweep.scenarios import results_figure
+
+    rows = {f"{h}-{y}": {"contact.drop_height": h, "plate.impact_y": y, "run.figures": False,
+                         "peak_contact_force_n": 1e4 * h + y, "radiated_energy_db_re_1pj": 80.0}
+            for h in (0.01, 0.02, 0.05) for y in (0.2, 0.35)}
+    swept = ["contact.drop_height", "plate.impact_y", "run.figures"]
+    assert results_figure(tmp_path, rows, swept) == [
+        f"figure           {tmp_path / 'results.png'} (maps against contact.drop_height and "
+        f"plate.impact_y)"]
+    assert (tmp_path / "results.png").read_bytes()[:4] == b"\x89PNG"
+    one = {"0.01-0.2": rows["0.01-0.2"]}
+    assert results_figure(tmp_path, one, swept)[0].endswith("(points by case)")
+    assert results_figure(tmp_path, {"a": {"run.figures": True}}, swept) == []  # no result
+
+
+def test_case_folders_are_named_by_their_values():
+    from orchestrator.sweep.scenarios import case_name
+
+    assert case_name(3, {"contact.drop_height": 0.05, "run.figures": False}) == (
+        "0003-contact.drop_height=0.05-run.figures=False")
+    assert case_name(12, {"run.name": "a b/c"}) == "0012-run.name=a_b_c"
+    assert len(case_name(1, {"plate.impact_x": 0.123456789} | {
+        f"t.k{i}": 1.0 for i in range(40)})) == 96
 
 
 def test_cli_resumes_on_a_given_scheduler_and_refuses_another_sweep(client, fresh, tmp_path,

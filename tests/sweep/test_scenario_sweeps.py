@@ -45,6 +45,7 @@ base = "base.toml"
 [grid]
 "plate.impact_x" = [0.2, 0.4, 0.6]
 """
+SECOND = "0002-plate.impact_x=0.4"  # the second case's folder: its number and its value
 VARYING = {"wall_time_s"}  # the one value of a row that differs from run to run
 
 
@@ -120,9 +121,11 @@ def test_a_sweep_without_a_base_runs_every_default(cluster, tmp_path):
                      '"run.figures" = false\n"contact.drop_height" = 0.001\n'
                      '"radiator.receiver_count" = 4\n')
     outcome = run_sweep(sweep, tmp_path / "out", cluster.scheduler_address, say=lambda _: None)
-    assert not outcome.failed and list(outcome.rows) == ["case-0001"]
-    row = outcome.rows["case-0001"]
-    assert row["run.name"] == "impact-case-0001" and row["peak_contact_force_n"] > 0
+    name = ("0001-run.stop_time=0.02-run.figures=False-contact.drop_height=0.001-"
+            "radiator.receiver_count=4")[:96]
+    assert not outcome.failed and list(outcome.rows) == [name]
+    row = outcome.rows[name]
+    assert row["run.name"] == f"impact-{name}" and row["peak_contact_force_n"] > 0
 
 
 def truncate(folder: Path) -> None:
@@ -165,18 +168,18 @@ def test_resume_recomputes_a_case_that_is_not_what_it_recorded(clean, cluster, t
     shutil.copytree(out, folder)
     (folder / "results.parquet").unlink()
     kept = {p.name: p.stat().st_mtime_ns for p in (folder / "cases").glob("*/case.json")
-            if p.parent.name != "case-0002"}
-    fault(folder / "cases" / "case-0002")
+            if p.parent.name != SECOND}
+    fault(folder / "cases" / SECOND)
     lines: list[str] = []
     outcome = run_sweep(sweep, folder, cluster.scheduler_address, say=lines.append)
-    assert outcome.computed == ["case-0002"] and not outcome.failed
+    assert outcome.computed == [SECOND] and not outcome.failed
     warnings = [line for line in lines if line.startswith("warning:")]
-    assert len(warnings) == 1 and "case case-0002:" in warnings[0], lines
+    assert len(warnings) == 1 and f"case {SECOND}:" in warnings[0], lines
     assert table(folder) == expected
     assert {p.name: p.stat().st_mtime_ns for p in (folder / "cases").glob("*/case.json")
-            if p.parent.name != "case-0002"} == kept  # the sound cases were not rewritten
+            if p.parent.name != SECOND} == kept  # the sound cases were not rewritten
     assert sorted(p.name for p in (folder / "cases").iterdir()) == [
-        "case-0001", "case-0002", "case-0003"]
+        "0001-plate.impact_x=0.2", SECOND, "0003-plate.impact_x=0.6"]
     again: list[str] = []
     assert run_sweep(sweep, folder, cluster.scheduler_address, say=again.append).computed == []
     assert not any(line.startswith("warning:") for line in again)

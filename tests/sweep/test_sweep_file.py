@@ -31,10 +31,10 @@ from orchestrator.cli import main
     ("[sweep]\nkind = \"placement\"\n[placement]\nphysics = \"exact\"\n",
      "[placement] physics = 'exact'; allowed: ['correct', 'thesis-literal']"),
     ("[sweep]\nkind = \"scenario\"\n[grid]\n\"plate.impact_x\" = [0.2, 0.9]\n",
-     "[grid] case-0002 {'plate.impact_x': 0.9}: [plate] parameters impact_x, impact_y = "
-     "(0.9, 0.35) m must lie inside the plate"),
+     "[grid] 0002-plate.impact_x=0.9 {'plate.impact_x': 0.9}: [plate] parameters impact_x, "
+     "impact_y = (0.9, 0.35) m must lie inside the plate"),
     ("[sweep]\nkind = \"scenario\"\n[[case]]\ndrop_height = 0.1\n",
-     "[[case]] case-0001: key 'drop_height' must be \"table.key\""),
+     "[[case]] 0001-drop_height=0.1: key 'drop_height' must be \"table.key\""),
     ("[sweep]\nkind = \"scenario\"\n", "no case: give [grid] lists or [[case]] tables"),
     ("[sweep]\nkind = \"placement\"\nscheduler = \"tcp://10.0.0.1:8786\"\n",
      "[sweep] scheduler is not read from a sweep file (a Dask client unpickles what its "
