@@ -213,8 +213,9 @@ def force_figure(case: Case, sample_period: float, path: str | Path, physics: st
     point from the first at or after the contact's onset (less than T after it), linear
     in between as the controller plays it."""
     ident, final = case.identification, case.learning.final
-    headline: tuple[str, np.ndarray, dict[str, Any]] = (f"effort-limited optimum ({number(ident.effort['reduction_db'])} {REDUCTION}"
-                f", linear model)", ident.penalised, {"linewidth": 1.4, "color": "C2"})
+    headline: tuple[str, np.ndarray, dict[str, Any]] = (
+        f"effort-limited optimum ({number(ident.effort['reduction_db'])} {REDUCTION}, "
+        f"linear model)", ident.penalised, {"linewidth": 1.4, "color": "C2"})
     bounds: tuple[tuple[str, np.ndarray, dict[str, Any]], ...] = (
         (f"unconstrained bound ({number(ident.optimum_db)} {REDUCTION}, linear model)",
          ident.optimum, {"linewidth": 1.2, "color": "C0"}),
