@@ -6,8 +6,6 @@ computes."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import shlex
 import shutil
@@ -20,9 +18,8 @@ import fmpy
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-
 SOURCE = Path(__file__).resolve().parent / "c_importer" / "fmi2_run.c"
+AT_EXIT = SOURCE.with_name("fmi2_exit.c")
 RUNS = 20
 CASES = {  # model -> (stop time s, step s, Real start values, Real outputs)
     "SphereContact": (5e-4, 1e-6, {"drop_height": 1e-4}, ["contact_force", "sphere_position"]),
@@ -37,30 +34,21 @@ CASES = {  # model -> (stop time s, step s, Real start values, Real outputs)
 }
 
 
-@pytest.fixture(scope="module")
-def importer(tmp_path_factory) -> Path:
+def compiled(source: Path, folder: Path) -> Path:
+    """``source`` built with $CC (default cc) against FMPy's copy of the FMI 2.0 headers."""
     compiler = os.environ.get("CC", "cc")
     if shutil.which(shlex.split(compiler)[0]) is None:
         pytest.fail(f"no C compiler {compiler!r} (set $CC): the C importer cannot be built")
-    program = tmp_path_factory.mktemp("c_importer") / "fmi2_run"
+    program = folder / source.stem
     headers = Path(fmpy.__file__).parent / "c-code"
     subprocess.run([*shlex.split(compiler), "-O1", "-Wall", "-Wextra", "-Werror",
-                    f"-I{headers}", "-o", str(program), str(SOURCE), "-ldl"], check=True)
+                    f"-I{headers}", "-o", str(program), str(source), "-ldl"], check=True)
     return program
 
 
 @pytest.fixture(scope="module")
-def environment(tmp_path_factory) -> dict[str, str]:
-    """This process's environment after the lines ``impactnoise fmi-env`` prints, as a
-    shell runs them."""
-    buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer):
-        assert main(["fmi-env"]) == 0
-    lines = tmp_path_factory.mktemp("env") / "env.sh"
-    lines.write_text(buffer.getvalue())
-    shell = subprocess.run(["sh", "-c", f". {shlex.quote(str(lines))} && env -0"],
-                           capture_output=True, check=True)
-    return dict(item.split("=", 1) for item in shell.stdout.decode().split("\0") if "=" in item)
+def importer(tmp_path_factory) -> Path:
+    return compiled(SOURCE, tmp_path_factory.mktemp("c_importer"))
 
 
 def unpacked(fmu: Path, folder: Path) -> tuple[Path, str, str, dict[str, int]]:
@@ -99,3 +87,18 @@ def test_fmu_runs_in_a_c_importer_and_the_process_exits_cleanly(model, fmu, impo
     assert np.allclose(printed[:, 0], expected["time"], rtol=0.0, atol=1e-12)
     for column, name in enumerate(outputs, start=1):
         assert np.array_equal(printed[:, column], expected[name]), name
+
+
+@pytest.mark.parametrize("model", sorted(CASES))
+def test_an_instance_left_to_the_importer_s_exit_handlers_does_not_crash_it(
+        model, fmu, environment, tmp_path):
+    """fmi2Terminate and fmi2FreeInstance from an exit handler that runs after the FMU's
+    own (the interpreter then shut down, as OMSimulator does without delete()): the
+    process exits 0, fmi2Terminate answering fmi2Error (3) without entering Python."""
+    program = compiled(AT_EXIT, tmp_path)
+    binary, uri, guid, _ = unpacked(fmu(model), tmp_path / "fmu")
+    done = subprocess.run([str(program), str(binary), uri, guid, repr(CASES[model][1])],
+                          capture_output=True, text=True, env=environment, timeout=300)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.splitlines()[-2:] == ["fmi2Terminate at exit: 3",
+                                             "fmi2FreeInstance at exit: done"], done.stdout

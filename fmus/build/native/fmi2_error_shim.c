@@ -22,7 +22,9 @@
  *     fmi2Get*Status, ...); fmi2FreeInstance frees only the shim's part, and fmi2Reset
  *     instantiates a fresh inner component;
  *   - a NULL component returns fmi2Error; a library that cannot be loaded makes
- *     fmi2Instantiate log an fmi2Error message and return NULL.
+ *     fmi2Instantiate log an fmi2Error message and return NULL;
+ *   - once the interpreter is finalized (the importer exiting), every call returns
+ *     fmi2Error without entering the inner library (see python_gone).
  *
  * pythonfmu passes its (already formatted) messages as the printf-style message argument
  * without any variadic arguments, so '%' characters are escaped as "%%" before they are
@@ -234,10 +236,47 @@ __attribute__((format(printf, 1, 2))) static void load_failed(const char *format
  */
 static void (*g_release_state)(void);
 
-static void release_interpreter_state(void)
+/*
+ * Set once the interpreter the inner library runs on is finalized (by the shim's exit
+ * handler or unloading). An importer may still call in afterwards, e.g. fmi2Terminate
+ * from exit handlers of its own registered before ours: every call is then answered with
+ * fmi2Error without entering the inner library (pythonfmu would call into the finalized
+ * interpreter and crash the importer). Py_IsInitialized covers a Python host that
+ * finalized its own interpreter first.
+ */
+static int g_finalized;
+static int g_was_up; /* the interpreter ran an instance (pythonfmu starts it on instantiate) */
+static int (*g_py_is_initialized)(void);
+
+static int python_gone(void)
+{
+    return __atomic_load_n(&g_finalized, __ATOMIC_SEQ_CST) ||
+           (__atomic_load_n(&g_was_up, __ATOMIC_SEQ_CST) && g_py_is_initialized &&
+            !g_py_is_initialized());
+}
+
+static void free_live_inner(void);
+
+static void release_interpreter_state(void) /* once, at the first of its calls */
+{
+    if (__atomic_exchange_n(&g_finalized, 1, __ATOMIC_SEQ_CST)) return;
+    if (g_release_state) {
+        if (!g_py_is_initialized || g_py_is_initialized()) /* not a Python host at its exit */
+            free_live_inner(); /* the slaves go before the interpreter they live in */
+        g_release_state();
+    }
+}
+
+/*
+ * Exit handlers run in the reverse order of their registration, C++ static destructors of
+ * the libraries loaded later (Python extensions a slave imports as it runs) among them:
+ * finalizing the interpreter after those destructors corrupts the heap. So the handler is
+ * registered again after each instance's first step (it acts once), to run before them.
+ */
+static void register_exit_handler(void)
 {
     if (g_release_state)
-        g_release_state();
+        atexit(release_interpreter_state);
 }
 
 static void load_inner(void)
@@ -285,8 +324,10 @@ static void load_inner(void)
     g_api = api;
     g_handle = handle;
     *(void **)&g_release_state = dlsym(handle, "finalizePythonInterpreter");
-    if (g_release_state)
-        atexit(release_interpreter_state);
+    *(void **)&g_py_is_initialized = dlsym(handle, "Py_IsInitialized");
+    if (!g_py_is_initialized) /* libpython in the importer's global scope, not a dependency */
+        *(void **)&g_py_is_initialized = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    register_exit_handler();
 }
 
 /* Inner components abandoned after an fmi2Fatal (see Instance.dead). */
@@ -323,6 +364,7 @@ typedef struct {
      * value reference comes from resources/FLAG_FILE_NAME, written by fmus/shim.py.
      */
     int has_flag;
+    int stepped; /* the shim's exit handler registered again after this instance's first step */
     fmi2ValueReference flag_vr;
     fmi2CallbackFunctions importer;  /* the importer's callbacks, as given */
     fmi2CallbackFunctions forwarded; /* what the inner library gets */
@@ -332,6 +374,51 @@ typedef struct {
     size_t n_categories;
     char **categories;
 } Instance;
+
+/* The instances not freed yet: their inner components are freed before finalizing. */
+static pthread_mutex_t g_live_lock = PTHREAD_MUTEX_INITIALIZER;
+static Instance **g_live;
+static size_t g_live_count, g_live_capacity;
+
+static int track(Instance *self)
+{
+    pthread_mutex_lock(&g_live_lock);
+    if (g_live_count == g_live_capacity) {
+        size_t capacity = g_live_capacity ? 2 * g_live_capacity : 16;
+        Instance **grown = realloc(g_live, capacity * sizeof *grown);
+        if (!grown) {
+            pthread_mutex_unlock(&g_live_lock);
+            return 0;
+        }
+        g_live = grown;
+        g_live_capacity = capacity;
+    }
+    g_live[g_live_count++] = self;
+    pthread_mutex_unlock(&g_live_lock);
+    return 1;
+}
+
+static void untrack(Instance *self)
+{
+    pthread_mutex_lock(&g_live_lock);
+    for (size_t i = 0; i < g_live_count; ++i)
+        if (g_live[i] == self) {
+            g_live[i] = g_live[--g_live_count];
+            break;
+        }
+    pthread_mutex_unlock(&g_live_lock);
+}
+
+static void free_live_inner(void)
+{
+    pthread_mutex_lock(&g_live_lock);
+    for (size_t i = 0; i < g_live_count; ++i)
+        if (!g_live[i]->dead && g_live[i]->inner) {
+            g_api.fmi2FreeInstance(g_live[i]->inner);
+            g_live[i]->inner = NULL;
+        }
+    pthread_mutex_unlock(&g_live_lock);
+}
 
 static fmi2Status demote(fmi2Status status)
 {
@@ -400,14 +487,26 @@ static void log_literal(const Instance *self, fmi2String instanceName, fmi2Statu
     free(escaped);
 }
 
+/* pythonfmu's words for a Python exception, which the shim turns into fmi2Error. */
+#define PYTHONFMU_FATAL "Fatal py exception encountered: "
+
 static void shim_logger(fmi2ComponentEnvironment env, fmi2String instanceName,
                         fmi2Status status, fmi2String category, fmi2String message, ...)
 {
     const Instance *self = env;
     if (!self) return;
+    char *reworded = NULL;
+    if (message && strncmp(message, PYTHONFMU_FATAL, strlen(PYTHONFMU_FATAL)) == 0) {
+        const char *rest = message + strlen(PYTHONFMU_FATAL);
+        if ((reworded = malloc(strlen(rest) + 32))) {
+            sprintf(reworded, "error in the Python slave: %s", rest);
+            message = reworded;
+        }
+    }
     category = normalized_category(status, category);
     if (wanted(self, status, category))
         log_literal(self, instanceName, demote(status), category, message);
+    free(reworded);
 }
 
 static void shim_step_finished(fmi2ComponentEnvironment env, fmi2Status status)
@@ -498,6 +597,33 @@ static void read_flag(Instance *self)
     fclose(file);
 }
 
+/*
+ * Whether fmuGUID is the guid of the modelDescription.xml beside the resources folder
+ * (read from the root element at the top of the file); 1 where that file is not found,
+ * as the importer may keep the resources elsewhere. On a mismatch ``held`` gets the file's.
+ */
+static int guid_matches(const Instance *self, char *held, size_t size)
+{
+    char location[4096], path[4096], head[4096];
+    if (!uri_to_path(self->resources, location, sizeof location)) return 1;
+    if (snprintf(path, sizeof path, "%s/../modelDescription.xml", location) >= (int)sizeof path)
+        return 1;
+    FILE *file = fopen(path, "r");
+    if (!file) return 1;
+    size_t n = fread(head, 1, sizeof head - 1, file);
+    fclose(file);
+    head[n] = '\0';
+    const char *start = strstr(head, " guid=\"");
+    if (!start) return 1;
+    start += 7;
+    const char *end = strchr(start, '"');
+    if (!end) return 1;
+    size_t length = (size_t)(end - start);
+    if (length == strlen(self->guid) && strncmp(start, self->guid, length) == 0) return 1;
+    snprintf(held, size, "%.*s", (int)length, start);
+    return 0;
+}
+
 static fmi2Status refuse_dead(const Instance *self, const char *function)
 {
     char message[256];
@@ -559,15 +685,30 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     memcpy(&self->forwarded, &forwarded, sizeof self->forwarded);
 
     pthread_once(&g_load_once, load_inner);
+    char held[128] = "";
     if (!g_handle) {
         log_literal(self, self->instance_name, fmi2Error, "logStatusError", g_load_error);
+    } else if (!guid_matches(self, held, sizeof held)) {
+        char message[512];
+        snprintf(message, sizeof message,
+                 "fmi2Instantiate: GUID %s is not this FMU's (%s): the importer read the "
+                 "modelDescription.xml of another build of the FMU", self->guid, held);
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError", message);
+    } else if (python_gone()) {
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError",
+                    "fmi2Instantiate: the Python interpreter this FMU runs on has shut down "
+                    "(the importing process is exiting)");
     } else if (!instanceName || !fmuResourceLocation || fmuType != fmi2CoSimulation) {
         log_literal(self, self->instance_name, fmi2Error, "logStatusError",
                     "fmi2Instantiate: instanceName and fmuResourceLocation are required and "
                     "fmuType must be fmi2CoSimulation");
     } else if ((self->inner = instantiate_inner(self, fmuType))) {
+        __atomic_store_n(&g_was_up, 1, __ATOMIC_SEQ_CST);
         read_flag(self);
-        return self;
+        if (track(self)) return self;
+        g_api.fmi2FreeInstance(self->inner);
+        log_literal(self, self->instance_name, fmi2Error, "logStatusError",
+                    "fmi2_error_shim: out of memory");
     }
     free_instance(self);
     return NULL;
@@ -577,14 +718,15 @@ FMI2_EXPORT void fmi2FreeInstance(fmi2Component c)
 {
     Instance *self = c;
     if (!self) return;
-    if (!self->dead) g_api.fmi2FreeInstance(self->inner);
+    untrack(self);
+    if (!self->dead && !python_gone()) g_api.fmi2FreeInstance(self->inner);
     free_instance(self);
 }
 
 FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *self = c;
-    if (!self) return fmi2Error;
+    if (!self || python_gone()) return fmi2Error;
     if (!self->dead) return checked(self, g_api.fmi2Reset(self->inner));
     /* The dead component is abandoned (see Instance.dead); start over with a new one. */
     fmi2Component fresh = instantiate_inner(self, fmi2CoSimulation);
@@ -622,14 +764,19 @@ FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
     return fmi2OK;
 }
 
-#define DEFINE_FORWARDER(name, uses_slave, params, args)                 \
-    FMI2_EXPORT fmi2Status name params                                   \
-    {                                                                    \
-        Instance *self = c;                                              \
-        if (!self) return fmi2Error;                                     \
-        if ((uses_slave) && self->dead) return refuse_dead(self, #name); \
-        fmi2Component inner = self->inner;                               \
-        return latched(self, #name, checked(self, g_api.name args));     \
+#define DEFINE_FORWARDER(name, uses_slave, params, args)                     \
+    FMI2_EXPORT fmi2Status name params                                       \
+    {                                                                        \
+        Instance *self = c;                                                  \
+        if (!self || python_gone()) return fmi2Error;                        \
+        if ((uses_slave) && self->dead) return refuse_dead(self, #name);     \
+        fmi2Component inner = self->inner;                                   \
+        fmi2Status status = latched(self, #name, checked(self, g_api.name args)); \
+        if (!self->stepped && strcmp(#name, "fmi2DoStep") == 0) {            \
+            self->stepped = 1;                                               \
+            register_exit_handler();                                         \
+        }                                                                    \
+        return status;                                                       \
     }
 FMI2_FORWARDED_FUNCTIONS(DEFINE_FORWARDER)
 #undef DEFINE_FORWARDER
