@@ -84,6 +84,7 @@ class Range:
 
 _PLANS_KEPT = 256  # ways to read lists of value references kept, and as many to write them
 FAILED_FLAG = 0  # value reference of the Boolean "failed", read by the error shim
+SLIVER = 1e-12  # of the time a step ends at: a shorter step is rounding, not a step
 POSITIVE = Range(0.0)
 NONNEGATIVE = Range(0.0, math.inf, closed=True)
 
@@ -371,7 +372,8 @@ class PhysicsSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """One communication step; refused (fmi2Error, logged, latched) before
         initialisation, after a failure, or from a point that does not continue the last
-        step (to 1e-9 relative)."""
+        step (to 1e-9 relative). A step shorter than SLIVER of the time it ends at is
+        rounding (a remainder at an importer's stop time): accepted, the model unmoved."""
         try:
             if not self.started:
                 raise FmuError("the FMU was not initialised (fmi2ExitInitializationMode)")
@@ -383,7 +385,9 @@ class PhysicsSlave(Fmi2Slave):
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise FmuError(f"communication step size {step_size!r} s is not a finite "
                                f"number > 0")
-            self.advance(current_time, step_size)
+            if step_size > SLIVER * abs(current_time + step_size):
+                self.advance(current_time, step_size)
+            # else a rounding sliver (an importer's last step to its stop time): nothing moves
             self._clock = current_time + step_size
         except Exception as error:
             self.report(error, f"doStep at t = {current_time!r} s: ")
@@ -400,15 +404,36 @@ class PhysicsSlave(Fmi2Slave):
             raise FmuError(f"parameter {', '.join(names)} is fixed: it cannot change after "
                            f"initialisation (reset the FMU, or instantiate another)")
 
+    def _check_known(self, vrs: list[int], kind: type) -> None:
+        """Refuse (raise FmuError) value references that name no ``kind`` variable."""
+        unknown = [vr for vr in vrs if not isinstance(self.vars.get(vr), kind)]
+        if unknown:
+            raise FmuError(self._unknown(unknown, kind.__name__))
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        self._check_known(vrs, Integer)
+        return super().get_integer(vrs)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        self._check_known(vrs, Boolean)
+        return super().get_boolean(vrs)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        self._check_known(vrs, String)
+        return super().get_string(vrs)
+
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._check_known(vrs, Integer)
         self._check_settable(vrs)
         super().set_integer(vrs, values)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._check_known(vrs, Boolean)
         self._check_settable(vrs)
         super().set_boolean(vrs, values)
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._check_known(vrs, String)
         self._check_settable(vrs)
         super().set_string(vrs, values)
 
@@ -440,6 +465,9 @@ class PhysicsSlave(Fmi2Slave):
         """A function reading ``vrs``: getters of single variables, slices of arrays."""
         if len(self._readers) >= _PLANS_KEPT:
             self._readers.clear()
+        unknown = [vr for vr in vrs if not isinstance(self.vars.get(vr), Real | _Member)]
+        if unknown:
+            raise FmuError(self._unknown(unknown, "Real"))
         parts: list[Callable[[], float] | tuple[Callable[[], np.ndarray], int, int]] = []
         for i, j, block in _runs(list(vrs), self._block_of):
             if block is None:
@@ -472,8 +500,11 @@ class PhysicsSlave(Fmi2Slave):
             self._writers.clear()
         refs = list(vrs)
         fixed = not self._fixed.isdisjoint(refs)
+        self._check_known(refs, Real)
         checks = [(i, *self._set_ranges[vr]) for i, vr in enumerate(refs)
                   if vr in self._set_ranges]
+        inputs = [(i, self.vars[vr].name) for i, vr in enumerate(refs)
+                  if self.vars[vr].causality == Fmi2Causality.input]
         parts: list[tuple[int | slice, Callable]] = []  # (where in values, its setter)
         for i, j, block in _runs(refs, self._input_block_of):
             if block is None:
@@ -487,6 +518,9 @@ class PhysicsSlave(Fmi2Slave):
                 raise ValueError(f"{len(refs)} value references, {len(values)} values")
             if fixed and self.started:
                 self._check_settable(refs)
+            for i, name in inputs:
+                if not math.isfinite(values[i]):
+                    raise FmuError(f"input {name} = {values[i]!r} is not a finite number")
             for i, name, allowed, always in checks:
                 if (always or self.started) and not allowed.contains(values[i]):
                     raise FmuError(f"{name} = {values[i]!r} is outside the allowed "
@@ -494,6 +528,15 @@ class PhysicsSlave(Fmi2Slave):
             for where, setter in parts:
                 setter(values[where])
         return write
+
+    def _unknown(self, refs: list[int], kind: str) -> str:
+        """What is wrong with value references that name no ``kind`` variable."""
+        mine = sorted(vr for vr, v in self.vars.items()
+                      if type(v).__name__ == kind or (kind == "Real" and isinstance(v, _Member)))
+        span = f"{mine[0]}..{mine[-1]}" if mine else "none"
+        return (f"value reference(s) {', '.join(map(str, refs[:5]))}"
+                f"{' ...' if len(refs) > 5 else ''} name no {kind} variable of this FMU "
+                f"({len(mine)} {kind} variables, value references {span})")
 
     def _get_fmu_state(self) -> dict:
         return {
