@@ -21,6 +21,7 @@ from fmus.physics.contact import ContactIntegrator, SphereState, contact_force
 from fmus.physics.materials import GRAVITY, Plate, Sphere, contact_stiffness
 
 NEVER = 1e30  # s, time_to_contact when no contact lies ahead (every output stays finite)
+MAX_CONTACT_STEP = 1e-5  # s: the impact co-simulation steps the contact at 1 us
 
 
 class SphereContact(PhysicsSlave):
@@ -49,6 +50,9 @@ class SphereContact(PhysicsSlave):
         p("newton_tolerance", 1e-10, "1", "Relative tolerance of the contact force iteration",
           Range(0.0, 1e-2))
         p("gravity", GRAVITY, "m/s2", "Acceleration of gravity", NONNEGATIVE)
+        p("max_contact_step", MAX_CONTACT_STEP, "s", "Longest communication step taken in "
+          "contact: a longer one is refused (the contact, about 0.5 ms long, would be "
+          "integrated against a plate held for the whole step)", POSITIVE)
         self.integer("max_impacts", 1, "Impacts after which the sphere is caught and leaves "
                      "the plate, in each drop period (0: never)")
         p("drop_period", 0.0, "s", "Period of the drops: the sphere is released again from "
@@ -143,6 +147,7 @@ class SphereContact(PhysicsSlave):
         if self.caught:
             self._rise_to_apex(step)
         else:
+            self._check_contact_step(step)
             self._step_sphere(step)
         self.time = time + step
 
@@ -172,6 +177,18 @@ class SphereContact(PhysicsSlave):
                            f"release, or max_impacts that catches it)")
         self.period_impacts, self.caught = 0, False
         self.state = self._dropped()
+
+    def _check_contact_step(self, step: float) -> None:
+        """FmuError if a step longer than max_contact_step starts in contact (the step
+        into contact is taken: an importer that can roll back redoes it finer)."""
+        if step > self.max_contact_step * (1.0 + 1e-9) and self.force.total > 0.0:
+            raise FmuError(
+                f"communication step {step!r} s in contact is longer than max_contact_step = "
+                f"{self.max_contact_step!r} s: the contact would be integrated against a plate "
+                f"held for the whole step (a short, wrong impact). Step at most "
+                f"max_contact_step while time_to_contact < the step and in contact "
+                f"(impactnoise's master steps the contact at 1 us), or import the system "
+                f"written by `impactnoise export-ssp --fixed-step`")
 
     def _step_sphere(self, step: float) -> None:
         """One HHT step against the plate; caught when the max_impacts-th contact ends."""

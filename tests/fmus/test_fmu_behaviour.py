@@ -109,8 +109,8 @@ def test_plate_fmu_mixes_step_sizes_exactly(open_slave):
     ("ModalPlate", {"contact_force": 50.0, "active_force": -20.0}),
 ])
 def test_state_restore_gives_bit_identical_steps(open_slave, model, inputs):
-    slave = open_slave(model, drop_height=1e-6, initial_velocity=0.5) if model == "SphereContact" \
-        else open_slave(model)
+    slave = open_slave(model, drop_height=1e-6, initial_velocity=0.5,  # a 0.2 ms contact step
+                       max_contact_step=1e-3) if model == "SphereContact" else open_slave(model)
     outputs = [v.name for v in slave.model_description.modelVariables
                if v.causality == "output" and v.type == "Real"]
     read = slave.handle(outputs)
