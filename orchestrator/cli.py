@@ -256,6 +256,7 @@ def _simulate(args: argparse.Namespace) -> int:
     with writing(folder, args.overwrite) as partial:
         simulation = simulate(args.path, args.stop, args.step, args.algorithm, args.input,
                               args.interpolation, args.output_variables, partial)
+    simulation.files = [folder / path.name for path in simulation.files]  # where they are now
     print(describe(simulation), end="")
     return 0
 

@@ -13,6 +13,7 @@ import io
 import os
 import py_compile
 import re
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -78,6 +79,7 @@ def self_contain(fmu: Path, model: str) -> str:
         dst.writestr(zipfile.ZipInfo(f"resources/{package}.zip",
                                      date_time=entries[0][0].date_time),
                      bundle(bundled), zipfile.ZIP_STORED)  # compressed inside
+    shutil.copymode(fmu, temporary)  # the built FMU's mode (0644 under umask 022), not 0600
     os.replace(temporary, fmu)
     return package
 

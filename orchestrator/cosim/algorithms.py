@@ -243,8 +243,9 @@ class Algorithm(ABC):
         Returns the final time. Observers and slaves are closed in every path; a
         failing FMI call raises SimulationError naming component, call and time. A
         slave that asks to terminate (fmi2Discard, fmi2Terminated) ends the run at the
-        start of that step, kept in ``terminated``; a manipulator's stop condition ends
-        it after the step that met it, its reason kept in ``stopped``.
+        start of that step, kept in ``terminated`` (a system of that slave alone at the
+        time it reached, its last successful time, sampled there); a manipulator's stop
+        condition ends it after the step that met it, its reason kept in ``stopped``.
         """
         with ExitStack() as stack:
             instance = system if isinstance(system, SystemInstance) else SystemInstance(system)
@@ -275,6 +276,8 @@ class Algorithm(ABC):
                         break
             except Terminated as request:  # a slave ends the run: results up to t stand
                 self.terminated = request
+                if len(instance.slaves) == 1 and request.reached is not None:
+                    t = max(t, request.reached)  # its outputs there are its last (FMI 2.0)
             for observer in observers:
                 observer.observe(t, final=True)
             return t

@@ -62,7 +62,10 @@ class SimulationError(CosimError):
 
 class Terminated(SimulationError):
     """A slave answered fmi2Discard to a step and asks to terminate (fmi2Terminated): the
-    run ends there, cleanly, with its results up to ``time`` [s]."""
+    run ends there, cleanly, with its results up to ``time`` [s], the step's start;
+    ``reached`` [s] is where the slave got to (its fmi2LastSuccessfulTime)."""
+
+    reached: float | None = None
 
 
 STATUS_NAMES = {

@@ -132,8 +132,10 @@ def simulate(path: str | Path, stop: float | None = None, step: float | None = N
     try:
         master.run(system, stop, [observer], manipulators=[series] if series else ())
         if master.terminated is not None:
-            simulation.ended = (f"{master.terminated.component} asks to terminate at t = "
-                                f"{master.terminated.time!r} s (fmi2Discard, fmi2Terminated)")
+            request = master.terminated
+            at = request.time if request.reached is None else request.reached
+            simulation.ended = (f"{request.component} asks to terminate at t = {at!r} s "
+                                f"(fmi2Discard, fmi2Terminated)")
     finally:
         _collect(simulation, observer, chosen)
         if folder is not None:

@@ -52,6 +52,7 @@ from .errors import (
 )
 
 _WARNING, _DISCARD, _FATAL = 1, 2, 4
+_LAST_SUCCESSFUL_TIME = 2  # fmi2StatusKind fmi2LastSuccessfulTime
 _TERMINATED = 3  # fmi2StatusKind fmi2Terminated
 _LOG_KEEP = 200
 _LOG_IN_ERROR = 5
@@ -469,11 +470,22 @@ class Slave(VariableLookup, ChangeCount):
         self.changed(inputs=False)
         status = self._dll.fmi2DoStep(self._component, t, h, 0 if may_roll_back else 1)
         if status == _DISCARD and self._asks_to_terminate():
-            raise Terminated(self.instance_name, "fmi2DoStep", t, status,
-                             self._last_messages(), "the FMU asks to terminate")
+            request = Terminated(self.instance_name, "fmi2DoStep", t, status,
+                                 self._last_messages(), "the FMU asks to terminate")
+            request.reached = self._last_successful_time(t, h)
+            raise request
         if status > _WARNING:
             self._fail("fmi2DoStep", status)
         self.time = t + h
+
+    def _last_successful_time(self, t: float, h: float) -> float:
+        """fmi2GetRealStatus(fmi2LastSuccessfulTime) [s] after a discarded step from t over
+        h, within [t, t + h]; t if the FMU cannot tell."""
+        reached = fmi2Real()
+        status = self._dll.fmi2GetRealStatus(self._component, _LAST_SUCCESSFUL_TIME,
+                                             ctypes.byref(reached))
+        value = float(reached.value)
+        return value if status <= _WARNING and t <= value <= t + h else t
 
     def _asks_to_terminate(self) -> bool:
         """fmi2GetBooleanStatus(fmi2Terminated), False if the FMU cannot tell."""
@@ -642,6 +654,7 @@ def _checked(instance: str, var: ScalarVariable, value: Any) -> float | int | bo
     ok = {
         "Real": is_int or (isinstance(value, float | np.floating) and not is_bool),
         "Integer": is_int,
+        "Enumeration": is_int,  # an Integer in FMI 2.0
         "Boolean": is_bool,
         "String": isinstance(value, str),
     }.get(var.type, False)

@@ -108,6 +108,104 @@ def test_fixed_parameter_after_initialisation_is_refused(raw, model, name, value
     assert value != before
 
 
+@pytest.mark.parametrize("model, name", [
+    ("ModalPlate", "contact_force"), ("SphereContact", "plate_free_displacement"),
+    ("AcousticRadiator", "modal_velocity[3]"), ("SphereRadiator", "contact_force")])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_input_is_refused_naming_it(raw, model, name, value, capsys):
+    fmu = raw(model)
+    fmu.init()
+    error_of(lambda: fmu.set(**{name: value}))
+    assert f"input {name} = {value!r} is not a finite number" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_an_unknown_value_reference_is_an_error_naming_it_and_the_fmu_s(raw, model, capsys):
+    fmu = raw(model)
+    fmu.init()
+    reals = sorted(v.valueReference for v in fmu.md.modelVariables if v.type == "Real")
+    wrong = max(v.valueReference for v in fmu.md.modelVariables) + 7
+    error_of(lambda: fmu.fmu.getReal([reals[0], wrong]))
+    out = capsys.readouterr().out
+    assert (f"value reference(s) {wrong} name no Real variable of this FMU ({len(reals)} Real "
+            f"variables, value references {reals[0]}..{reals[-1]})") in out, out
+    assert "Fatal" not in out and "fatal" not in out
+    fmu.fmu.reset()  # usable again after fmi2Reset, as fmi2Error asks
+    fmu.init()
+    error_of(lambda: fmu.fmu.setInteger([wrong], [1]))
+    assert f"value reference(s) {wrong} name no Integer variable" in capsys.readouterr().out
+    fmu.fmu.reset()
+    fmu.init()
+    fmu.fmu.doStep(0.0, 2e-4)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_rounding_sliver_at_the_stop_time_is_accepted_and_moves_nothing(raw, model):
+    """OMSimulator's last step may be 8.7e-19 s: accepted, every output unchanged; a
+    step that truly differs from the sample period is still refused."""
+    fmu = raw(model)
+    fmu.init()
+    t = 0.0
+    for _ in range(5):
+        fmu.fmu.doStep(t, 2e-4)
+        t += 2e-4
+    before = fmu.outputs()
+    fmu.fmu.doStep(t, 8.7e-19)
+    fmu.fmu.doStep(t + 8.7e-19, 5.9e-17)
+    np.testing.assert_array_equal(fmu.outputs(), before)
+    if model == "LmsController":  # it steps at its sample period only
+        error_of(lambda: fmu.fmu.doStep(t + 8.7e-19 + 5.9e-17, 1.5e-4))
+
+
+def test_a_step_in_contact_longer_than_it_can_be_integrated_is_refused(raw, capsys):
+    """The plain SSP's 0.2 ms steps at a fixed-step importer: the contact FMU takes the
+    step into contact (an importer that can roll back redoes it at 1 us), then refuses
+    the next (a 13 % short impact otherwise), saying what to do."""
+    contact = raw("SphereContact")
+    contact.init(drop_height=1e-4)  # the plate reached after 4.5 ms of free fall
+    t = 0.0
+    while not contact.get("in_contact"):  # free flight, then into contact: taken
+        contact.fmu.doStep(t, 2e-4)
+        t += 2e-4
+    assert t == pytest.approx(4.6e-3)
+    error_of(lambda: contact.fmu.doStep(t, 2e-4))
+    out = capsys.readouterr().out
+    assert "communication step 0.0002 s in contact is longer than max_contact_step = " \
+           "1e-05 s" in out and "export-ssp --fixed-step" in out
+    fine = raw("SphereContact", "fine")
+    fine.init(drop_height=1e-4)
+    t = 0.0
+    for _ in range(22):
+        fine.fmu.doStep(t, 2e-4)
+        t += 2e-4
+    for _ in range(1000):  # at 1 us through the contact: accepted
+        fine.fmu.doStep(t, 1e-6)
+        t += 1e-6
+    assert fine.get("impact_count") == 1 and not fine.get("in_contact")
+
+
+@pytest.mark.parametrize("model", (*MODELS, "ImpactSystem"))
+def test_a_wrong_guid_is_refused_at_instantiation_with_a_message(fmu, model, capsys):
+    md = read_model_description(str(fmu(model)))
+    slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}",
+                      unzipDirectory=extract(str(fmu(model))),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
+    with pytest.raises(Exception, match="[Ff]ailed to instantiate"):
+        slave.instantiate(loggingOn=False, callbacks=None)
+    assert (f"GUID {{00000000-0000-0000-0000-000000000000}} is not this FMU's ({md.guid})"
+            in capsys.readouterr().out)
+
+
+def test_built_fmus_are_world_readable(fmu):
+    """As any file written under the user's umask (0644 under 022), not mkstemp's 0600."""
+    import os
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    for model in (*MODELS, "ImpactSystem"):
+        assert fmu(model).stat().st_mode & 0o777 == 0o666 & ~umask, model
+
+
 def test_failure_latch_cannot_be_cleared(raw):
     fmu = raw("ModalPlate")
     fmu.init()
@@ -136,7 +234,7 @@ def test_every_output_is_finite_before_and_after_initialisation(raw, model):
 
 STATE_CASES = {  # model -> (parameters, inputs of the run, steps and inputs of a detour)
     "SphereContact": ({"drop_height": 1e-6, "initial_velocity": 0.5, "drop_period": 2e-3,
-                       "max_impacts": 1},
+                       "max_impacts": 1, "max_contact_step": 1e-3},  # a 0.2 ms step in contact
                       {"plate_compliance": 1e-9}, (900, {"plate_compliance": 2e-9})),  # 4.5 ms
     "ModalPlate": ({}, {"contact_force": 50.0, "active_force": -20.0},
                    (40, {"contact_force": 900.0, "active_force": 300.0})),
@@ -224,7 +322,8 @@ def test_two_instances_in_two_threads_then_the_process_exits_cleanly(fmu):
         assert run.returncode == 0, (k, run.returncode, run.stderr[-2000:])
 
 
-IN_INITIALISATION = {"SphereContact": {"drop_height": 1e-6, "initial_velocity": 0.5},
+IN_INITIALISATION = {"SphereContact": {"drop_height": 1e-6, "initial_velocity": 0.5,
+                                       "max_contact_step": 1e-3},  # 0.2 ms steps in contact
                      "ModalPlate": {"contact_force": 50.0},
                      "AcousticRadiator": {"modal_velocity[1]": 1e-3}}
 

@@ -4,6 +4,7 @@ result checked against an independent computation."""
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -112,3 +113,58 @@ def test_libcosim_bridge_refuses_a_non_real_variable_without_aborting(fmus, tmp_
     with pytest.raises(ModelError, match="counter.n is not a Real"):
         run_in_libcosim(ssp, 0.5, 0.1, ["counter.n"])
     assert run_in_libcosim(ssp, 0.5, 0.1, ["counter.t"])["counter.t"][1][-1] == pytest.approx(0.4)
+
+
+def test_the_plain_ssp_at_its_base_step_is_refused_at_the_contact_not_run_wrong(tmp_path,
+                                                                               capsys):
+    """A fixed-step importer that honours the plain SSP's 0.2 ms base step (not the
+    --fixed-step one) would get an impact 13 % short: the contact FMU takes the step into
+    contact (an importer that rolls back redoes it), then refuses the next, saying what
+    to use; what came before is kept."""
+    scenario = tmp_path / "drop.toml"
+    scenario.write_text('[run]\nstop_time = 0.01\n[contact]\ndrop_height = 1e-4\n'
+                        '[radiator]\nreceiver_count = 4\n')
+    ssp = tmp_path / "drop.ssp"
+    assert main(["export-ssp", str(scenario), str(ssp)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", str(ssp), "--step", "2e-4", "--output-variables",
+                 "contact.contact_force", "-o", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err
+    assert "contact: fmi2DoStep returned fmi2Error at t=0.0046 s" in error
+    assert "in contact is longer than max_contact_step = 1e-05 s" in error
+    assert "--fixed-step" in error
+    header, rows = read_csv(tmp_path / "out.incomplete" / "results.csv")  # kept, marked
+    t, force = np.array(rows).T
+    assert t[-1] == pytest.approx(0.0046) and np.all(force[:-1] == 0.0) and force[-1] > 0.0
+
+
+REFERENCE_FMUS = Path(__file__).resolve().parents[2].parent / "shared" / "tools" / "reference-fmus"
+needs_reference_fmus = pytest.mark.skipif(
+    not (REFERENCE_FMUS / "fmi2").is_dir(),
+    reason=f"the FMI Reference FMUs are not at {REFERENCE_FMUS}")
+
+
+@needs_reference_fmus
+def test_the_stair_reference_fmu_keeps_the_sample_at_which_it_asks_to_terminate(tmp_path,
+                                                                                capsys):
+    """Stair counts up every 0.2 s and asks to terminate at t = 9 s: its reference output
+    ends with t = 9.0, counter = 10, and so does ours."""
+    assert main(["simulate", str(REFERENCE_FMUS / "fmi2" / "Stair.fmu"), "-o",
+                 str(tmp_path / "out")]) == 0
+    assert "Stair asks to terminate at t = 9.0 s" in capsys.readouterr().out
+    _, rows = read_csv(tmp_path / "out" / "results.csv")
+    with (REFERENCE_FMUS / "references" / "Stair_out.csv").open(newline="") as file:
+        reference = [[float(v) for v in row] for row in list(csv.reader(file))[1:]]
+    np.testing.assert_allclose(np.array(rows), np.array(reference), rtol=0, atol=1e-12)
+    assert rows[-1] == pytest.approx([9.0, 10])
+
+
+@needs_reference_fmus
+def test_enumeration_inputs_are_read_from_a_csv(tmp_path):
+    series = tmp_path / "inputs.csv"
+    series.write_text("time,Enumeration_input,Int32_input\n0,1,0\n0.5,2,3\n")
+    result = simulate(REFERENCE_FMUS / "fmi2" / "Feedthrough.fmu", stop=1.0, step=0.1,
+                      inputs=series, outputs=["Enumeration_output", "Int32_output"])
+    # set at the start of each step, read after it: the output follows one sample later
+    assert result.values["Feedthrough.Enumeration_output"] == [1] * 6 + [2] * 5
+    assert result.values["Feedthrough.Int32_output"] == [0] * 6 + [3] * 5
