@@ -17,7 +17,7 @@ memory issue): at most 2 GB summed over the processes with two workers. Then how
 often each FMU was loaded and how often an instance was reset for another run.
 
     python benchmarks/bench_study.py [--physics correct|thesis-literal|both] [--quick]
-                                     [--jobs N]
+                                     [--jobs N] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import contextlib
 import functools
 import io
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -48,6 +49,8 @@ def main() -> None:
                         default="correct")
     parser.add_argument("--quick", action="store_true", help="the reduced-size study")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="copy the study's report folder to DIR (new) after the run")
     args = add_save_option(parser).parse_args()
     with saved(__file__, save=not args.no_save):
         benchmark(args)
@@ -70,6 +73,8 @@ def benchmark(args: argparse.Namespace) -> None:
         loads = fmu_counts(logged)
         timings = (Path(report).parent / "timings.txt").read_text() \
             if (Path(report).parent / "timings.txt").exists() else ""
+        if args.keep:
+            shutil.copytree(Path(report).parent, args.keep)
     runs = before + baseline_runs(when=" after the study")
     base_wall, _ = median_run(runs)
     print(f"baseline: the median of those {len(runs)} runs, wall {base_wall:.2f} s")

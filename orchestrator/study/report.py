@@ -62,8 +62,9 @@ CONSTRAINED_COLUMNS = (
     ("effort_rms_n", "its force rms (N)"), ("peak_limited_db", "peak-limited"),
     ("peak_limit_n", "peak limit (N)"))
 SUMMARY_BARS = (("thesis_table_5_1_db", "thesis Table 5.1"), ("thesis_lms_db", "thesis LMS"),
-                ("exact_optimum_db", "exact optimum"), ("coupled_db", "coupled verification"),
-                ("learning_db", "iterative learning"))
+                ("effort_penalty_db", "effort-limited optimum"),
+                ("exact_optimum_db", "unconstrained bound"),
+                ("coupled_db", "coupled verification"), ("learning_db", "iterative learning"))
 PHYSICS_ORDER = ("correct", "thesis-literal")
 CONSTRAINED_NOTE = ("The thesis's LMS at the step of its eq. 2.46 (a sufficient bound, below "
                     "the stability bound), and the constrained variants of the exact optimum, "
@@ -290,7 +291,8 @@ def error_figure(case: Case, path: str | Path, physics: str = "") -> Path:
 
 def summary_figure(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
     """PNG of every case's reductions (dB re the uncontrolled energy) as grouped bars:
-    thesis Table 5.1, thesis LMS, exact optimum, coupled verification, learning."""
+    thesis Table 5.1, thesis LMS, the effort-limited optimum, the unconstrained bound,
+    coupled verification, learning."""
     figure = Figure(figsize=(max(6.0, 1.1 * len(rows) + 2.0), 4.5), layout="constrained")
     ax = figure.subplots()
     place = np.arange(len(rows))

@@ -23,7 +23,8 @@ drop_height = 0.001
 """
 RESULTS = ["acoustics.csv", "acoustics.mat", "contact.csv", "contact.mat", "manifest.json",
            "scenario.toml",
-           "summary.json", *(f"{stem}.png" for stem in FIGURES)]
+           "summary.json", *(f"{stem}.png" for stem in FIGURES
+                             if stem != "controller")]  # drawn only with a controller
 
 
 def write(folder: Path, text: str, name: str = "scenario.toml") -> Path:

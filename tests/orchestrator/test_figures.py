@@ -46,7 +46,7 @@ def half_sine_spectrum(f: np.ndarray) -> np.ndarray:
 
 def run_like(contact: Record, acoustics: Record) -> SimpleNamespace:
     return SimpleNamespace(scenario=SimpleNamespace(name="synthetic"), contact=contact,
-                           acoustics=acoustics)
+                           acoustics=acoustics, summary={})
 
 
 def contact_record(stop: float | None = None) -> Record:
@@ -84,8 +84,11 @@ def test_spectrum_of_a_half_sine_pulse_is_analytic():
 
 
 def test_plot_run_writes_every_figure(tmp_path):
+    """Every figure a run without a controller has data for (controller.png: see
+    tests/study/test_in_the_loop.py)."""
     written = plot_run(run_like(contact_record(), acoustics_record()), tmp_path)
-    assert [p.name for p in written] == [f"{stem}.png" for stem in FIGURES]
+    assert [p.name for p in written] == [f"{stem}.png" for stem in FIGURES
+                                         if stem != "controller"]
     assert_pngs(written)
 
 

@@ -135,7 +135,10 @@ def test_an_active_force_replayed_from_a_file_is_the_controllers_playback(tmp_pa
     assert a.summary["radiated_energy_j"] > 0.0
     for ours, theirs in ((a.contact, b.contact), (a.acoustics, b.acoustics)):
         np.testing.assert_array_equal(ours.time, theirs.time)
-        deviation = np.abs(ours.values - theirs.values).max(axis=0) / np.abs(
+        both = [name for name in theirs.names if name in ours.names]  # ours: the controller's too
+        assert both == list(theirs.names)
+        mine = ours.values[:, [list(ours.names).index(name) for name in both]]
+        deviation = np.abs(mine - theirs.values).max(axis=0) / np.abs(
             theirs.values).max(axis=0)
         print(f"\nlargest deviation of {len(ours.names)} series: {deviation.max():.1e} of "
               f"their peaks")
