@@ -43,7 +43,7 @@ BAND_RATIO = 10.0 ** 0.1  # G^(1/3) with the base-10 octave ratio G = 10^(3/10)
 _NOMINAL_MANTISSAS = (1000, 1250, 1600, 2000, 2500, 3150, 4000, 5000, 6300, 8000)
 _RECEIVER_CHUNK = 64  # receivers transformed at a time (bounds the memory of the rfft)
 MAP_SPAN = 40.0  # dB shown below the highest level of a directivity map
-MAP_PIXELS = 241  # per side of a directivity map's interpolated image
+MAP_PIXELS = 161  # per side of a directivity map's interpolated image
 POWER_REFERENCE = 1e-12  # W, of the radiated power's level
 POWER_SPAN = 80.0  # dB shown below the highest radiated power level
 PRESSURE_ZOOM = 0.05  # s, the pressure panel: the first ring of the plate after the impact
@@ -148,7 +148,7 @@ def radiated_power(pressure: np.ndarray, weights: np.ndarray | float,
     """Power through the receivers at each sample, sum_r w_r p_r(n)^2 / (rho0 c0), (n,) in
     W; its sum times dt is the broadband energy E."""
     p, w = _records(pressure, 1.0, weights)
-    return np.einsum("r,rn->n", w, p * p) / impedance
+    return np.einsum("r,rn,rn->n", w, p, p, optimize=False) / impedance  # no (R, n) copy
 
 
 def broadband_energy(pressure: np.ndarray, dt: float, weights: np.ndarray | float,
