@@ -33,10 +33,7 @@ if TYPE_CHECKING:
 
 CHECK_REPORT = 5.0  # s between the lines saying how far the check of the cases is
 NAME_LENGTH = 96  # characters of a case folder's name at most
-RESULTS = (("peak_contact_force_n", "peak contact force (N)"),
-           ("contact_duration_s", "contact duration (s)"),
-           ("rebound_velocity_m_s", "rebound velocity (m/s)"),
-           ("radiated_energy_db_re_1pj", "radiated energy (dB re 1 pJ)"))
+BOOKKEEPING = ("wall_time_s", "simulated_time_s", "run.name")  # not results of the physics
 RESULTS_FIGURE = "results.png"
 
 
@@ -50,21 +47,28 @@ def case_name(number: int, case: dict) -> str:
 
 
 def results_figure(folder: Path, rows: dict[str, dict], swept: list[str]) -> list[str]:
-    """``results.png`` in ``folder``: each headline result (RESULTS) against the swept
-    keys with numbers: a line over one, a map over two (the first across, the second up;
-    with more, one line per case); against the case when none varies. Returns what to
-    print."""
+    """``results.png`` in ``folder``: each numeric result column (its name, which carries
+    its unit; not the swept keys, the wall time or the step counts) against the swept
+    keys with numbers: a line over one, a map over two (the first across, the second up);
+    points by case otherwise. Returns what to print."""
     from matplotlib.figure import Figure
 
-    shown = [(key, label) for key, label in RESULTS
-             if any(_number(row.get(key)) for row in rows.values())]
+    columns = dict.fromkeys(key for row in rows.values() for key in row)
+    shown = [key for key in columns if key not in swept and key not in BOOKKEEPING
+             and not key.startswith("steps_") and any(_number(row.get(key))
+                                                       for row in rows.values())]
     if not rows or not shown:
         return []
     numeric = [k for k in swept if len({row.get(k) for row in rows.values()}) > 1
                and all(_number(row.get(k)) for row in rows.values())]
-    figure = Figure(figsize=(7.0, 2.6 * len(shown) + 0.8), layout="constrained")
-    axes = figure.subplots(len(shown), 1, squeeze=False)[:, 0]
-    for ax, (key, label) in zip(axes, shown, strict=True):
+    across_panels = 2 if len(shown) > 1 else 1
+    down = math.ceil(len(shown) / across_panels)
+    figure = Figure(figsize=(6.0 * across_panels, 2.8 * down + 0.8), layout="constrained")
+    axes = figure.subplots(down, across_panels, squeeze=False).ravel()
+    for ax in axes[len(shown):]:
+        ax.set_axis_off()
+    for ax, key in zip(axes, shown, strict=False):
+        label = key
         value = {case: row[key] if _number(row.get(key)) else math.nan
                  for case, row in rows.items()}
         if len(numeric) == 2:
