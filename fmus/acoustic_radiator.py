@@ -108,7 +108,8 @@ class AcousticRadiator(PhysicsSlave):
         self.output_block("interval_pressure", QUADRATURE_SLOTS * RECEIVER_SLOTS, "Pa",
                           "Pressure at quadrature node g (row) of the last completed sample "
                           "interval [t_n, t_n + sample_period], at receiver r (column); "
-                          "computed when read", self._interval_values, width=RECEIVER_SLOTS)
+                          "computed when read", self._interval_values, causality="local",
+                          width=RECEIVER_SLOTS)
         self.count("quadrature_count", "Nodes of the Gauss-Legendre rule of the energy "
                    "integral over one sample interval (rows of interval_pressure in use)",
                    lambda: int(np.count_nonzero(self._rule[1])))
@@ -124,8 +125,7 @@ class AcousticRadiator(PhysicsSlave):
         for axis, row in zip("xyz", range(3), strict=True):
             self.output_block(f"receiver_{axis}", RECEIVER_SLOTS, "m",
                               f"Receiver {axis} coordinate in the plate frame",
-                              _row(lambda: self._positions, row),
-                              causality="calculatedParameter")
+                              _row(lambda: self._positions, row), causality="local")
 
     def check(self) -> list[str]:
         problems = []

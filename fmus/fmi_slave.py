@@ -276,6 +276,14 @@ class PhysicsSlave(Fmi2Slave):
                               initial=Fmi2Initial.calculated, description=description,
                               getter=getter), None)
 
+    def local(self, name: str, unit: str, description: str, getter: Callable[[], float]) -> None:
+        """A Real local: readable with fmi2GetReal, but neither an output nor an initial
+        unknown (so an importer's dependency graph does not hold it)."""
+        self._declare(Real(name, causality=Fmi2Causality.local,
+                           variability=Fmi2Variability.continuous,
+                           initial=Fmi2Initial.calculated, description=description,
+                           getter=getter), unit, initial_unknown=False)
+
     def calculated_parameter(self, name: str, unit: str, description: str,
                              getter: Callable[[], float]) -> None:
         self._declare(Real(name, causality=Fmi2Causality.calculatedParameter,
@@ -285,8 +293,9 @@ class PhysicsSlave(Fmi2Slave):
     def output_block(self, name: str, size: int, unit: str, description: str,
                      values: Callable[[], np.ndarray], causality: str = "output",
                      width: int | None = None) -> None:
-        """``size`` outputs name[1] .. name[size], elements of the array ``values()``; with
-        ``width``, a matrix in row-major order named name[i,j] (j = 1..width)."""
+        """``size`` variables name[1] .. name[size] of ``causality`` (output,
+        calculatedParameter or local), elements of the array ``values()``; with ``width``,
+        a matrix in row-major order named name[i,j] (j = 1..width)."""
         first = len(self.vars)
         block = _Block(first, size, values)
         self._block_of.update(dict.fromkeys(range(first, first + size), block))
@@ -294,13 +303,14 @@ class PhysicsSlave(Fmi2Slave):
             member = _Member(Fmi2Causality[causality])
             self.vars.update(dict.fromkeys(range(first, first + size), member))
             return
-        declare = self.output if causality == "output" else self.calculated_parameter
+        declare = {"output": self.output, "calculatedParameter": self.calculated_parameter,
+                   "local": self.local}[causality]
         for i in range(size):
             index = f"{i // width + 1},{i % width + 1}" if width else f"{i + 1}"
             declare(f"{name}[{index}]", unit, f"{description} [{index}]", _element(values, i))
 
     def _declare(self, var: Real | Boolean | Integer | String, unit: str | None,
-                 tunable: bool = False) -> None:
+                 tunable: bool = False, initial_unknown: bool = True) -> None:
         if unit is not None and unit not in UNITS:
             raise KeyError(f"unit {unit!r} is not in fmi_slave.UNITS")
         self.register_variable(var, nested=False)
@@ -310,7 +320,7 @@ class PhysicsSlave(Fmi2Slave):
             self._units[var.name] = unit
         if tunable:
             self._tunable.append(var.name)
-        if var.initial == Fmi2Initial.calculated:
+        if var.initial == Fmi2Initial.calculated and initial_unknown:
             self._calculated.append(var.value_reference)
 
     # -- the model ----------------------------------------------------------------

@@ -55,3 +55,17 @@ def test_a_compact_instance_reads_as_its_model_description(fmu, model):
         root.attrib.pop("generationDateAndTime")
         return tostring(root)
     assert made(compact) == made(full)
+
+
+def test_the_radiator_declares_as_outputs_only_what_a_connection_needs(fmu):
+    """OMSimulator builds its dependency graph in time quadratic in the outputs and
+    initial unknowns: 6,673 outputs and 8,261 initial unknowns kept the radiator loading
+    for minutes. The node pressures and receiver coordinates are locals: read by value
+    reference as before, in no graph."""
+    md = read_model_description(str(fmu("AcousticRadiator")))
+    outputs = [unknown.variable.name for unknown in md.outputs]
+    assert outputs[:513] == [f"pressure[{r}]" for r in range(1, 514)]
+    assert sorted(outputs[513:]) == ["energy", "energy_level", "power", "power_level"]
+    assert len(md.initialUnknowns) < 600
+    causality = {v.name: v.causality for v in md.modelVariables}
+    assert causality["interval_pressure[12,513]"] == causality["receiver_z[513]"] == "local"

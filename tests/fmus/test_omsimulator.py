@@ -33,6 +33,7 @@ CASES = {  # model -> (stop time s, step s, an output)
     "ModalPlate": (2e-3, 2e-4, "impact_displacement"),
     "LmsController": (2e-3, 2e-4, "active_force"),
     "SphereRadiator": (2e-3, 1e-5, "energy"),
+    "AcousticRadiator": (1e-2, 2e-4, "energy"),  # 10 s here; minutes to load with 8,261 unknowns
     "ImpactSystem": (2e-3, 2e-4, "contact_force"),
 }
 
