@@ -139,9 +139,12 @@ class AcousticRadiator(PhysicsSlave):
                             f"{self.acoustic_frequency_limit!r} Hz selects {count} modes; "
                             f"allowed 1 to {ACOUSTIC_MODE_SLOTS}")
         if self.max_step() < self.sample_period:
-            problems.append(f"parameter receiver_radius = {self.receiver_radius!r} m must exceed "
-                            f"the plate's half diagonal by 2 sample periods of sound travel, "
-                            f"{2 * self.sound_speed * self.sample_period:g} m")
+            half_diagonal = 0.5 * math.hypot(self.length_x, self.length_y)
+            travel = 2 * self.sound_speed * self.sample_period
+            problems.append(f"parameter receiver_radius = {self.receiver_radius!r} m must be at "
+                            f"least {half_diagonal + travel:.4g} m: the plate's half diagonal, "
+                            f"{half_diagonal:.4g} m, plus 2 sample periods of sound travel, "
+                            f"{travel:.4g} m")
         nodes = gauss_count(4.0 * math.pi * self.acoustic_frequency_limit * self.sample_period)
         if nodes > QUADRATURE_SLOTS:
             problems.append(f"parameters acoustic_frequency_limit = "

@@ -67,9 +67,11 @@ class SphereRadiator(PhysicsSlave):
                             f"{self.impact_y!r}) m must lie inside the plate")
         farthest = math.hypot(0.5 * self.length_x, 0.5 * self.length_y) + 2 * self.sphere_radius
         if self.receiver_radius <= farthest + 2 * self.sound_speed * self.sample_period:
+            travel = 2 * self.sound_speed * self.sample_period
             problems.append(f"parameter receiver_radius = {self.receiver_radius!r} m must exceed "
-                            f"the plate's half diagonal and the sphere's diameter by 2 sample "
-                            f"periods of sound travel")
+                            f"{farthest + travel:.4g} m: the plate's half diagonal and the "
+                            f"sphere's diameter, {farthest:.4g} m, plus 2 sample periods of "
+                            f"sound travel, {travel:.4g} m")
         return problems
 
     def start(self) -> None:

@@ -55,3 +55,81 @@ def test_a_script_that_never_deletes_the_fmu_exits_0(model, fmu, environment, tm
     printed = [line.split() for line in done.stdout.splitlines() if line.startswith("value ")]
     assert len(printed) == 1 and printed[0][1] == output, done.stdout
     assert abs(float(printed[0][2])) < 1e30
+
+
+SYSTEM = """\
+[run]
+stop_time = 0.01
+figures = false
+[contact]
+drop_height = 1e-4
+[radiator]
+receiver_count = 4
+receiver_radius = 1.0
+"""  # the plate reached at 4.5 ms, the sound at the receivers 3 ms later
+SYSTEM_SCRIPT = """\
+import sys, tempfile
+from OMSimulator import SSP
+model = SSP(sys.argv[1], temp_dir=tempfile.mkdtemp()).instantiate()
+model.setStopTime(float(sys.argv[2]))
+if len(sys.argv) > 3:
+    model.setFixedStepSize(float(sys.argv[3]))  # OMSimulator does not take the SSP's
+model.initialize()
+model.simulate()
+model.terminate()
+model.delete()
+"""  # its results in model_res.mat, every signal at every step
+
+
+def exported_system(folder: Path) -> Path:
+    """The SYSTEM scenario's --fixed-step SSP (10 us base step) in ``folder``."""
+    from orchestrator.cli import main
+
+    scenario = folder / "drop.toml"
+    scenario.write_text(SYSTEM)
+    ssp = folder / "drop.ssp"
+    assert main(["export-ssp", str(scenario), str(ssp), "--fixed-step", "1e-5"]) == 0
+    return ssp
+
+
+def omsimulator(script: str, args: list[str], environment: dict, folder: Path
+                ) -> subprocess.CompletedProcess:
+    path = folder / "script.py"
+    path.write_text(script)
+    env = {**environment, "PYTHONPATH": str(OMSIMULATOR)}
+    return subprocess.run([sys.executable, str(path), *args], capture_output=True, text=True,
+                          env=env, cwd=folder, timeout=1200)
+
+
+def test_omsimulator_at_its_own_default_step_is_refused_at_the_contact(environment, tmp_path):
+    """OMSimulator does not apply the SSP's base step: at its default (1 ms) the contact
+    FMU refuses the first step in contact, with what to do, instead of a wrong impact."""
+    done = omsimulator(SYSTEM_SCRIPT, [str(exported_system(tmp_path)), "0.01"], environment,
+                       tmp_path)
+    assert done.returncode == 1
+    assert "communication step 0.001 s in contact is longer than max_contact_step" in \
+        done.stdout + done.stderr
+
+
+@pytest.mark.slow  # OMSimulator takes about 2 minutes for its 1,000 steps
+def test_the_exported_system_in_omsimulator_matches_our_master(environment, tmp_path):
+    """The --fixed-step SSP (contact, plate, radiator at 10 us) in OMSimulator and in
+    ``impactnoise simulate``: the peak contact force and the radiated energy agree to
+    1e-10 (measured 1e-15 and 5e-12: OMSimulator solves the contact-plate loop that our
+    Jacobi master steps, at the same step)."""
+    import DyMat
+
+    from orchestrator.cosim.simulate import simulate
+
+    ssp = exported_system(tmp_path)
+    done = omsimulator(SYSTEM_SCRIPT, [str(ssp), "0.01", "1e-5"], environment, tmp_path)
+    assert done.returncode == 0, (done.stdout[-1500:], done.stderr[-1500:])
+    theirs = DyMat.DyMatFile(str(tmp_path / "model_res.mat"))
+    ours = simulate(ssp, outputs=["contact.contact_force", "radiator.energy"])
+    force = max(ours.values["contact.contact_force"])
+    energy = ours.values["radiator.energy"][-1]
+    assert energy > 0.0
+    prefix = next(n for n in theirs.names() if n.endswith(".contact.contact_force"))[
+        :-len("contact.contact_force")]
+    assert max(theirs.data(prefix + "contact.contact_force")) == pytest.approx(force, rel=1e-10)
+    assert theirs.data(prefix + "radiator.energy")[-1] == pytest.approx(energy, rel=1e-10)
