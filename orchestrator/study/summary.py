@@ -69,7 +69,8 @@ def verdict(rows: Mapping[str, Sequence[Row]]) -> list[str]:
     sentences = []
 
     def span(values: Sequence[float]) -> str:
-        return f"{-max(values):.0f} to {-min(values):.0f} dB"
+        low, high = f"{-max(values):.0f}", f"{-min(values):.0f}"
+        return f"about {low} dB" if low == high else f"{low} to {high} dB"
 
     if correct:
         close = [r for r in correct
@@ -102,12 +103,17 @@ def verdict(rows: Mapping[str, Sequence[Row]]) -> list[str]:
                 f"co-simulation, where the contact answers the force, it gives "
                 f"{span([float(r['coupled_db']) for r in at])}, and "
                 f"{span([float(r['learning_db']) for r in at])} after iterative learning.")
-        rms = [float(r["effort_rms_n"]) for r in correct]
-        cost = [float(r["effort_penalty_db"]) - float(r["exact_optimum_db"]) for r in correct]
+        apart = [r for r in correct if r["impact"] != r["control"]] or correct
+        rms = [float(r["effort_rms_n"]) for r in apart]
+        cost = [float(r["effort_penalty_db"]) - float(r["exact_optimum_db"]) for r in apart]
+        where = " away from the impact point" if len(apart) < len(correct) else ""
         sentences.append(
-            f"A force a user can build, the effort-limited optimum, needs {min(rms):.0f} to "
-            f"{max(rms):.0f} N rms for {min(cost):.2f} to {max(cost):.2f} dB less than the "
-            f"unconstrained optimum, whose forces are a bound, not a design.")
+            f"A force a user can build, the effort-limited optimum, needs{where} {min(rms):.0f} "
+            f"to {max(rms):.0f} N rms for {min(cost):.2f} to {max(cost):.2f} dB less than the "
+            f"unconstrained optimum, whose forces are a bound, not a design"
+            + (f"; at the impact point it gives up "
+               f"{span([float(r['exact_optimum_db']) - float(r['effort_penalty_db']) for r in at])}"
+               f" of the bound's reduction." if at and where else "."))
     return sentences
 
 
