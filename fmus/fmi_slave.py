@@ -5,11 +5,13 @@ with UnitDefinitions, InitialUnknowns, parameters checked at initialisation with
 logged message naming the parameter and its allowed range, array outputs read in
 one bulk call, and an FMU state that saves the whole model, numpy arrays included.
 
-Errors never leave the slave as Python exceptions (pythonfmu turns those into
-fmi2Fatal and leaks references on that path). A failure is logged with status
-fmi2Error and latched in the Boolean variable ``failed`` (value reference 0); a
-failed do_step returns False. The error shim installed at build time
-(fmus/build/shim.py) turns both into fmi2Error for the importer.
+Failures of initialisation and steps never leave the slave as Python exceptions
+(pythonfmu turns those into fmi2Fatal and leaks references on that path): they are
+logged with status fmi2Error and latched in the Boolean variable ``failed`` (value
+reference 0); a failed do_step returns False. A refused get or set (an unknown value
+reference, a non-finite input, a value out of range, a fixed parameter) raises: the
+error shim installed at build time (fmus/build/shim.py) turns pythonfmu's fmi2Fatal
+into fmi2Error, and the instance then takes fmi2Reset or fmi2FreeInstance only.
 """
 
 from __future__ import annotations

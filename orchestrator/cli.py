@@ -333,6 +333,10 @@ def _sweep(args: argparse.Namespace) -> int:
 def _export_ssp(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     step = scenario.run["fine_step"] if args.fixed_step is FINE_STEP else args.fixed_step
+    longest = float(scenario.parameters["contact"]["max_contact_step"])
+    if step is not None and step > longest * (1.0 + 1e-9):
+        raise ValueError(f"--fixed-step {step!r} s must be at most [contact] max_contact_step "
+                         f"= {longest!r} s: the contact refuses longer steps in contact")
     with writing_file(args.output, args.overwrite) as partial:
         write_ssp(impact_system(scenario, base_step=step), partial)
     print(args.output)

@@ -160,7 +160,8 @@ def _controller_figure(name: str, acoustics: MemoryObserver, learned: dict) -> F
     figure = Figure(figsize=(7.0, 8.0), layout="constrained")
     energies, effort, force = figure.subplots(3, 1)
     periods = np.arange(1, len(learned["radiated_energy_j"]) + 1)
-    energies.plot(periods, learned["reduction_db_re_first_period"], "o-",
+    energies.plot(periods, [math.nan if v is None else v  # null: no energy to compare
+                            for v in learned["reduction_db_re_first_period"]], "o-",
                   label="radiated in the period (the radiator)")
     measured = np.asarray(learned["period_energy_j"], dtype=float)
     if measured.size and measured[0] > 0.0:

@@ -174,10 +174,12 @@ def controller_periods(acoustics: MemoryObserver) -> dict:
     force_energy = [float(np.sum(force[a:b] ** 2 * dt[a:b]))
                     for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
     radiated = np.diff(np.concatenate([[0.0], acoustics["radiator.energy"][updates]]))
-    first = radiated[0] if radiated.size and radiated[0] > 0.0 else math.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reduction = 10.0 * np.log10(radiated / radiated[0]) if radiated.size else radiated
     return {"updates": int(iteration[-1]),
-            "update_time_s": time[updates].tolist(),
+            "update_time_s": time[updates].tolist(),  # the first output sample after each
             "period_energy_j": acoustics["controller.period_energy"][updates].tolist(),
             "force_energy_n2_s": force_energy,
             "radiated_energy_j": radiated.tolist(),
-            "reduction_db_re_first_period": (10.0 * np.log10(radiated / first)).tolist()}
+            "reduction_db_re_first_period": [v if math.isfinite(v) else None  # JSON: null
+                                             for v in reduction.tolist()]}

@@ -503,6 +503,11 @@ def _check_combinations(parameters: dict, run: dict, where: str) -> None:
         problems = slave.check()
         if problems:
             raise ScenarioError(f"{where}[{table}] " + "; ".join(problems))
+    longest = parameters["contact"]["max_contact_step"]
+    if run["fine_step"] > longest * (1.0 + 1e-9):
+        raise ScenarioError(f"{where}[run] fine_step = {run['fine_step']!r} s must be at most "
+                            f"[contact] max_contact_step = {longest!r} s: the contact steps "
+                            f"at fine_step and refuses longer steps in contact")
     period = parameters["contact"]["drop_period"] / run["macro_step"]
     if period and abs(period - round(period)) > 1e-9 * period:
         raise ScenarioError(f"{where}[contact] drop_period = "

@@ -9,6 +9,7 @@ import base64
 import html
 import re
 from pathlib import Path
+from urllib.parse import unquote
 
 from markdown_it import MarkdownIt
 
@@ -28,13 +29,13 @@ def write_html(markdown: Path) -> Path:
     folder): images embedded where they stand; a link to a PNG leads to the figure,
     embedded in an appendix; other links unchanged."""
     folder = markdown.parent
-    body = MarkdownIt("commonmark").enable("table").render(markdown.read_text())
+    body = MarkdownIt("commonmark").enable("table").render(markdown.read_text(encoding="utf-8"))
     body = re.sub(r'<img src="([^"]+\.png)"',
-                  lambda m: f'<img src="{_png(folder / html.unescape(m.group(1)))}"', body)
+                  lambda m: f'<img src="{_png(folder / _target(m.group(1)))}"', body)
     figures: dict[str, int] = {}
 
     def anchor(match: re.Match) -> str:
-        target = html.unescape(match.group(1))
+        target = _target(match.group(1))
         number = figures.setdefault(target, len(figures) + 1)
         return f'<a href="#figure-{number}"'
 
@@ -49,5 +50,11 @@ def write_html(markdown: Path) -> Path:
             f"</style>\n</head>\n<body>\n{body}"
             + (f"<h2>Figures</h2>\n{appendix}" if appendix else "") + "</body>\n</html>\n")
     path = folder / "report.html"
-    path.write_text(page)
+    path.write_text(page, encoding="utf-8")
     return path
+
+
+def _target(attribute: str) -> str:
+    """A link's file name as written in the Markdown (markdown-it escapes and
+    percent-encodes it in the HTML)."""
+    return unquote(html.unescape(attribute))

@@ -583,7 +583,7 @@ def _acoustics_section(result: Mapping) -> str:
 
 def _timings_section(timings: Mapping[str, float]) -> str:
     lines = [[stage, number(seconds)] for stage, seconds in timings.items()]
-    return ("## Wall time\n\nEach stage's time summed over the cases of both physics, as "
+    return ("## Wall time\n\nEach stage's time summed over the cases of every physics, as "
             "the study driver timed it; the workers run cases side by side, so the stages add "
             "to more than the whole study's wall time, given last.\n\n"
             + markdown(["stage", "time (s)"], lines))

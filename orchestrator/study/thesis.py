@@ -303,7 +303,7 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
                                                 for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
     report = write_report(folder, results, timings, label)
-    write_html(report)
     if failures:  # what finished is on disk and in the report; the failure is not hidden
         raise StudyError(f"report {report} written without " + "; ".join(failures))
+    write_html(report)
     return report

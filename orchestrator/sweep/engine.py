@@ -206,7 +206,9 @@ def connect(scheduler: str | None = None, workers: int | None = None,
                       "distributed.worker.memory.terminate": False}
             with dask.config.set(limits):  # the nanny hands this configuration to its worker
                 cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR,
+                                       dashboard_address=":0",  # its HTTP server on any port
+                                       scheduler_kwargs={"dashboard": False},
+                                       silence_logs=logging.ERROR,
                                        memory_limit=int(memory * 1e9) if memory else 0)
             client = Client(cluster)
             client.wait_for_workers(count)  # data scattered now reaches every worker

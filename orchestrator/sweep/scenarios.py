@@ -43,14 +43,15 @@ def case_name(number: int, case: dict) -> str:
     values = "-".join(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
                       for key, value in case.items())
     safe = re.sub(r"[^A-Za-z0-9._=+-]", "_", values)
-    return f"{number:04d}" + (f"-{safe}"[:NAME_LENGTH - 4] if safe else "")
+    prefix = f"{number:04d}"
+    return prefix + (f"-{safe}"[:NAME_LENGTH - len(prefix)] if safe else "")
 
 
 def results_figure(folder: Path, rows: dict[str, dict], swept: list[str]) -> list[str]:
     """``results.png`` in ``folder``: each numeric result column (its name, which carries
     its unit; not the swept keys, the wall time or the step counts) against the swept
-    keys with numbers: a line over one, a map over two (the first across, the second up);
-    points by case otherwise. Returns what to print."""
+    keys: a line over one, a map over two (the first across, the second up), when every
+    varied key has numbers; points by case otherwise. Returns what to print."""
     from matplotlib.figure import Figure
 
     columns = dict.fromkeys(key for row in rows.values() for key in row)
@@ -59,8 +60,10 @@ def results_figure(folder: Path, rows: dict[str, dict], swept: list[str]) -> lis
                                                        for row in rows.values())]
     if not rows or not shown:
         return []
-    numeric = [k for k in swept if len({row.get(k) for row in rows.values()}) > 1
-               and all(_number(row.get(k)) for row in rows.values())]
+    varied = [k for k in swept if len({repr(row.get(k)) for row in rows.values()}) > 1]
+    numeric = [k for k in varied if all(_number(row.get(k)) for row in rows.values())]
+    if len(numeric) != len(varied) or len(numeric) > 2:  # a line or map would mix cases
+        numeric = []
     across_panels = 2 if len(shown) > 1 else 1
     down = math.ceil(len(shown) / across_panels)
     figure = Figure(figsize=(6.0 * across_panels, 2.8 * down + 0.8), layout="constrained")
@@ -88,7 +91,9 @@ def results_figure(folder: Path, rows: dict[str, dict], swept: list[str]) -> lis
             ax.set(xlabel=numeric[0], ylabel=label)
         else:
             ax.plot(range(len(rows)), list(value.values()), "o")
-            ax.set_xticks(range(len(rows)), list(rows), rotation=90, fontsize=6)
+            if len(rows) <= 40:  # the case numbers (a folder's name starts with its own)
+                ax.set_xticks(range(len(rows)), [case.split("-")[0] for case in rows],
+                              rotation=90, fontsize=7)
             ax.set(xlabel="case", ylabel=label)
         ax.grid(linewidth=0.4)
     drawn = ({2: "maps", 1: "lines"}.get(len(numeric), "points")

@@ -61,6 +61,9 @@ REFUSED = {
         "[run]\nreceivers = [1, 1]\n",
         ["[run] receivers = [1, 1] must be", "distinct receiver numbers from 1 to 513",
          "given twice: [1]"]),
+    "fine step longer than the contact takes": (
+        "[run]\nfine_step = 2e-5\n",
+        ["[run] fine_step = 2e-05 s must be at most [contact] max_contact_step = 1e-05 s"]),
     "receiver 0": ("[run]\nreceivers = [0, 2]\n",
                    ["[run] receivers = [0, 2]", "from 1 to 513"]),
     "receiver 514": ("[run]\nreceivers = [514]\n",

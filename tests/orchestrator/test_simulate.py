@@ -168,3 +168,13 @@ def test_enumeration_inputs_are_read_from_a_csv(tmp_path):
     # set at the start of each step, read after it: the output follows one sample later
     assert result.values["Feedthrough.Enumeration_output"] == [1] * 6 + [2] * 5
     assert result.values["Feedthrough.Int32_output"] == [0] * 6 + [3] * 5
+
+
+def test_an_ssp_whose_base_step_the_contact_would_refuse_is_not_written(tmp_path, capsys):
+    scenario = tmp_path / "drop.toml"
+    scenario.write_text("[contact]\ndrop_height = 1e-4\n")
+    ssp = tmp_path / "drop.ssp"
+    assert main(["export-ssp", str(scenario), str(ssp), "--fixed-step", "2e-5"]) == 2
+    assert "--fixed-step 2e-05 s must be at most [contact] max_contact_step = 1e-05 s" in \
+        capsys.readouterr().err
+    assert not ssp.exists()

@@ -65,8 +65,12 @@ def test_a_worker_past_its_memory_limit_spills_what_it_holds_and_answers_the_sam
         held = [small.submit(_held, size, seed) for seed in range(3)]
         digest = small.submit(_digest, *held).result()
         spilled = small.run(lambda dask_worker: len(dask_worker.data.slow))
-        limits = small.run(lambda dask_worker: dask_worker.memory_manager.memory_limit)
-    assert list(limits.values()) == [300_000_000]
+        limits = small.run(lambda dask_worker: (
+            dask_worker.memory_manager.memory_limit,
+            dask_worker.memory_manager.memory_target_fraction,
+            dask_worker.memory_manager.memory_spill_fraction,
+            dask_worker.memory_manager.memory_pause_fraction))
+    assert list(limits.values()) == [(300_000_000, 0.5, 0.6, False)]  # never paused
     assert list(spilled.values())[0] >= 1  # on the worker's disk
     assert digest == _digest(*(_held(size, seed) for seed in range(3)))  # read back whole
 
@@ -169,6 +173,13 @@ def test_a_sweep_over_two_keys_draws_maps_and_over_none_points(tmp_path):
     one = {"0.01-0.2": rows["0.01-0.2"]}
     assert results_figure(tmp_path, one, swept)[0].endswith("(points by case)")
     assert results_figure(tmp_path, {"a": {"run.figures": True}}, swept) == []  # no result
+    listed = {f"r{n}": {"run.receivers": [1] * n, "peak_contact_force_n": float(n)}
+              for n in (1, 2)}  # a swept list, and a text beside a number: by case
+    assert results_figure(tmp_path, listed, ["run.receivers"])[0].endswith("(points by case)")
+    mixed = {f"{h}-{m}": {"contact.drop_height": h, "plate.material": m,
+                          "peak_contact_force_n": h} for h in (0.01, 0.02) for m in "ab"}
+    assert results_figure(tmp_path, mixed, ["contact.drop_height", "plate.material"])[0] \
+        .endswith("(points by case)")
 
 
 def test_case_folders_are_named_by_their_values():
@@ -177,8 +188,9 @@ def test_case_folders_are_named_by_their_values():
     assert case_name(3, {"contact.drop_height": 0.05, "run.figures": False}) == (
         "0003-contact.drop_height=0.05-run.figures=False")
     assert case_name(12, {"run.name": "a b/c"}) == "0012-run.name=a_b_c"
-    assert len(case_name(1, {"plate.impact_x": 0.123456789} | {
-        f"t.k{i}": 1.0 for i in range(40)})) == 96
+    for number in (1, 12345):
+        assert len(case_name(number, {"plate.impact_x": 0.123456789} | {
+            f"t.k{i}": 1.0 for i in range(40)})) == 96
 
 
 def test_cli_resumes_on_a_given_scheduler_and_refuses_another_sweep(client, fresh, tmp_path,

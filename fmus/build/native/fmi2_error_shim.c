@@ -23,8 +23,9 @@
  *     instantiates a fresh inner component;
  *   - a NULL component returns fmi2Error; a library that cannot be loaded makes
  *     fmi2Instantiate log an fmi2Error message and return NULL;
- *   - once the interpreter is finalized (the importer exiting), every call returns
- *     fmi2Error without entering the inner library (see python_gone).
+ *   - once the interpreter is finalized (the importer exiting), every call into the
+ *     inner library returns fmi2Error without entering it (see python_gone);
+ *     fmi2SetDebugLogging, which the shim answers itself, still returns fmi2OK.
  *
  * pythonfmu passes its (already formatted) messages as the printf-style message argument
  * without any variadic arguments, so '%' characters are escaped as "%%" before they are
