@@ -342,7 +342,7 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
     primary = study.primary[case.impact]
     records, T = study.listening_records(case)
     kept = float(case.scenario.parameters["radiator"]["acoustic_frequency_limit"])
-    high = acoustics.highest_band_below(kept)
+    high = acoustics.highest_band_below(min(kept, 0.5 / T))  # and below Nyquist
 
     def measured(p: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
         return (record_acoustics(p, T, primary.areas, primary.impedance, high),

@@ -51,6 +51,11 @@ def importer(tmp_path_factory) -> Path:
     return compiled(SOURCE, tmp_path_factory.mktemp("c_importer"))
 
 
+@pytest.fixture(scope="module")
+def exit_importer(tmp_path_factory) -> Path:
+    return compiled(AT_EXIT, tmp_path_factory.mktemp("c_exit_importer"))
+
+
 def unpacked(fmu: Path, folder: Path) -> tuple[Path, str, str, dict[str, int]]:
     """The FMU extracted: its binary, resources URI, GUID and value references."""
     with zipfile.ZipFile(fmu) as archive:
@@ -91,13 +96,12 @@ def test_fmu_runs_in_a_c_importer_and_the_process_exits_cleanly(model, fmu, impo
 
 @pytest.mark.parametrize("model", sorted(CASES))
 def test_an_instance_left_to_the_importer_s_exit_handlers_does_not_crash_it(
-        model, fmu, environment, tmp_path):
+        model, fmu, environment, exit_importer, tmp_path):
     """fmi2Terminate and fmi2FreeInstance from an exit handler that runs after the FMU's
     own (the interpreter then shut down, as OMSimulator does without delete()): the
     process exits 0, fmi2Terminate answering fmi2Error (3) without entering Python."""
-    program = compiled(AT_EXIT, tmp_path)
     binary, uri, guid, _ = unpacked(fmu(model), tmp_path / "fmu")
-    done = subprocess.run([str(program), str(binary), uri, guid, repr(CASES[model][1])],
+    done = subprocess.run([str(exit_importer), str(binary), uri, guid, repr(CASES[model][1])],
                           capture_output=True, text=True, env=environment, timeout=300)
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
     assert done.stdout.splitlines()[-2:] == ["fmi2Terminate at exit: 3",

@@ -581,14 +581,19 @@ static int uri_to_path(const char *uri, char *path, size_t size)
     return 1;
 }
 
+/* The file ``name`` relative to the resources folder, opened for reading; NULL if not. */
+static FILE *open_resource(const Instance *self, const char *name)
+{
+    char location[4096], path[4096];
+    if (!uri_to_path(self->resources, location, sizeof location)) return NULL;
+    if (snprintf(path, sizeof path, "%s/%s", location, name) >= (int)sizeof path) return NULL;
+    return fopen(path, "r");
+}
+
 /* Read the failure flag's value reference from the FMU's resources, if it has one. */
 static void read_flag(Instance *self)
 {
-    char location[4096], path[4096];
-    if (!uri_to_path(self->resources, location, sizeof location)) return;
-    if (snprintf(path, sizeof path, "%s/%s", location, FLAG_FILE_NAME) >= (int)sizeof path)
-        return;
-    FILE *file = fopen(path, "r");
+    FILE *file = open_resource(self, FLAG_FILE_NAME);
     if (!file) return;
     unsigned vr;
     if (fscanf(file, "%u", &vr) == 1) {
@@ -605,11 +610,8 @@ static void read_flag(Instance *self)
  */
 static int guid_matches(const Instance *self, char *held, size_t size)
 {
-    char location[4096], path[4096], head[4096];
-    if (!uri_to_path(self->resources, location, sizeof location)) return 1;
-    if (snprintf(path, sizeof path, "%s/../modelDescription.xml", location) >= (int)sizeof path)
-        return 1;
-    FILE *file = fopen(path, "r");
+    char head[4096];
+    FILE *file = open_resource(self, "../modelDescription.xml");
     if (!file) return 1;
     size_t n = fread(head, 1, sizeof head - 1, file);
     fclose(file);
