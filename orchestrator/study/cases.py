@@ -155,16 +155,11 @@ class Study:
         return self.path_spectra(control).form(paths.NodeRecords(self.primary[impact],
                                                                  self.origin[impact]))
 
-    def listening_records(self, case: Case) -> tuple[dict[str, np.ndarray], float]:
-        """The uncontrolled (kept for the impact's next case) and the controlled (final learned run)
-        pressures (R, n k) in Pa every T / k (k = LISTENING, and the interval dt in s),
-        resampled from the radiator FMU's grid and quadrature-node pressures: fine enough
-        to resolve the radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
-        uncontrolled = self.latest("listening", case.impact, lambda: self.uncontrolled[
-            case.impact].radiated.resampled(LISTENING))
-        return ({"uncontrolled": uncontrolled,
-                 "controlled": case.learning.final.run.radiated.resampled(LISTENING)},
-                self.sample_period / LISTENING)
+    def listening(self, run: paths.CoSimulation) -> np.ndarray:
+        """A run's pressures (R, n k) in Pa every T / k (k = LISTENING), resampled from the
+        radiator FMU's grid and quadrature-node pressures: fine enough to resolve the
+        radiated band (to 2.5 kHz), which 0.2 ms samples alias."""
+        return run.radiated.resampled(LISTENING)
 
     def release(self) -> None:
         """Drop the runs, paths and everything made from them; the timings stay."""

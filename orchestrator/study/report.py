@@ -5,7 +5,7 @@ Reductions are 10 log10(E / E_uncontrolled) in dB re the uncontrolled radiated e
 thesis's figures 4.4 to 4.15 show it: the active force (whole record and its first
 0.1 s) and the relative error of the thesis LMS per iteration and receiver; beside
 them the acoustics of the uncontrolled and the controlled (final learned run) pressure
-records, sampled every T / 4 (``Study.listening_records``): one-third-octave bands,
+records, sampled every T / 4 (``Study.listening``): one-third-octave bands,
 A-weighted and broadband energies, directivity maps and a WAV file. Figures are
 drawn off-screen (Agg).
 
@@ -29,9 +29,9 @@ from matplotlib.figure import Figure
 
 from fmus.physics.materials import Plate
 
-from . import acoustics
+from . import acoustics, paths
 from .acoustics import fixed_layout, save_figure
-from .cases import FULL, TABLE_5_1, Case, Size, Study
+from .cases import FULL, LISTENING, TABLE_5_1, Case, Size, Study
 from .identification import reduction_db, rms
 from .summary import summary_section
 
@@ -338,24 +338,27 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
     ``record_acoustics`` of each, the broadband and A-weighted reductions (dB re the
     uncontrolled), the radiator FMU's own energies (J, integrated in continuous time) and
     their reduction (dB re the uncontrolled: the coupled run's), and the ``files``. The
-    uncontrolled record's numbers are made once per impact (``Study.once``)."""
+    uncontrolled record's numbers are made once per impact (``Study.once``), of its
+    record only receiver 1's kept: a record is 82 MB at full size."""
     primary = study.primary[case.impact]
-    records, T = study.listening_records(case)
+    T = study.sample_period / LISTENING
     kept = float(case.scenario.parameters["radiator"]["acoustic_frequency_limit"])
     high = acoustics.highest_band_below(min(kept, 0.5 / T))  # and below Nyquist
 
-    def measured(p: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+    def measured(run: paths.CoSimulation) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+        p = study.listening(run)
         return (record_acoustics(p, T, primary.areas, primary.impedance, high),
                 acoustics.receiver_energies(p, T, primary.areas, primary.impedance),
-                acoustics.radiated_power(p, primary.areas, primary.impedance))
+                acoustics.radiated_power(p, primary.areas, primary.impedance), p[0].copy())
 
     # the uncontrolled acoustics are shared by the impact's cases
     found = {"uncontrolled": study.once(("acoustics", case.impact),
-                                        lambda: measured(records["uncontrolled"])),
-             "controlled": measured(records["controlled"])}
+                                        lambda: measured(study.uncontrolled[case.impact])),
+             "controlled": measured(case.learning.final.run)}
     numbers = {label: values[0] for label, values in found.items()}
     receiver = {label: values[1] for label, values in found.items()}
     power = {label: values[2] for label, values in found.items()}
+    heard_at = {label: values[3] for label, values in found.items()}  # receiver 1, Pa
     stem, title = Path(folder) / case_stem(case), _title(case, study.physics)
     bands_hz = np.array(numbers["uncontrolled"]["bands_hz"])
     energies = {label: np.array(n["band_energy_j"]) for label, n in numbers.items()}
@@ -368,15 +371,14 @@ def case_acoustics(study: Study, case: Case, folder: str | Path) -> dict:
                        f"{_added_text(added)}"
                        f"\n\n" + acoustics.markdown_table(*acoustics.band_table(bands_hz,
                                                                                 energies)))
-    wavs = acoustics.write_comparison_wavs(f"{stem}-receiver-1", records["uncontrolled"][0],
-                                           records["controlled"][0], T)
+    wavs = acoustics.write_comparison_wavs(f"{stem}-receiver-1", heard_at["uncontrolled"],
+                                           heard_at["controlled"], T)
     x, y, z = primary.positions[0]
     heard = f"receiver 1 ({x:.2f}, {y:.2f}, {z:.2f}) m"
     files = {
         "bands": acoustics.band_plot(bands_hz, energies, f"{stem}-bands.png", title,
                                      resolved),
-        "time": acoustics.time_figure(T, {label: r[0] for label, r in records.items()}, power,
-                                      heard, f"{stem}-time.png", title),
+        "time": acoustics.time_figure(T, heard_at, power, heard, f"{stem}-time.png", title),
         "band_table": band_md,
         "directivity": acoustics.directivity_maps(primary.positions, primary.areas, receiver,
                                                   f"{stem}-directivity.png", title),

@@ -11,7 +11,7 @@ import pytest
 import scipy.io.wavfile
 
 from orchestrator.study import acoustics, report
-from orchestrator.study.cases import QUICK, TABLE_5_1
+from orchestrator.study.cases import LISTENING, QUICK, TABLE_5_1
 from orchestrator.study.thesis import run_study
 
 CASES = [(1, 1), (1, 4)]
@@ -115,11 +115,19 @@ def test_report_links_only_to_files_that_exist(result, tmp_path):
     assert "| correct study | 12.3 |" in text and "| report | 4.5 |" in text
 
 
+def listened(study, case):
+    """The case's uncontrolled and controlled records every T / 4, as the report takes
+    them (``Study.listening``), and their interval in s."""
+    return ({"uncontrolled": study.listening(study.uncontrolled[case.impact]),
+             "controlled": study.listening(case.learning.final.run)},
+            study.sample_period / LISTENING)
+
+
 def test_band_energies_add_up_to_the_broadband_energy(study, result):
     primary = study.primary[1]
     for case, computed in zip(study.cases, result["cases"], strict=True):
         acoustic = computed["acoustics"]
-        records, dt = study.listening_records(case)
+        records, dt = listened(study, case)
         for label, pressure in records.items():
             direct = float(primary.areas @ np.sum(pressure**2, axis=1)) * dt / primary.impedance
             numbers = acoustic[label]
@@ -148,7 +156,7 @@ def test_band_energies_add_up_to_the_broadband_energy(study, result):
 
 def test_wavs_are_the_recorded_pressures_calibrated_and_for_listening(study, result):
     for computed, case in zip(result["cases"], study.cases, strict=True):
-        records, dt = study.listening_records(case)
+        records, dt = listened(study, case)
         files, audio = computed["acoustics"]["files"], computed["acoustics"]["audio"]
         pascals = np.concatenate([acoustics.audio_samples(records["uncontrolled"][0], dt),
                                   np.zeros(round(audio["gap_s"] * 44100)),
