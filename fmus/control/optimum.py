@@ -11,6 +11,8 @@ minimisers by the columns of T^-1 (Gohberg-Semencul: O(N log N) each).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.fft import next_fast_len
 from scipy.linalg import solve_toeplitz
@@ -76,14 +78,9 @@ def conjugate_gradient(form: QuadraticForm, iterations: int, first: int = 1,
 
 def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
                          effort: float = 0.0, start: np.ndarray | None = None) -> np.ndarray:
-    """The best record with |x_j| <= ``peak`` (N): the minimum of the convex problem.
-
-    Dual active set (Goldfarb and Idnani): from the unconstrained optimum y* (``start``,
-    the ``exact_optimum`` if known) the constraints s_j y_j <= peak, s_j = +-1, are
-    taken in one at a time, the farthest-violated first, and dropped when their
-    multiplier u_j (J/N, >= 0) would turn negative; every record on the way is
-    y = y* - sum_j u_j s_j w_j with w_j the column j of T^-1. It ends when no sample is
-    beyond the bound: then the conditions of optimality (KKT) hold."""
+    """The best record with |x_j| <= ``peak`` (N): the minimum of the convex problem, by
+    ``dual_active_set`` from the unconstrained optimum (``start``, the ``exact_optimum``
+    if known) with the columns of T^-1 by Gohberg-Semencul."""
     if not peak > 0.0:
         raise ValueError(f"peak force limit must be > 0 N, got {peak!r}")
     column, _ = _restricted(form, first, effort)
@@ -91,11 +88,26 @@ def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
     y_free = (exact_optimum(form, first, effort) if start is None
               else np.asarray(start, dtype=float))[first:]
     product, inverse = Toeplitz(column), ToeplitzInverse(column)
-    columns: dict[int, np.ndarray] = {}  # sample -> its column of T^-1, N/J
+    x = np.zeros(form.length)
+    x[first:] = dual_active_set(y_free, lambda j: inverse(np.eye(1, n, j)[0], product), peak)
+    return x
 
-    def column_of(j: int) -> np.ndarray:
+
+def dual_active_set(y_free: np.ndarray, column_of: Callable[[int], np.ndarray],
+                    peak: float) -> np.ndarray:
+    """The minimiser y of (y - y*)' A (y - y*) with |y_j| <= ``peak``, from the free
+    minimiser y* (``y_free``) and the columns of A^-1 (``column_of(j)``, each asked once).
+
+    Dual active set (Goldfarb and Idnani): the constraints s_j y_j <= peak, s_j = +-1,
+    are taken in one at a time, the farthest-violated first, and dropped when their
+    multiplier u_j (>= 0) would turn negative; every y on the way is
+    y* - sum_j u_j s_j w_j with w_j the column j of A^-1. It ends when no sample is
+    beyond the bound: then the conditions of optimality (KKT) hold."""
+    columns: dict[int, np.ndarray] = {}
+
+    def cached(j: int) -> np.ndarray:
         if j not in columns:
-            columns[j] = inverse(np.eye(1, n, j)[0], product)
+            columns[j] = column_of(j)
         return columns[j]
 
     active: list[int] = []  # held samples
@@ -107,15 +119,14 @@ def peak_limited_optimum(form: QuadraticForm, peak: float, first: int = 1,
         beyond[active] = 0.0
         q = int(np.argmax(beyond))
         if beyond[q] <= _SLACK * peak:
-            x = np.zeros(form.length)
-            x[first:] = y
-            x[first:][active] = peak * np.asarray(sign)
-            return x
+            y = y.copy()
+            y[active] = peak * np.asarray(sign)
+            return y
         s_q, u_q = float(np.sign(y[q])), 0.0
         while True:  # raise u_q until q is held, dropping what would turn negative
             samples, signs = np.array(active + [q], dtype=int), np.array(sign + [s_q])
-            w = np.column_stack([column_of(j) for j in samples])
-            dual = signs[:, None] * w[samples] * signs[None, :]  # s_i (T^-1)_ij s_j
+            w = np.column_stack([cached(j) for j in samples])
+            dual = signs[:, None] * w[samples] * signs[None, :]  # s_i (A^-1)_ij s_j
             r = np.linalg.solve(dual[:-1, :-1], dual[:-1, -1]) if active else np.zeros(0)
             kappa = dual[-1, -1] - dual[-1, :-1] @ r
             full = (s_q * y[q] - peak) / kappa
