@@ -2,237 +2,46 @@
 any point of the plate, for each of the thesis's impact positions (reductions in dB re
 the uncontrolled radiated energy of the record; negative: quieter).
 
-A point's secondary path is the sum of the acoustic modes' radiated unit responses
-weighted by their shapes there, so the correlations of those modal paths (the ``Basis``)
-are computed once, and a point costs a K x K contraction and a Toeplitz solve; at a
-control position it is the thesis study's exact optimum. The derivation:
-docs/physics/control.md, "The actuator placement map".
+The modal ``Basis`` (orchestrator/study/modal_basis.py) is computed once on the cluster,
+and a point costs a K x K contraction and a Toeplitz solve; at a control position it is
+the thesis study's exact optimum. With ``actuators`` above 1 the sweep also searches the
+best sets of 2 and 3 points (orchestrator/study/actuators.py). The derivation:
+docs/physics/control.md, "The actuator placement map" and "Several forces".
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import os
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.fft
 from distributed import Client, Future
 
 from fmus.control.optimum import exact_optimum
-from fmus.control.quadratic import QuadraticForm
-from fmus.physics.plate import PlateModes
-from orchestrator.impact.scenario import Scenario
-from orchestrator.study import cases, paths, thesis
+from orchestrator.study import actuators, cases, paths, thesis
 from orchestrator.study.identification import reduction_db, rms
+from orchestrator.study.modal_basis import (
+    REFERENCE,
+    Basis,
+    Correlations,
+    ModePath,
+    Primary,
+    correlations,
+    impact_primary,
+    modal_responses,
+    mode_path,
+)
 
 from .config import Sweep, SweepError, check_count, check_keys
 from .engine import CaseResult, Plan, npy_bytes, share, submit
 
-REFERENCE = 4  # the thesis control position whose mode shapes drive every radiating mode
 RECEIVER_CHUNK = 17  # receivers per correlation task at most, in equal chunks (513: 31)
-FREQUENCY_BLOCK = 256  # frequencies per product block: (256, Q, Q) complex, 9 MB at Q = 48
-RANK_TOLERANCE = 1e-12  # a mode path's node components dropped: below this of the largest (2-norm)
 SIZES = {"full": cases.FULL, "quick": cases.QUICK}
 SETTINGS = {"physics": "correct", "size": "full", "grid": [20, 20], "impacts": [1, 2, 3],
-            "controls": True, "points": []}
+            "controls": True, "points": [], "actuators": 1, "efforts": [0.0, 0.1]}
 BASIS_FILE = "basis.npz"
-
-
-@dataclass(frozen=True)
-class Primary:
-    """An impact's uncontrolled co-simulation as its record's channels: ``nodes`` (R, G, n)
-    Pa, receiver r's pressure at quadrature node g of the intervals from grid point
-    ``origin`` (the record's first) on; ``receiver_weights`` (R,) m^2 / (Pa s/m), area over
-    the air's impedance, and ``node_weights`` (G,) s, the channels' energy weights."""
-
-    nodes: np.ndarray
-    receiver_weights: np.ndarray
-    node_weights: np.ndarray
-    origin: int
-
-    @classmethod
-    def of(cls, pressures: paths.Pressures, origin: int) -> Primary:
-        """The record of ``pressures`` from grid point ``origin`` on."""
-        return cls(np.ascontiguousarray(pressures.nodes[:, origin:, :].transpose(0, 2, 1)),
-                   pressures.areas / pressures.impedance, pressures.node_weights, origin)
-
-    def receivers(self, rows: slice) -> Primary:
-        """The record of the receivers ``rows`` alone (a copy: a view would keep the
-        whole record in memory as long as the part is held)."""
-        return dataclasses.replace(self, nodes=self.nodes[rows].copy(),
-                                   receiver_weights=self.receiver_weights[rows].copy())
-
-
-@dataclass(frozen=True)
-class ModePath:
-    """A mode's radiated pressures at the radiator's quadrature nodes, factored: receiver r,
-    node g, interval n is sum_a ``basis``[g, a] ``coefficients``[r, a, n] Pa (``basis``
-    (G, A) orthonormal columns, ``coefficients`` (R, A, n))."""
-
-    basis: np.ndarray
-    coefficients: np.ndarray
-
-    @classmethod
-    def of(cls, pressures: paths.Pressures) -> ModePath:
-        """The factors of ``pressures.nodes``: the principal node components whose 2-norm
-        over every receiver and interval exceeds RANK_TOLERANCE of the largest's (what is
-        dropped is measured, not estimated: the pressures are their components in an
-        orthonormal basis of the nodes)."""
-        count, intervals, nodes = pressures.nodes.shape
-        flat = pressures.nodes.reshape(-1, nodes)
-        basis = np.linalg.eigh(flat.T @ flat)[1][:, ::-1]  # (G, G), largest component first
-        components = flat @ basis
-        norms = np.sqrt(np.einsum("ij,ij->j", components, components))
-        rank = max(1, int(np.count_nonzero(norms > RANK_TOLERANCE * norms.max())))
-        coefficients = components[:, :rank].reshape(count, intervals, rank).transpose(0, 2, 1)
-        return cls(np.ascontiguousarray(basis[:, :rank]), np.ascontiguousarray(coefficients))
-
-    def receivers(self, rows: slice) -> ModePath:
-        """The path of the receivers ``rows`` alone (a copy, as ``Primary.receivers``)."""
-        return dataclasses.replace(self, coefficients=self.coefficients[rows].copy())
-
-
-@dataclass(frozen=True)
-class Correlations:
-    """Sums over channels: ``cross`` (N, K, K) J/N^2 = X_kl(tau); ``linear`` (I, N, K) J/N =
-    B_k(j) per impact; ``e0`` (I,) J, the uncontrolled energy of each impact's record."""
-
-    cross: np.ndarray
-    linear: np.ndarray
-    e0: np.ndarray
-
-    def __add__(self, other: Correlations) -> Correlations:
-        return Correlations(self.cross + other.cross, self.linear + other.linear,
-                            self.e0 + other.e0)
-
-
-@dataclass(frozen=True)
-class Basis:
-    """What every case reads: the acoustic ``modes``, the ``impacts`` (thesis numbers) and
-    their records' first grid points ``origins`` (at t = n T, ``sample_period`` T in s),
-    and their ``correlations``."""
-
-    modes: PlateModes
-    impacts: tuple[int, ...]
-    origins: tuple[int, ...]
-    sample_period: float
-    correlations: Correlations
-
-    @property
-    def length(self) -> int:
-        """Record length N (samples)."""
-        return self.correlations.cross.shape[0]
-
-    def form(self, impact: int, x: float, y: float) -> QuadraticForm:
-        """The energy (J) of impact ``impact`` as a function of the force record at (x, y) m,
-        summed over receivers (one row)."""
-        i = self.impacts.index(impact)
-        phi = self.modes.shapes(x, y)
-        c = self.correlations
-        r = c.cross.reshape(c.cross.shape[0], -1) @ np.outer(phi, phi).ravel()
-        return QuadraticForm(r[None], (c.linear[i] @ phi)[None], c.e0[i:i + 1])
-
-    def save(self, path: Path) -> None:
-        """Write to ``path`` (.npz), atomically."""
-        temporary = path.with_name(f".{path.name}.tmp.npz")
-        np.savez(temporary, impacts=self.impacts, origins=self.origins,
-                 sample_period=self.sample_period,
-                 **{f"modes_{k}": v for k, v in dataclasses.asdict(self.modes).items()},
-                 **{f"correlations_{k}": v
-                    for k, v in dataclasses.asdict(self.correlations).items()})
-        os.replace(temporary, path)
-
-    @classmethod
-    def load(cls, path: Path) -> Basis:
-        """Read what ``save`` wrote."""
-        with np.load(path) as data:
-            fields = {name: data[name] for name in data.files}
-        modes = {k.removeprefix("modes_"): (float(v) if v.ndim == 0 else v)
-                 for k, v in fields.items() if k.startswith("modes_")}
-        sums = {k.removeprefix("correlations_"): v for k, v in fields.items()
-                if k.startswith("correlations_")}
-        return cls(PlateModes(**modes),  # type: ignore[arg-type]  # arrays and floats by name
-                   tuple(int(i) for i in fields["impacts"]),
-                   tuple(int(i) for i in fields["origins"]), float(fields["sample_period"]),
-                   Correlations(**sums))
-
-
-def modal_responses(reference: Scenario) -> paths.ModalHistory:
-    """The acoustic modes' responses (n+1, K) to a unit modal hat force centred at t_1."""
-    history = paths.secondary_history(reference)
-    modes = paths.acoustic_modes(reference)
-    plate = reference.parameters["plate"]
-    phi = modes.shapes(float(plate["control_x"]), float(plate["control_y"]))
-    if np.min(np.abs(phi)) < 0.1:
-        raise ValueError(f"placement: the reference point ({plate['control_x']}, "
-                         f"{plate['control_y']}) m barely drives a radiating mode "
-                         f"(|phi| = {np.min(np.abs(phi)):.3g} < 0.1)")
-    count = modes.count
-    return paths.ModalHistory(history.sample_period, history.q[:, :count] / phi,
-                              history.v[:, :count] / phi)
-
-
-def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> ModePath:
-    """The radiated pressures of mode k's unit response alone (the radiator FMU), factored."""
-    q = np.zeros((responses.q.shape[0], len(paths.MODAL_OUTPUTS) // 2))
-    v = np.zeros_like(q)
-    q[:, k], v[:, k] = responses.q[:, k], responses.v[:, k]
-    return ModePath.of(paths.radiate(reference, paths.ModalHistory(responses.sample_period, q, v)))
-
-
-def impact_primary(scenario: Scenario) -> Primary:
-    """An impact co-simulated uncontrolled, as the thesis study does (its primary paths)."""
-    run = paths.cosimulate(scenario, pressures=True, modal=False)
-    return Primary.of(run.radiated, thesis.onset_grid(run, scenario.run["macro_step"]))
-
-
-def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -> Correlations:
-    """The correlations of the channels (receiver r, node g) of some receivers, for records
-    of ``length``. Mode k's channel is sum_a V_ga z_ra(n) (its ``ModePath``), so with
-    w_r = area / impedance and w_g the node weights
-
-        X_kl(tau) = sum_r w_r sum_(a of k, b of l) M_ab sum_n z_ra(n) z_rb(n + tau),
-        M = V^T diag(w_g) V,
-
-    over the Q components a of every mode (spectra of Q series per receiver, not K G);
-    B_k the same with the primary's channels taken onto V diag(w_g)."""
-    first = primaries[0]
-    receiver = first.receiver_weights  # (R,) m^2 / (Pa s/m)
-    basis = np.concatenate([m.basis for m in modes], axis=1)  # (G, Q)
-    owner = np.repeat(np.arange(len(modes)), [m.basis.shape[1] for m in modes])
-    blocks = (owner == np.arange(len(modes))[:, None]).astype(float)  # (K, Q) 1: a of k
-    onto = first.node_weights[:, None] * basis  # (G, Q) s
-    mass = basis.T @ onto  # M (Q, Q)
-    z = np.concatenate([m.coefficients[:, :, 1:] for m in modes], axis=1)  # (R, Q, L)
-    d = [p.nodes for p in primaries]  # (R, G, n) each
-    size = scipy.fft.next_fast_len(max(max(x.shape[2] for x in d), z.shape[2] + length - 1),
-                                   real=True)
-    frequencies = size // 2 + 1
-    spectra = np.ascontiguousarray(scipy.fft.rfft(z, size, axis=2).transpose(2, 0, 1))  # F R Q
-    del z
-    primary = np.empty((frequencies, receiver.size, len(d), basis.shape[0]), dtype=complex)
-    for i, x in enumerate(d):
-        primary[:, :, i, :] = scipy.fft.rfft(x, size, axis=2).transpose(2, 0, 1)
-    cross = np.empty((frequencies, len(modes), len(modes)), dtype=complex)
-    linear = np.empty((len(d), frequencies, len(modes)), dtype=complex)
-    for f in range(0, frequencies, FREQUENCY_BLOCK):  # the (F, Q, Q) products a block at a time
-        band = slice(f, f + FREQUENCY_BLOCK)
-        weighted = spectra[band].conj() * receiver[:, None]
-        products = spectra[band].transpose(0, 2, 1) @ weighted  # (f, Q, Q)
-        products *= mass
-        cross[band] = blocks @ (products @ blocks.T)
-        by_node = weighted.transpose(0, 2, 1) @ primary[band].reshape(
-            weighted.shape[0], receiver.size, -1)  # (f, Q, I G)
-        linear[:, band] = np.einsum("fqig,gq->ifq", by_node.reshape(
-            weighted.shape[0], owner.size, len(d), -1), onto) @ blocks.T  # (I, f, K)
-    e0 = np.array([receiver @ (np.sum(x * x, axis=2) @ first.node_weights) for x in d])
-    return Correlations(scipy.fft.irfft(cross, size, axis=0)[:length],
-                        scipy.fft.irfft(linear, size, axis=1)[:, :length], e0)
 
 
 def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) -> Future:
@@ -265,7 +74,10 @@ def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) ->
 
 def evaluate(basis: Basis, case: dict) -> CaseResult:
     """The exact optimum with the control force at the case's point (x_m, y_m): its record
-    (N) starts at ``record_start_s``, every ``sample_period``."""
+    (N) starts at ``record_start_s``, every ``sample_period``; or, for a search case, the
+    best sets of points (``search_case``)."""
+    if case["site"] == "search":
+        return search_case(basis, case)
     form = basis.form(case["impact"], case["x_m"], case["y_m"])
     record = exact_optimum(form, 0)
     energy = form.energy(record)
@@ -274,6 +86,45 @@ def evaluate(basis: Basis, case: dict) -> CaseResult:
                        "controlled_energy_j": energy, "uncontrolled_energy_j": float(form.e0[0]),
                        "force_rms_n": rms(record), "force_peak_n": float(np.abs(record).max()),
                        "record_start_s": start}, {"record.npy": npy_bytes(record)})
+
+
+def search_case(basis: Basis, case: dict) -> CaseResult:
+    """The best set of 1 to ``actuators`` points of the map's sites (``actuators.search``)
+    and of the thesis's control positions (every subset) for the case's impact, each force
+    penalised by ``effort`` of its own R_aa(0). Row: per set size m, ``best_m_db`` and
+    ``controls_m_db`` (dB re uncontrolled), the points, the forces' rms and peak (N), the
+    screened reduction and the winner's rank among the finalists; files: ``records-m.npy``
+    (m, N) of the best set and ``search.json``."""
+    impact, effort, count = case["impact"], case["effort"], case["actuators"]
+    plate = (basis.modes.length_x, basis.modes.length_y)
+    every = [(site["x_m"], site["y_m"]) for site in placement_sites(
+        case["grid"], plate, case["controls"], case["points"]).values()]
+    grid = np.array(list(dict.fromkeys(every)))  # a control position may be a cell centre
+    controls = np.array(list(cases.CONTROLS.values()))
+    e0 = float(basis.correlations.e0[basis.impacts.index(impact)])
+    row: dict = {"uncontrolled_energy_j": e0,
+                 "record_start_s": basis.origins[basis.impacts.index(impact)]
+                 * basis.sample_period}
+    files, details = {}, {}
+    for m, (best, control) in enumerate(zip(actuators.search(basis, impact, grid, count, effort),
+                                            actuators.best_subsets(basis, impact, controls,
+                                                                   count, effort),
+                                            strict=True), start=1):
+        points = grid[list(best.sites)]
+        names = [f"C{list(cases.CONTROLS)[k]}" for k in control.sites]
+        row.update({f"best_{m}_db": best.reduction_db(e0),
+                    f"best_{m}_points": " ".join(f"({x:.3f}, {y:.3f})" for x, y in points),
+                    f"best_{m}_force_rms_n": rms(best.records),
+                    f"best_{m}_force_peak_n": float(np.abs(best.records).max()),
+                    f"best_{m}_screen_db": reduction_db(best.screened, e0),
+                    f"best_{m}_rank": best.rank,
+                    f"controls_{m}_db": control.reduction_db(e0),
+                    f"controls_{m}_sites": " ".join(names)})
+        details[m] = {"points_m": points.tolist(), "energy_j": best.energy,
+                      "controls": names, "controls_energy_j": control.energy}
+        files[f"records-{m}.npy"] = npy_bytes(best.records)
+    files["search.json"] = (json.dumps(details, indent=2) + "\n").encode()
+    return CaseResult(row, files)
 
 
 def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
@@ -310,6 +161,19 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
             and 0 < p[0] < lx and 0 < p[1] < ly for p in points):
         raise SweepError(f"{where} points = {points!r} must be a list of [x, y] in m inside "
                          f"the plate (0, {lx:g}) x (0, {ly:g})")
+    sets = settings["actuators"]
+    if sets not in (1, 2, 3) or isinstance(sets, bool):
+        raise SweepError(f"{where} actuators = {sets!r} must be 1 (the map alone), 2 or 3 "
+                         f"(also the best sets of up to that many points)")
+    efforts = settings["efforts"]
+    if not (isinstance(efforts, list) and efforts and all(
+            isinstance(e, int | float) and not isinstance(e, bool) and 0 <= e <= 10
+            for e in efforts) and len(set(efforts)) == len(efforts)):
+        raise SweepError(f"{where} efforts = {efforts!r} must be distinct numbers in [0, 10]: "
+                         f"each force's effort weight as a fraction of its own T_aa(0)")
+    if sets > 1 and grid[0] * grid[1] < sets:
+        raise SweepError(f"{where} actuators = {sets} needs a grid of at least {sets} points, "
+                         f"got {grid}")
     count = grid[0] * grid[1] + len(cases.CONTROLS) * settings["controls"] + len(points)
     check_count(sweep, count * len(impacts), f"[placement] grid {grid}, {len(impacts)} "
                 f"impact position(s) and {count - grid[0] * grid[1]} more point(s)")
@@ -319,8 +183,14 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
     sites = placement_sites(grid, (lx, ly), settings["controls"], points)
     if not sites:
         raise SweepError(f"{where}: no point to evaluate (grid [0, 0], no controls, no points)")
-    planned = {f"impact-{i}-{name}": {"impact": i, **site}
-               for i in sorted(impacts) for name, site in sites.items()}
+    searches = {f"search-impact-{i}-effort-{e:g}": {"impact": i, "site": "search", "effort": e,
+                                                    "actuators": sets, "grid": grid,
+                                                    "controls": settings["controls"],
+                                                    "points": points}
+                for i in sorted(impacts) for e in efforts} if sets > 1 else {}
+    planned = {**searches,  # the longest tasks first
+               **{f"impact-{i}-{name}": {"impact": i, **site}
+                  for i in sorted(impacts) for name, site in sites.items()}}
 
     def prepare(client: Client, shared: Path) -> Future:
         path = shared / BASIS_FILE
@@ -356,19 +226,26 @@ def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,
 
 
 def describe(row: dict) -> str:
+    if row["site"] == "search":
+        sizes = range(1, row["actuators"] + 1)
+        return (f"best of 1 to {row['actuators']} points, effort {row['effort']:g}: "
+                + ", ".join(f"{row[f'best_{m}_db']:.2f}" for m in sizes) + " dB")
     return f"({row['x_m']:.3f}, {row['y_m']:.3f}) m: {row['reduction_db']:.2f} dB"
 
 
 def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, float],
                    grid: list[int]) -> list[str]:
     """A heat map per impact position whose grid is complete (placement-impact-<i>.png),
-    and the best point of each (best.json); returns what to print."""
+    with the best pair and triple of points marked where they were searched, and the best
+    point of each (best.json) and best sets (sets.json); returns what to print."""
     from matplotlib.figure import Figure
 
     lines, best = [], {}
     nx, ny = grid
-    for impact in sorted({row["impact"] for row in rows.values()}):
-        mine = [row for row in rows.values() if row["impact"] == impact]
+    points = {case: row for case, row in rows.items() if row["site"] != "search"}
+    searched = [row for row in rows.values() if row["site"] == "search"]
+    for impact in sorted({row["impact"] for row in points.values()}):
+        mine = [row for row in points.values() if row["impact"] == impact]
         cells = [row for row in mine if row["site"] == "grid"]
         top = min(mine, key=lambda row: row["reduction_db"])
         best[impact] = top
@@ -393,6 +270,14 @@ def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, floa
                               textcoords="offset points", color="white", fontsize=8)
         axes.plot(top["x_m"], top["y_m"], "*", color="orange", markersize=14,
                   label=f"best: {top['reduction_db']:.1f} dB")
+        for row in searched:
+            if row["impact"] == impact and row["effort"] == 0:
+                for m, marker in ((2, "s"), (3, "^")):
+                    if f"best_{m}_points" in row:
+                        xy = np.array(parse_points(row[f"best_{m}_points"]))
+                        axes.plot(xy[:, 0], xy[:, 1], marker, mfc="none", mec="red", mew=1.5,
+                                  markersize=9, label=f"best {m} points: "
+                                                      f"{row[f'best_{m}_db']:.1f} dB")
         axes.plot(*cases.IMPACTS[impact], "x", color="red", markersize=10, mew=2,
                   label=f"impact position {impact}")
         axes.set(xlabel="x (m)", ylabel="y (m)", aspect="equal",
@@ -402,8 +287,23 @@ def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, floa
         path = folder / f"placement-impact-{impact}.png"
         figure.savefig(path, dpi=120)
         lines.append(f"impact {impact}: map {path}")
+    for row in sorted(searched, key=lambda row: (row["impact"], row["effort"])):
+        sizes = range(1, row["actuators"] + 1)
+        lines.append(f"impact {row['impact']}, effort {row['effort']:g}: best of 1, 2, 3 "
+                     f"points " + ", ".join(f"{row[f'best_{m}_db']:.2f}" for m in sizes)
+                     + " dB; at the control positions "
+                     + ", ".join(f"{row[f'controls_{m}_db']:.2f}" for m in sizes) + " dB")
     (folder / "best.json").write_text(json.dumps(best, indent=2) + "\n")
+    if searched:
+        (folder / "sets.json").write_text(json.dumps(sorted(
+            searched, key=lambda row: (row["impact"], row["effort"])), indent=2) + "\n")
     return lines
+
+
+def parse_points(text: str) -> list[tuple[float, float]]:
+    """The points of a ``best_m_points`` column, "(x, y) (x, y)" in m."""
+    return [(float(x), float(y)) for x, y in
+            (pair.strip("()").split(",") for pair in text.replace(") (", ")|(").split("|"))]
 
 
 def _origin(primary: Primary) -> int:

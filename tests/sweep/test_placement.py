@@ -15,7 +15,8 @@ from fmus.control.quadratic import QuadraticForm
 from orchestrator.impact.scenario import scenario_from_dict
 from orchestrator.study import cases, paths, thesis, verification
 from orchestrator.study.identification import reduction_db
-from orchestrator.sweep.placement import BASIS_FILE, REFERENCE, Basis, ModePath, modal_responses
+from orchestrator.study.modal_basis import REFERENCE, Basis, ModePath, modal_responses
+from orchestrator.sweep.placement import BASIS_FILE
 
 CASES = [(1, 4), (2, 1), (3, 2), (3, 3)]  # every impact and control position at least once
 
