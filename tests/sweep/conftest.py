@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -37,3 +38,20 @@ def placement_sweep(tmp_path_factory) -> tuple[Path, Path, subprocess.CompletedP
     done = impactnoise("sweep", sweep, "-o", where / "out")
     assert done.returncode == 0, done.stderr
     return sweep, where / "out", done
+
+
+@pytest.fixture(scope="session")
+def placement_sets(placement_sweep, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """(results folder, the finished command) of the same sweep with the best sets of up to
+    3 points searched, from the 5 x 5 sweep's basis (``shared/`` is what a resumed sweep
+    reads)."""
+    _, out, _ = placement_sweep
+    where = tmp_path_factory.mktemp("placement-sets")
+    sweep = where / "placement.toml"
+    sweep.write_text(PLACEMENT.replace('name = "placement-5x5"', 'name = "placement-sets"')
+                     + "actuators = 3\n")
+    (where / "out" / "shared").mkdir(parents=True)
+    shutil.copy(out / "shared" / "basis.npz", where / "out" / "shared" / "basis.npz")
+    done = impactnoise("sweep", sweep, "-o", where / "out")
+    assert done.returncode == 0, done.stderr
+    return where / "out", done
