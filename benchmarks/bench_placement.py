@@ -1,6 +1,7 @@
 """The actuator placement map (``impactnoise sweep scenarios/placement_map.toml``: 20 x 20
 grid points and the 4 control positions, for 3 impact positions) on a Dask LocalCluster
-of 1 and of 2 worker processes, against one 1 s impact run.
+of 1 and of 2 worker processes, and its search of the best pairs and triples of points,
+against one 1 s impact run.
 
 Baseline, in the same run (``baseline.py``): ``impactnoise run
 scenarios/impact_position_1.toml`` (the uncontrolled 1 s co-simulation, no figures), wall
@@ -8,9 +9,12 @@ and CPU time. Then the whole sweep with 1 worker and with 2 (each from an empty 
 the shared basis, 24 radiator runs, 3 impact co-simulations and their correlations, then
 every case), the wall time to the first finished case (the basis) and of the cases'
 stage, and the speed-up (goal: at least 1.8x), with the peak memory (RSS and PSS,
-``memory.py``) of the largest worker process and of this process. Last, one case
-(``placement.evaluate``) in this process: its wall and CPU time as a fraction of the
-baseline run.
+``memory.py``) of the largest worker process and of this process. Then, on 2 workers and
+from that basis (read from ``shared/``), the map alone, the map with the pair search and
+the map with the pair and triple search (``actuators`` 1, 2 and 3, both efforts): the
+pair search's time is the difference of the first two, set beside the whole single map's
+(goal: at most 10x). Last, one case (``placement.evaluate``) in this process: its wall
+and CPU time as a fraction of the baseline run.
 
     python benchmarks/bench_placement.py [--size full|quick]
 """
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -33,8 +38,12 @@ from orchestrator.sweep.driver import run_sweep
 SWEEP = Path(__file__).resolve().parent.parent / "scenarios" / "placement_map.toml"
 
 
-def sweep(path: Path, folder: Path, workers: int) -> dict[str, float]:
-    """Run the sweep file on ``workers``: wall and CPU time, time to the first case."""
+def sweep(path: Path, folder: Path, workers: int, basis: Path | None = None) -> dict[str, float]:
+    """Run the sweep file on ``workers`` (from the ``basis`` file if given): wall and CPU
+    time, time to the first case."""
+    if basis is not None:
+        (folder / "shared").mkdir(parents=True)
+        shutil.copy(basis, folder / "shared" / placement.BASIS_FILE)
     first: list[float] = []
 
     def say(line: str) -> None:
@@ -73,7 +82,8 @@ def benchmark(args: argparse.Namespace) -> None:
     base_wall, base_cpu = baseline_run()
     with tempfile.TemporaryDirectory(prefix="bench_placement_") as tmp:
         path = Path(tmp) / "placement.toml"
-        path.write_text(SWEEP.read_text().replace('size = "full"', f'size = "{args.size}"'))
+        text = SWEEP.read_text().replace('size = "full"', f'size = "{args.size}"')
+        path.write_text(text.replace("actuators = 3", "actuators = 1"))  # the map alone
         runs = {}
         for workers in (1, 2):
             runs[workers] = figures = sweep(path, Path(tmp) / f"workers-{workers}", workers)
@@ -88,7 +98,25 @@ def benchmark(args: argparse.Namespace) -> None:
         print(f"speed-up, 2 workers over 1: whole sweep {runs[1]['wall'] / runs[2]['wall']:.2f}x, "
               f"basis {runs[1]['basis'] / runs[2]['basis']:.2f}x, cases "
               f"{runs[1]['cases'] / runs[2]['cases']:.2f}x (goal: at least 1.8x)")
-        basis = placement.Basis.load(Path(tmp) / "workers-1" / "shared" / placement.BASIS_FILE)
+        saved_basis = Path(tmp) / "workers-1" / "shared" / placement.BASIS_FILE
+        searched = {}
+        for count in (1, 2, 3):
+            file = Path(tmp) / f"actuators-{count}.toml"
+            file.write_text(text.replace("actuators = 3", f"actuators = {count}"))
+            searched[count] = figures = sweep(file, Path(tmp) / f"actuators-{count}", 2,
+                                              saved_basis)
+            print(f"from the basis, 2 workers, best sets of up to {count} point(s): "
+                  f"{figures['count']} cases   wall {figures['wall']:7.1f} s   cpu "
+                  f"{figures['cpu']:7.1f} s   = {figures['wall'] / base_wall:6.1f} baseline "
+                  f"runs; largest worker peak RSS {figures['worker_rss']:.2f} GB, PSS "
+                  f"{figures['worker_pss']:.2f} GB")
+        pairs = searched[2]["wall"] - searched[1]["wall"]
+        triples = searched[3]["wall"] - searched[2]["wall"]
+        print(f"pair search (both efforts, 3 impacts): {pairs:.1f} s on 2 workers = "
+              f"{pairs / runs[2]['wall']:.2f}x the whole single map on 2 workers "
+              f"({runs[2]['wall']:.1f} s) (goal: at most 10x); the triple search adds "
+              f"{triples:.1f} s = {triples / runs[2]['wall']:.2f}x")
+        basis = placement.Basis.load(saved_basis)
         cases = [{"impact": impact, "x_m": 0.05 + 0.035 * n, "y_m": 0.6 - 0.025 * n}
                  for impact in basis.impacts for n in range(7)]
         wall, cpu = time.perf_counter(), time.process_time()

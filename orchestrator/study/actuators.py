@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fmus.control.multichannel import BlockToeplitz, block_optimum, levinson
+from fmus.control.multichannel import BlockToeplitz, levinson, solve
 
 from .identification import reduction_db
 from .modal_basis import Basis
@@ -81,27 +81,30 @@ def screen_length(basis: Basis) -> int:
     return min(basis.length, max(1, round(SCREEN_RECORD / basis.sample_period)))
 
 
-def exact(basis: Basis, impact: int, points: np.ndarray, effort: float) -> tuple[float,
+def exact(basis: Basis, impact: int, points: np.ndarray, effort: float) -> tuple[np.ndarray,
                                                                                np.ndarray]:
-    """The energy (J) and records (m, N) of the exact optimum with forces at ``points``
-    (m, 2) m, each penalised by ``effort`` of its own R_aa(0)."""
-    form = basis.block_form(impact, points)
-    records = block_optimum(form, 0, form.efforts(effort))
-    return form.energy(records), records
+    """The energies (S,) in J and records (S, m, N) in N of the exact optimum with forces at
+    each of S sets of ``points`` (S, m, 2) m, each force penalised by ``effort`` of its own
+    R_aa(0); the sets are solved together (one recursion)."""
+    forms = [basis.block_form(impact, chosen) for chosen in points]
+    r = np.stack([form.r for form in forms])
+    b = np.stack([form.b for form in forms])
+    penalised = r.copy()
+    penalised[:, 0] += np.stack([np.diag(form.efforts(effort)) for form in forms])
+    records = solve(penalised, -b)
+    energies = forms[0].e0 + np.sum(records * (2.0 * b + BlockToeplitz(r)(records)), axis=(1, 2))
+    return energies, records
 
 
 def finalists(basis: Basis, impact: int, sites: np.ndarray, sets: np.ndarray,
               screened: np.ndarray, effort: float) -> Choice:
     """The best of the FINALISTS best screened ``sets`` (S, m), solved exactly."""
     order = np.argsort(screened, kind="stable")[:FINALISTS]
-    best: Choice | None = None
-    for rank, k in enumerate(order):
-        energy, records = exact(basis, impact, sites[sets[k]], effort)
-        if best is None or energy < best.energy:
-            best = Choice(tuple(int(s) for s in sets[k]), energy, float(screened[k]), rank,
-                          records)
-    assert best is not None
-    return best
+    energies, records = exact(basis, impact, sites[sets[order]], effort)
+    rank = int(np.argmin(energies))
+    k = order[rank]
+    return Choice(tuple(int(s) for s in sets[k]), float(energies[rank]), float(screened[k]),
+                  rank, records[rank])
 
 
 def search(basis: Basis, impact: int, sites: np.ndarray, actuators: int = 3,
@@ -156,11 +159,9 @@ def best_subsets(basis: Basis, impact: int, sites: np.ndarray, actuators: int,
     sites = np.asarray(sites, dtype=float)
     found = []
     for m in range(1, actuators + 1):
-        best: Choice | None = None
-        for chosen in itertools.combinations(range(len(sites)), m):
-            energy, records = exact(basis, impact, sites[list(chosen)], effort)
-            if best is None or energy < best.energy:
-                best = Choice(chosen, energy, float("nan"), 0, records)
-        assert best is not None
-        found.append(best)
+        sets = np.array(list(itertools.combinations(range(len(sites)), m)), dtype=int)
+        energies, records = exact(basis, impact, sites[sets], effort)
+        k = int(np.argmin(energies))
+        found.append(Choice(tuple(int(s) for s in sets[k]), float(energies[k]), float("nan"),
+                            0, records[k]))
     return found

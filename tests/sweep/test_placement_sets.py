@@ -38,8 +38,11 @@ def sites(basis: Basis) -> np.ndarray:
     return np.array(list(dict.fromkeys((s["x_m"], s["y_m"]) for s in found.values())))
 
 
-def energy(basis: Basis, impact: int, points: np.ndarray, effort: float = 0.0) -> float:
-    return actuators.exact(basis, impact, points, effort)[0]
+def energies(basis: Basis, impact: int, points: np.ndarray, sets: list[tuple[int, ...]]
+             ) -> np.ndarray:
+    """The exact optimum's energy (J) of each set of the ``points``, one at a time."""
+    return np.array([basis.block_form(impact, points[list(chosen)]).energy(
+        block_optimum(basis.block_form(impact, points[list(chosen)]))) for chosen in sets])
 
 
 def test_the_sweep_writes_the_best_sets_per_impact_and_effort(placement_sets, table):
@@ -76,8 +79,8 @@ def test_the_pair_search_finds_the_best_of_every_pair_solved_exactly(basis, tabl
     points = sites(basis)
     for impact in (1, 3):
         e0 = float(basis.correlations.e0[basis.impacts.index(impact)])
-        best = min(energy(basis, impact, points[list(pair)])
-                   for pair in itertools.combinations(range(len(points)), 2))
+        best = energies(basis, impact, points,
+                        list(itertools.combinations(range(len(points)), 2))).min()
         found = table[f"search-impact-{impact}-effort-0"]["best_2_db"]
         assert found == pytest.approx(10 * np.log10(best / e0), abs=1e-6)
 
@@ -87,8 +90,8 @@ def test_the_triple_search_finds_the_best_triple_of_a_small_set(basis):
     points = sites(basis)[::2]
     for impact in (1, 2, 3):
         found = actuators.search(basis, impact, points, 3)[2]
-        best = min(energy(basis, impact, points[list(triple)])
-                   for triple in itertools.combinations(range(len(points)), 3))
+        best = energies(basis, impact, points,
+                        list(itertools.combinations(range(len(points)), 3))).min()
         assert found.energy == pytest.approx(best, rel=1e-9)
 
 
