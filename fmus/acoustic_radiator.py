@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, PhysicsSlave, file_parameter
+from fmus.fmi_slave import POSITIVE, DefaultExperiment, PhysicsSlave, file_parameter
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, declare_plate, declared_plate
 from fmus.physics.materials import Air
 from fmus.physics.plate import plate_modes

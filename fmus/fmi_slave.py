@@ -1,4 +1,12 @@
-"""The common base of the project's FMUs, a thin layer over pythonfmu's Fmi2Slave.
+"""The common base of the project's FMUs, one description for FMI 2.0 and FMI 3.0.
+
+A slave declares its variables once through ``PhysicsSlave``'s helpers (``parameter``,
+``input``, ``output``, ``output_block``, ...). The FMI library under it is chosen when
+the FMU is built: pythonfmu's Fmi2Slave (FMI 2.0, the default, and in process), or
+pythonfmu3's Fmi3Slave when the FMU's package carries ``_fmi_version.py`` saying 3
+(fmus/build/builder.py writes it). In FMI 2.0 an ``output_block`` or ``input_block``
+is one Real per element, name[1] .. name[n]; in FMI 3.0 it is one Float64 array
+variable with its ``<Dimension>``, read or written in one call.
 
 It adds what pythonfmu leaves out and importers expect: an SI unit on every Real
 with UnitDefinitions, InitialUnknowns, parameters checked at initialisation with a
@@ -7,16 +15,19 @@ one bulk call, and an FMU state that saves the whole model, numpy arrays include
 
 Failures of initialisation and steps never leave the slave as Python exceptions
 (pythonfmu turns those into fmi2Fatal and leaks references on that path): they are
-logged with status fmi2Error and latched in the Boolean variable ``failed`` (value
-reference 0); a failed do_step returns False. A refused get or set (an unknown value
-reference, a non-finite input, a value out of range, a fixed parameter) raises: the
-error shim installed at build time (fmus/build/shim.py) turns pythonfmu's fmi2Fatal
-into fmi2Error, and the instance then takes fmi2Reset or fmi2FreeInstance only.
+logged with status Error and latched in the Boolean variable ``failed`` (value
+reference 0); a failed do_step returns False (FMI 2.0; the error shim makes it
+fmi2Error) or a step result with status fmi3Error (FMI 3.0). A refused get or set (an
+unknown value reference, a non-finite input, a value out of range, a fixed parameter)
+raises: in FMI 2.0 the error shim installed at build time (fmus/build/shim.py) turns
+pythonfmu's fmi2Fatal into fmi2Error, and the instance then takes fmi2Reset or
+fmi2FreeInstance only; in FMI 3.0 pythonfmu3 answers fmi3Fatal (no shim yet).
 """
 
 from __future__ import annotations
 
 import copy
+import importlib
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -25,16 +36,40 @@ from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import (
-    Boolean,
-    Fmi2Causality,
-    Fmi2Slave,
-    Fmi2Variability,
-    Integer,
-    Real,
-    String,
-)
-from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+
+def _fmi_version() -> int:
+    """3 if this package was built into an FMI 3.0 FMU (its ``_fmi_version.py``), else 2."""
+    try:
+        return int(importlib.import_module(f"{__package__}._fmi_version").FMI_VERSION)
+    except ModuleNotFoundError:
+        return 2
+
+
+FMI_VERSION = _fmi_version()
+if FMI_VERSION == 3:
+    from pythonfmu3 import Boolean, DefaultExperiment, Dimension, Fmi3StepResult, String, Unit
+    from pythonfmu3 import Float64 as Real
+    from pythonfmu3 import Fmi3Slave as _Base
+    from pythonfmu3 import Int32 as Integer
+    from pythonfmu3.enums import Fmi3Causality as Causality
+    from pythonfmu3.enums import Fmi3Initial as Initial
+    from pythonfmu3.enums import Fmi3Status as Status
+    from pythonfmu3.enums import Fmi3Variability as Variability
+else:
+    from pythonfmu import Boolean, DefaultExperiment, Integer, Real, String
+    from pythonfmu import Fmi2Slave as _Base
+    from pythonfmu.enums import Fmi2Causality as Causality
+    from pythonfmu.enums import Fmi2Initial as Initial
+    from pythonfmu.enums import Fmi2Status as Status
+    from pythonfmu.enums import Fmi2Variability as Variability
+
+__all__ = ["FMI_VERSION", "Boolean", "Causality", "DefaultExperiment", "Initial", "Integer",
+           "PhysicsSlave", "Real", "Status", "String", "Variability"]
+# the base class's names of the typed get and set calls
+_GET_INT, _SET_INT, _GET_BOOL, _SET_BOOL = (
+    ("get_int32", "set_int32", "get_boolean", "set_boolean") if FMI_VERSION == 3 else
+    ("get_integer", "set_integer", "get_boolean", "set_boolean"))
 
 # SI base-unit exponents (kg, m, s, rad) of every unit the FMUs use.
 UNITS: dict[str, dict[str, int]] = {
@@ -105,7 +140,7 @@ class _Member:
     """An element of an array output in a compact declaration: no variable of its own
     (the block reads it); its causality, for loops over the variables."""
 
-    causality: Fmi2Causality
+    causality: Causality
 
 
 def _slice_setter(block: _Block, low: int, high: int) -> Callable[[list[float]], None]:
@@ -145,7 +180,7 @@ def file_parameter(parameter: str, name: str) -> tuple[Path, str]:
     return file, f"{parameter} {name!r}" + ("" if str(file) == name else f" ({file})")
 
 
-class PhysicsSlave(Fmi2Slave):
+class PhysicsSlave(_Base):
     """Base class: declare variables with ``parameter``/``input``/``output``/
     ``output_block``; implement ``start`` (build the model from the parameters),
     ``advance`` (one communication step) and ``model_state``/``restore_model_state``."""
@@ -179,9 +214,14 @@ class PhysicsSlave(Fmi2Slave):
         self.started = False
         self.failed = False
         self.register_variable(Boolean(  # value reference 0: read by the error shim
-            "failed", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
-            initial=Fmi2Initial.exact, description="True once initialisation or a step has "
-            "failed; the FMU then answers fmi2Error"), nested=False)
+            "failed", causality=Causality.local, variability=Variability.discrete,
+            initial=Initial.exact, description="True once initialisation or a step has "
+            "failed; the FMU then answers Error"), nested=False)
+        if FMI_VERSION == 3:  # value reference 1: the independent variable FMI 3.0 requires
+            self.register_variable(Real(
+                "time", causality=Causality.independent, variability=Variability.continuous,
+                description="Simulation time", getter=lambda: self._clock), nested=False)
+            self._units["time"] = "s"
 
     # -- declarations -------------------------------------------------------------
     def parameter(self, name: str, start: float, unit: str, description: str,
@@ -193,36 +233,36 @@ class PhysicsSlave(Fmi2Slave):
         self._ranges[name] = allowed
         if tunable:
             self._set_ranges[len(self.vars)] = (f"parameter {name}", allowed, False)
-        variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
-        self._declare(Real(name, causality=Fmi2Causality.parameter, variability=variability,
+        variability = Variability.tunable if tunable else Variability.fixed
+        self._declare(Real(name, causality=Causality.parameter, variability=variability,
                            description=description), unit, tunable=True)
 
     def flag(self, name: str, start: bool, description: str) -> None:
         """A Boolean parameter."""
         setattr(self, name, bool(start))
-        self._declare(Boolean(name, causality=Fmi2Causality.parameter,
-                              variability=Fmi2Variability.fixed, description=description),
+        self._declare(Boolean(name, causality=Causality.parameter,
+                              variability=Variability.fixed, description=description),
                       None, tunable=True)
 
     def integer(self, name: str, start: int, description: str, low: int = 0) -> None:
         """An Integer parameter >= ``low``."""
         setattr(self, name, int(start))
         self._ranges[name] = Range(low, math.inf, closed=True)
-        self._declare(Integer(name, causality=Fmi2Causality.parameter,
-                              variability=Fmi2Variability.fixed, description=description),
+        self._declare(Integer(name, causality=Causality.parameter,
+                              variability=Variability.fixed, description=description),
                       None, tunable=True)
 
     def string(self, name: str, start: str, description: str) -> None:
         """A String parameter (a file name, say); checked by the slave's own ``check``."""
         setattr(self, name, str(start))
-        self._declare(String(name, start=str(start), causality=Fmi2Causality.parameter,
-                             variability=Fmi2Variability.fixed, description=description),
+        self._declare(String(name, start=str(start), causality=Causality.parameter,
+                             variability=Variability.fixed, description=description),
                       None, tunable=True)
 
     def count(self, name: str, description: str, getter: Callable[[], int]) -> None:
         """An Integer calculated parameter."""
-        self._declare(Integer(name, causality=Fmi2Causality.calculatedParameter,
-                              variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
+        self._declare(Integer(name, causality=Causality.calculatedParameter,
+                              variability=Variability.fixed, initial=Initial.calculated,
                               description=description, getter=getter), None)
 
     def input(self, name: str, start: float, unit: str, description: str,
@@ -231,33 +271,39 @@ class PhysicsSlave(Fmi2Slave):
         setattr(self, name, float(start))
         if allowed is not None:
             self._set_ranges[len(self.vars)] = (f"input {name}", allowed, True)
-        self._declare(Real(name, causality=Fmi2Causality.input, description=description),
+        self._declare(Real(name, causality=Causality.input, description=description),
                       unit, tunable=True)
 
     def integer_input(self, name: str, start: int, description: str) -> None:
         """An Integer input (discrete, as FMI 2.0 requires of an Integer)."""
         setattr(self, name, int(start))
-        self._declare(Integer(name, causality=Fmi2Causality.input,
-                              variability=Fmi2Variability.discrete, description=description),
+        self._declare(Integer(name, causality=Causality.input,
+                              variability=Variability.discrete, description=description),
                       None, tunable=True)
 
     def input_block(self, name: str, unit: str, description: str, array: np.ndarray) -> None:
         """Inputs name[1] .. name[len(array)] stored in ``array`` (saved with the state)."""
         block = _Block(len(self.vars), array.size, lambda: array)
+        self._input_arrays[name] = array
+        if FMI_VERSION == 3:  # one Float64 array variable
+            self._input_block_of[block.first] = block
+            self._declare(Real(name, causality=Causality.input, description=description,
+                               start=array.tolist(), dimensions=[Dimension(start=str(array.size))],
+                               getter=array.tolist), unit)
+            return
         self._input_block_of.update(dict.fromkeys(range(block.first, block.first + block.size),
                                                   block))
         for i in range(array.size):
-            self._declare(Real(f"{name}[{i + 1}]", causality=Fmi2Causality.input,
+            self._declare(Real(f"{name}[{i + 1}]", causality=Causality.input,
                                description=f"{description} [{i + 1}]", start=0.0,
                                getter=lambda i=i: array[i],
                                setter=lambda value, i=i: array.__setitem__(i, value)), unit)
-        self._input_arrays[name] = array
 
     def output(self, name: str, unit: str, description: str, getter: Callable[[], float],
                depends_on: tuple[str, ...] = ()) -> None:
         """A Real output; ``depends_on`` names the inputs it depends on directly (without a
         step between): written as its ``dependencies`` in the model structure."""
-        self._declare(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
+        self._declare(Real(name, causality=Causality.output, initial=Initial.calculated,
                            description=description, getter=getter), unit)
         self._feedthrough[name] = depends_on
 
@@ -267,29 +313,29 @@ class PhysicsSlave(Fmi2Slave):
         return self._feedthrough.get(name, ())
 
     def boolean_output(self, name: str, description: str, getter: Callable[[], bool]) -> None:
-        self._declare(Boolean(name, causality=Fmi2Causality.output,
-                              variability=Fmi2Variability.discrete,
-                              initial=Fmi2Initial.calculated, description=description,
+        self._declare(Boolean(name, causality=Causality.output,
+                              variability=Variability.discrete,
+                              initial=Initial.calculated, description=description,
                               getter=getter), None)
 
     def integer_output(self, name: str, description: str, getter: Callable[[], int]) -> None:
-        self._declare(Integer(name, causality=Fmi2Causality.output,
-                              variability=Fmi2Variability.discrete,
-                              initial=Fmi2Initial.calculated, description=description,
+        self._declare(Integer(name, causality=Causality.output,
+                              variability=Variability.discrete,
+                              initial=Initial.calculated, description=description,
                               getter=getter), None)
 
     def local(self, name: str, unit: str, description: str, getter: Callable[[], float]) -> None:
         """A Real local: readable with fmi2GetReal, but neither an output nor an initial
         unknown (so an importer's dependency graph does not hold it)."""
-        self._declare(Real(name, causality=Fmi2Causality.local,
-                           variability=Fmi2Variability.continuous,
-                           initial=Fmi2Initial.calculated, description=description,
+        self._declare(Real(name, causality=Causality.local,
+                           variability=Variability.continuous,
+                           initial=Initial.calculated, description=description,
                            getter=getter), unit, initial_unknown=False)
 
     def calculated_parameter(self, name: str, unit: str, description: str,
                              getter: Callable[[], float]) -> None:
-        self._declare(Real(name, causality=Fmi2Causality.calculatedParameter,
-                           variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
+        self._declare(Real(name, causality=Causality.calculatedParameter,
+                           variability=Variability.fixed, initial=Initial.calculated,
                            description=description, getter=getter), unit)
 
     def output_block(self, name: str, size: int, unit: str, description: str,
@@ -300,9 +346,21 @@ class PhysicsSlave(Fmi2Slave):
         a matrix in row-major order named name[i,j] (j = 1..width)."""
         first = len(self.vars)
         block = _Block(first, size, values)
+        if FMI_VERSION == 3:  # one Float64 array variable: a vector, or rows x width
+            self._block_of[first] = block
+            shape = [size] if width is None else [size // width, width]
+            kind = Causality[causality]
+            variability = (Variability.fixed if kind == Causality.calculatedParameter
+                           else Variability.continuous)
+            self._declare(Real(name, causality=kind, variability=variability,
+                               initial=Initial.calculated, description=description,
+                               dimensions=[Dimension(start=str(n)) for n in shape],
+                               getter=lambda: values().tolist()),
+                          unit, initial_unknown=causality != "local")
+            return
         self._block_of.update(dict.fromkeys(range(first, first + size), block))
         if self._compact:  # the value references taken, read through the block
-            member = _Member(Fmi2Causality[causality])
+            member = _Member(Causality[causality])
             self.vars.update(dict.fromkeys(range(first, first + size), member))
             return
         declare = {"output": self.output, "calculatedParameter": self.calculated_parameter,
@@ -316,13 +374,15 @@ class PhysicsSlave(Fmi2Slave):
         if unit is not None and unit not in UNITS:
             raise KeyError(f"unit {unit!r} is not in fmi_slave.UNITS")
         self.register_variable(var, nested=False)
-        if var.causality == Fmi2Causality.parameter and var.variability == Fmi2Variability.fixed:
+        if var.causality == Causality.parameter and var.variability == Variability.fixed:
             self._fixed.add(var.value_reference)
         if unit is not None:
             self._units[var.name] = unit
+            if FMI_VERSION == 3:
+                var.unit = unit
         if tunable:
             self._tunable.append(var.name)
-        if var.initial == Fmi2Initial.calculated and initial_unknown:
+        if var.initial == Initial.calculated and initial_unknown:
             self._calculated.append(var.value_reference)
 
     # -- the model ----------------------------------------------------------------
@@ -370,6 +430,8 @@ class PhysicsSlave(Fmi2Slave):
             self._clock = self._start_time
         except Exception as error:  # every failure must reach the importer
             self.report(error)
+            if FMI_VERSION == 3:  # no shim reads the latch: fmi3Fatal, the message logged
+                raise
 
     def terminate(self) -> None:
         """fmi2Terminate: ``finish``. A failure is logged and raised: the importer gets
@@ -381,7 +443,7 @@ class PhysicsSlave(Fmi2Slave):
             self.report(error, "fmi2Terminate: ")
             raise
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
+    def do_step(self, current_time: float, step_size: float) -> Any:
         """One communication step; refused (fmi2Error, logged, latched) before
         initialisation, after a failure, or from a point that does not continue the last
         step (to 1e-9 relative). A step shorter than SLIVER of the time it ends at is
@@ -403,8 +465,8 @@ class PhysicsSlave(Fmi2Slave):
             self._clock = current_time + step_size
         except Exception as error:
             self.report(error, f"doStep at t = {current_time!r} s: ")
-            return False
-        return True
+            return _STEP_FAILED
+        return _STEP_DONE
 
     def _check_settable(self, vrs: list[int]) -> None:
         """Refuse (raise FmuError) a set of a fixed parameter after initialisation and of
@@ -424,11 +486,11 @@ class PhysicsSlave(Fmi2Slave):
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         self._check_known(vrs, Integer)
-        return super().get_integer(vrs)
+        return getattr(super(), _GET_INT)(vrs)
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         self._check_known(vrs, Boolean)
-        return super().get_boolean(vrs)
+        return getattr(super(), _GET_BOOL)(vrs)
 
     def get_string(self, vrs: list[int]) -> list[str]:
         self._check_known(vrs, String)
@@ -437,12 +499,12 @@ class PhysicsSlave(Fmi2Slave):
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         self._check_known(vrs, Integer)
         self._check_settable(vrs)
-        super().set_integer(vrs, values)
+        getattr(super(), _SET_INT)(vrs, values)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         self._check_known(vrs, Boolean)
         self._check_settable(vrs)
-        super().set_boolean(vrs, values)
+        getattr(super(), _SET_BOOL)(vrs, values)
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         self._check_known(vrs, String)
@@ -452,7 +514,7 @@ class PhysicsSlave(Fmi2Slave):
     def report(self, error: Exception, context: str = "") -> None:
         """Log a failure with status fmi2Error and latch ``failed``."""
         detail = str(error) if isinstance(error, FmuError) else f"{type(error).__name__}: {error}"
-        self.log(f"{self.instance_name}: {context}{detail}", Fmi2Status.error)
+        self.log(f"{self.instance_name}: {context}{detail}", Status.error)
         self.failed = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
@@ -461,7 +523,8 @@ class PhysicsSlave(Fmi2Slave):
         out on its first read and kept (an importer repeats the same lists)."""
         read = self._readers.get(key := tuple(vrs))
         if read is None:
-            read = self._readers[key] = self._reader(key)
+            read = self._readers[key] = (self._reader3 if FMI_VERSION == 3 else
+                                         self._reader)(key)
         return read()
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
@@ -470,7 +533,8 @@ class PhysicsSlave(Fmi2Slave):
         its range, is refused (nothing is set)."""
         write = self._writers.get(key := tuple(vrs))
         if write is None:
-            write = self._writers[key] = self._writer(key)
+            write = self._writers[key] = (self._writer3 if FMI_VERSION == 3 else
+                                          self._writer)(key)
         write(values)
 
     def _reader(self, vrs: tuple[int, ...]) -> Callable[[], list[float]]:
@@ -516,7 +580,7 @@ class PhysicsSlave(Fmi2Slave):
         checks = [(i, *self._set_ranges[vr]) for i, vr in enumerate(refs)
                   if vr in self._set_ranges]
         inputs = [(i, self.vars[vr].name) for i, vr in enumerate(refs)
-                  if self.vars[vr].causality == Fmi2Causality.input]
+                  if self.vars[vr].causality == Causality.input]
         parts: list[tuple[int | slice, Callable]] = []  # (where in values, its setter)
         for i, j, block in _runs(refs, self._input_block_of):
             if block is None:
@@ -539,6 +603,67 @@ class PhysicsSlave(Fmi2Slave):
                                    f"range {allowed}")
             for where, setter in parts:
                 setter(values[where])
+        return write
+
+    def _reader3(self, vrs: tuple[int, ...]) -> Callable[[], list[float]]:
+        """FMI 3.0: a function reading ``vrs``, an array variable's values in one slice."""
+        if len(self._readers) >= _PLANS_KEPT:
+            self._readers.clear()
+        self._check_known(list(vrs), Real)
+        parts = [(self.vars[vr].getter, vr in self._block_of or vr in self._input_block_of)
+                 for vr in vrs]
+        if len(parts) == 1 and parts[0][1]:
+            return parts[0][0]  # one array: its list
+
+        def read() -> list[float]:
+            out: list[float] = []
+            for getter, array in parts:
+                if array:
+                    out.extend(getter())
+                else:
+                    out.append(float(getter()))
+            return out
+        return read
+
+    def _writer3(self, vrs: tuple[int, ...]) -> Callable[[list[float]], None]:
+        """FMI 3.0: a function setting ``vrs`` (an array input takes its size of
+        ``values``) after the checks ``set_real`` makes."""
+        if len(self._writers) >= _PLANS_KEPT:
+            self._writers.clear()
+        refs = list(vrs)
+        self._check_known(refs, Real)
+        fixed = not self._fixed.isdisjoint(refs)
+        layout: list[tuple[int, int, int, _Block | None]] = []  # vr, values[low:high], array
+        count = 0
+        for vr in refs:
+            block = self._input_block_of.get(vr)
+            size = block.size if block is not None else 1
+            layout.append((vr, count, count + size, block))
+            count += size
+        checks = [(low, *self._set_ranges[vr]) for vr, low, _, _ in layout
+                  if vr in self._set_ranges]
+        inputs = [(low, high, self.vars[vr].name) for vr, low, high, _ in layout
+                  if self.vars[vr].causality == Causality.input]
+
+        def write(values: list[float]) -> None:
+            if len(values) != count:
+                raise ValueError(f"{len(refs)} value references of {count} values, "
+                                 f"{len(values)} values")
+            if fixed and self.started:
+                self._check_settable(refs)
+            for low, high, name in inputs:
+                bad = [v for v in values[low:high] if not math.isfinite(v)]
+                if bad:
+                    raise FmuError(f"input {name} = {bad[0]!r} is not a finite number")
+            for i, name, allowed, always in checks:
+                if (always or self.started) and not allowed.contains(values[i]):
+                    raise FmuError(f"{name} = {values[i]!r} is outside the allowed "
+                                   f"range {allowed}")
+            for vr, low, high, block in layout:
+                if block is not None:
+                    block.values()[:] = values[low:high]
+                else:
+                    self.vars[vr].setter(values[low])
         return write
 
     def _unknown(self, refs: list[int], kind: str) -> str:
@@ -577,6 +702,8 @@ class PhysicsSlave(Fmi2Slave):
 
     # -- model description --------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        if FMI_VERSION == 3:
+            return self._fmi3_xml(model_options or {})
         if self._compact:  # every element of the array outputs declared
             return type(self)(instance_name=self.instance_name, resources=self.resources,
                               visible=self.visible, compact=False).to_xml(model_options)
@@ -603,3 +730,31 @@ class PhysicsSlave(Fmi2Slave):
             for vr in sorted(self._calculated):
                 SubElement(unknowns, "Unknown", index=str(vr + 1))
         return root
+
+    def _fmi3_xml(self, model_options: dict[str, str]) -> Element:
+        """FMI 3.0: pythonfmu3's description with the units defined and the outputs'
+        dependencies (value references of the inputs each reads directly)."""
+        self.units: dict[str, Any] = {}
+        self.register_units([Unit(unit, **UNITS[unit])
+                             for unit in sorted(set(self._units.values()))])
+        root = super().to_xml(model_options)
+        for unit in list(root.iter("Unit")):  # a unit of no SI dimension (1, dB): no BaseUnit
+            for base in unit.findall("BaseUnit"):
+                if not base.attrib:
+                    unit.remove(base)
+        index = {var.name: vr for vr, var in self.vars.items()}
+        for output in root.find("ModelStructure").iter("Output"):
+            name = self.vars[int(output.get("valueReference"))].name
+            output.set("dependencies", " ".join(str(index[i]) for i in self.depends_on(name)))
+        return root
+
+
+# what do_step answers: FMI 2.0 a bool (pythonfmu: False is fmi2Discard, which the error
+# shim turns into fmi2Error as ``failed`` is set), FMI 3.0 a step result with its status
+_STEP_DONE: Any = Fmi3StepResult(status=Status.ok) if FMI_VERSION == 3 else True
+_STEP_FAILED: Any = Fmi3StepResult(status=Status.error) if FMI_VERSION == 3 else False
+if FMI_VERSION == 3:  # pythonfmu3's names of the calls
+    PhysicsSlave.get_float64 = PhysicsSlave.get_real
+    PhysicsSlave.set_float64 = PhysicsSlave.set_real
+    PhysicsSlave.get_int32 = PhysicsSlave.get_integer
+    PhysicsSlave.set_int32 = PhysicsSlave.set_integer

@@ -14,13 +14,20 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
 
 from fmus.acoustic_radiator import RECEIVER_SLOTS
 from fmus.control.lms import PeriodicLms, check_fraction
 from fmus.control.pathfile import PLATE_KEYS, PathModel
-from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range, file_parameter
+from fmus.fmi_slave import (
+    NONNEGATIVE,
+    POSITIVE,
+    DefaultExperiment,
+    FmuError,
+    PhysicsSlave,
+    Range,
+    Status,
+    file_parameter,
+)
 from fmus.modal_plate import declare_plate
 
 PLAYBACK, ADAPT = 0, 1
@@ -170,7 +177,7 @@ class LmsController(PhysicsSlave):
         record = record.astype(float)
         if np.any(record[:self.first_sample] != 0.0):
             self.log(f"{self.instance_name}: {where}: samples before first_sample = "
-                     f"{self.first_sample} set to zero", Fmi2Status.warning)
+                     f"{self.first_sample} set to zero", Status.warning)
         record[:self.first_sample] = 0.0
         return record
 

@@ -17,9 +17,8 @@ import math
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, PhysicsSlave, Range
+from fmus.fmi_slave import POSITIVE, DefaultExperiment, PhysicsSlave, Range
 from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateDynamics, plate_modes
 

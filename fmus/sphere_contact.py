@@ -14,9 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pythonfmu import DefaultExperiment
-
-from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range
+from fmus.fmi_slave import NONNEGATIVE, POSITIVE, DefaultExperiment, FmuError, PhysicsSlave, Range
 from fmus.physics.contact import ContactIntegrator, SphereState, contact_force
 from fmus.physics.materials import GRAVITY, Plate, Sphere, contact_stiffness
 

@@ -17,10 +17,9 @@ import math
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment
 
 from fmus.acoustic_radiator import RECEIVER_SLOTS, declare_sound_outputs
-from fmus.fmi_slave import POSITIVE, PhysicsSlave
+from fmus.fmi_slave import POSITIVE, DefaultExperiment, PhysicsSlave
 from fmus.physics.acceleration_noise import SphereSound
 from fmus.physics.materials import Air, Plate, Sphere
 from fmus.physics.receivers import hemisphere

@@ -1,9 +1,16 @@
-"""Build FMUs from source (pythonfmu) into a folder git ignores.
+"""Build FMUs from source into a folder git ignores: FMI 2.0 (pythonfmu) and FMI 3.0
+(pythonfmu3) variants of the same slave classes.
 
 An FMU is described by an ``FmuSpec``: its slave module and the files it carries.
 ``ensure_fmus()`` rebuilds any FMU that is missing or older than a file it is made of;
 ``impactnoise build-fmus --force`` rebuilds all. The build folder is
-$IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package.
+$IMPACTNOISE_BUILD_DIR, else build/fmus beside the fmus package; the FMI 2.0 FMUs are
+in it, the FMI 3.0 ones in its ``fmi3`` folder.
+
+An FMI 3.0 FMU carries the same package as the FMI 2.0 one plus ``_fmi_version.py``
+(which makes ``fmus.fmi_slave`` take pythonfmu3's Fmi3Slave as the base) and a slave
+module of two lines naming the class for pythonfmu3 (``FMI3_SLAVE``). Its model
+description is made in a fresh interpreter, where ``fmus`` is that package.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from collections.abc import Iterable
@@ -29,6 +37,21 @@ OPTIONS = {  # written into the CoSimulation element of modelDescription.xml
     "canGetAndSetFMUstate": "true",
     "canHandleVariableCommunicationStepSize": "true",
 }
+OPTIONS3 = {**{k: v for k, v in OPTIONS.items() if k != "canGetAndSetFMUstate"},
+            "canGetAndSetFMUState": "true"}  # FMI 3.0 spells it with a capital S
+FMI_VERSIONS = (2, 3)
+FMI3_SLAVE = '''"""{model} for FMI 3.0: the class of {module} over pythonfmu3."""
+from pythonfmu3 import Fmi3Slave
+from {module} import {model} as _Declared
+class {model}(_Declared, Fmi3Slave):
+    """{model}, its variables as {module} declares them."""
+'''
+_BUILD3 = """import sys
+from pythonfmu3.builder import FmuBuilder
+script, dest, package, *options = sys.argv[1:]
+options = dict(option.split("=", 1) for option in options)
+print(FmuBuilder.build_FMU(script, dest=dest, project_files=[package], **options))
+"""
 
 
 @dataclass(frozen=True)
@@ -69,9 +92,18 @@ def build_dir() -> Path:
     return Path(os.environ.get("IMPACTNOISE_BUILD_DIR", PACKAGE.parent / "build" / "fmus"))
 
 
-def fmu_path(model: str) -> Path:
-    """Where the FMU of ``model`` (a model identifier) is built."""
-    return build_dir() / f"{model}.fmu"
+def fmu_path(model: str, fmi_version: int = 2) -> Path:
+    """Where the FMU of ``model`` (a model identifier) is built for ``fmi_version``
+    (2: build_dir()/<model>.fmu, 3: build_dir()/fmi3/<model>.fmu)."""
+    _check_version(fmi_version)
+    folder = build_dir() if fmi_version == 2 else build_dir() / "fmi3"
+    return folder / f"{model}.fmu"
+
+
+def _check_version(fmi_version: int) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"fmi_version = {fmi_version!r}: allowed "
+                         f"{', '.join(map(str, FMI_VERSIONS))}")
 
 
 def _stage_package(folder: Path, spec: FmuSpec) -> Path:
@@ -86,8 +118,11 @@ def _stage_package(folder: Path, spec: FmuSpec) -> Path:
     return staged
 
 
-def build_fmu(spec: FmuSpec) -> Path:
-    """Build one FMU and return its path (Linux x86-64: the error shim is built for it)."""
+def build_fmu(spec: FmuSpec, fmi_version: int = 2) -> Path:
+    """Build one FMU for ``fmi_version`` and return its path (FMI 2.0 on Linux x86-64: the
+    error shim is built for it)."""
+    if fmi_version == 3:
+        return _build_fmi3(spec)
     from pythonfmu.builder import FmuBuilder  # only to build: most processes never do
 
     dest = fmu_path(spec.model)
@@ -106,22 +141,50 @@ def build_fmu(spec: FmuSpec) -> Path:
     return dest
 
 
-def is_stale(spec: FmuSpec) -> bool:
+def _build_fmi3(spec: FmuSpec) -> Path:
+    """Build the FMI 3.0 FMU of ``spec`` with pythonfmu3 (no error shim: see
+    docs/fmus/README.md, "FMI 3.0")."""
+    dest = fmu_path(spec.model, 3)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="impactnoise_fmu3_") as temp:
+        stage = Path(temp) / "stage"
+        package = _stage_package(stage, spec)
+        (package / "_fmi_version.py").write_text(
+            '"""This package was built into an FMI 3.0 FMU (fmus/build/builder.py)."""\n'
+            "FMI_VERSION = 3\n")
+        script = stage / f"{spec.model}.py"
+        script.write_text(FMI3_SLAVE.format(model=spec.model, module=spec.module))
+        environment = {**os.environ, "PYTHONPATH": str(stage)}
+        command = [sys.executable, "-c", _BUILD3, str(script), temp, str(package),
+                   *(f"{key}={value}" for key, value in OPTIONS3.items())]
+        done = subprocess.run(command, cwd=stage, env=environment, capture_output=True,
+                              text=True, check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"building the FMI 3.0 FMU {spec.model} failed:\n{done.stderr}")
+        built = Path(done.stdout.strip().splitlines()[-1])
+        self_contain(built, spec.model)
+        built.replace(dest)
+    return dest
+
+
+def is_stale(spec: FmuSpec, fmi_version: int = 2) -> bool:
     """Whether the FMU is missing or older than a file it is made of."""
-    path = fmu_path(spec.model)
+    path = fmu_path(spec.model, fmi_version)
     return not path.exists() or path.stat().st_mtime < max(
         f.stat().st_mtime for f in spec.sources())
 
 
-def ensure_fmu(spec: FmuSpec | str, force: bool = False) -> Path:
-    """The path of one FMU (a spec, or a model of SPECS), built first if stale or ``force``."""
+def ensure_fmu(spec: FmuSpec | str, force: bool = False, fmi_version: int = 2) -> Path:
+    """The path of one FMU (a spec, or a model of SPECS) for ``fmi_version``, built first
+    if stale or ``force``."""
     spec = SPECS[spec] if isinstance(spec, str) else spec
-    if force or is_stale(spec):
-        build_fmu(spec)
-    return fmu_path(spec.model)
+    if force or is_stale(spec, fmi_version):
+        build_fmu(spec, fmi_version)
+    return fmu_path(spec.model, fmi_version)
 
 
-def ensure_fmus(specs: Iterable[FmuSpec] = SPECS.values(), force: bool = False
-                ) -> dict[str, Path]:
-    """Paths of the FMUs of ``specs``, building those that are stale (or all, ``force``)."""
-    return {spec.model: ensure_fmu(spec, force) for spec in specs}
+def ensure_fmus(specs: Iterable[FmuSpec] = SPECS.values(), force: bool = False,
+                fmi_version: int = 2) -> dict[str, Path]:
+    """Paths of the FMUs of ``specs`` for ``fmi_version``, building those that are stale
+    (or all, ``force``)."""
+    return {spec.model: ensure_fmu(spec, force, fmi_version) for spec in specs}

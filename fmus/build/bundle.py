@@ -18,7 +18,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-_IMPORT = re.compile(r"^(\s*)(from|import)\s+(fmus|pythonfmu|orchestrator)\b",
+_IMPORT = re.compile(r"^(\s*)(from|import)\s+(fmus|pythonfmu3|pythonfmu|orchestrator)\b",
                      re.MULTILINE)
 
 
@@ -30,10 +30,10 @@ def self_contain(fmu: Path, model: str) -> str:
     slave module by name, so two FMUs that carry a package of the same name (or a host
     that imported its own pythonfmu) share one copy, which may be another version or
     gone with the FMU that was freed first. Here the project's package and pythonfmu's
-    Python layer move into ``impactnoise_<model>_<digest>`` (digest: of the code
-    itself), the slave module is renamed the same way, and every import of ``fmus`` or
-    ``pythonfmu`` in the FMU points there. The package travels as one zip in resources
-    (``bundle``), which the slave module puts on ``sys.path``.
+    (or pythonfmu3's) Python layer move into ``impactnoise_<model>_<digest>`` (digest: of
+    the code itself), the slave module is renamed the same way, and every import of
+    ``fmus``, ``pythonfmu`` or ``pythonfmu3`` in the FMU points there. The package travels
+    as one zip in resources (``bundle``), which the slave module puts on ``sys.path``.
     """
     with zipfile.ZipFile(fmu) as src:
         entries = [(info, src.read(info)) for info in src.infolist()]
@@ -53,7 +53,8 @@ def self_contain(fmu: Path, model: str) -> str:
 
     moves = {f"resources/{module}.py": slave_module,
              "resources/fmus/": f"resources/{package}/",
-             "resources/pythonfmu/": f"resources/{package}/pythonfmu/"}
+             "resources/pythonfmu/": f"resources/{package}/pythonfmu/",
+             "resources/pythonfmu3/": f"resources/{package}/pythonfmu3/"}
     bundled: dict[str, tuple[zipfile.ZipInfo, bytes]] = {}  # name in the bundle: entry
     fd, temporary = tempfile.mkstemp(suffix=".fmu", dir=fmu.parent)
     os.close(fd)
