@@ -25,6 +25,7 @@ import numpy as np
 
 from . import instances, interrupts
 from .errors import SystemStructureError, Terminated
+from .fmi3 import open_slave
 from .protocols import Handle, Manipulator, Observer, Slave
 from .slave import Slave as FmuSlave
 from .ssp import Component, Connection, System, split_name
@@ -58,7 +59,7 @@ class SystemInstance:
                 elif self._kept is not None:
                     slave = self._kept.take(comp.source, comp.name)
                 else:
-                    slave = FmuSlave(comp.source, comp.name)
+                    slave = open_slave(comp.source, comp.name)
                 self.slaves[comp.name] = slave
                 slave.set_values(comp.parameters)
             self._read_also: dict[tuple[str, str], list[str]] = {}

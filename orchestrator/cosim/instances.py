@@ -18,6 +18,7 @@ from multiprocessing import util
 from pathlib import Path
 
 from .errors import CosimError
+from .fmi3 import open_slave
 from .slave import Slave
 
 Key = tuple[str, int, int, str]  # FMU file, its mtime (ns) and size, instance name
@@ -57,7 +58,7 @@ class Instances:
             self._keys[id(slave)] = key
             return slave
         self.loaded += 1
-        slave = Slave(source, name)
+        slave = open_slave(source, name)
         self._keys[id(slave)] = key
         return slave
 

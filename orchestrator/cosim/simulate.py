@@ -1,5 +1,5 @@
-"""The generic master (``impactnoise simulate``): any FMI 2.0 Co-Simulation FMU or SSP
-system, ours or anyone's, stepped at a fixed step by Jacobi or Gauss-Seidel.
+"""The generic master (``impactnoise simulate``): any FMI 2.0 or 3.0 Co-Simulation FMU or
+SSP system, ours or anyone's, stepped at a fixed step by Jacobi or Gauss-Seidel.
 
 Stop time and step come from the command line, else the SSP's DefaultExperiment (and
 its base step), else the FMU's DefaultExperiment, else DEFAULT_STOP and DEFAULT_STEPS
@@ -64,7 +64,7 @@ def load_target(path: str | Path) -> System:
         return read_system(path)
     md = model_description(path)
     if md.coSimulation is None:
-        raise FmuFileError(f"{path}: not an FMI 2.0 Co-Simulation FMU")
+        raise FmuFileError(f"{path}: not an FMI 2.0 or 3.0 Co-Simulation FMU")
     experiment = md.defaultExperiment
     return System(name=md.modelName, components=[Component(md.coSimulation.modelIdentifier,
                                                            path)],

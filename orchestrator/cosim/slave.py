@@ -281,9 +281,61 @@ def described(source: str | Path, text: bytes, validate: bool = True
     key = (hashlib.sha256(text).digest(), validate)
     if key not in _DESCRIPTIONS:
         md = read_model_description(str(source), validate=validate)
+        if md.fmiVersion.startswith("3."):  # its variables as the master names them
+            md.modelVariables, _INPUT_FREE[key] = scalar_view(md)
+        else:
+            _INPUT_FREE[key] = input_free_outputs(md)
         _DESCRIPTIONS[key] = md, {v.name: v for v in md.modelVariables}
-        _INPUT_FREE[key] = input_free_outputs(md)
     return _DESCRIPTIONS[key]
+
+
+# FMI 3.0 types by the names the master gives them (FMI 2.0's)
+VIEW_TYPES = {"Float64": "Real", "Int32": "Integer", "Int64": "Enumeration",
+              "Enumeration": "Enumeration", "Boolean": "Boolean", "String": "String"}
+
+
+def scalar_view(md: ModelDescription) -> tuple[list[ScalarVariable], frozenset[str]]:
+    """The scalar view of an FMI 3.0 model description (see the module's docstring) and
+    the view's names of the outputs that depend on no input (their model structure's
+    ``dependencies`` empty)."""
+    view: list[ScalarVariable] = []
+    free = {u.variable.name for u in md.outputs if u.dependencies == []}
+    input_free = set()
+    for var in md.modelVariables:
+        kind = VIEW_TYPES.get(var.type)
+        if kind is None:
+            continue
+        shape = tuple(var.shape or ())
+        size = int(np.prod(shape)) if shape else 1
+        starts = (var.start or "").split() if shape else [var.start]
+        for offset in range(size):
+            name = var.name
+            if shape:
+                index, rest = [], offset
+                for extent in reversed(shape):
+                    index.append(rest % extent + 1)
+                    rest //= extent
+                name = f"{var.name}[{','.join(map(str, reversed(index)))}]"
+            start = starts[offset] if offset < len(starts) else (starts[0] if starts else None)
+            element = ScalarVariable(
+                name=name, valueReference=var.valueReference, type=kind,
+                description=var.description, causality=var.causality,
+                variability=var.variability, initial=var.initial, unit=var.unit,
+                start=start, declaredType=var.declaredType)
+            _LAYOUT[id(element)] = (offset, size)
+            view.append(element)
+            if var.name in free:
+                input_free.add(name)
+    return view, frozenset(input_free)
+
+
+_LAYOUT: dict[int, tuple[int, int]] = {}  # id of a view variable -> (offset, array size)
+
+
+def layout(var: ScalarVariable) -> tuple[int, int]:
+    """(offset in its array, the array's size) of a scalar view variable; (0, 1) for one
+    that is no element of an array."""
+    return _LAYOUT.get(id(var), (0, 1))
 
 
 _INPUT_FREE: dict[tuple[bytes, bool], frozenset[str]] = {}

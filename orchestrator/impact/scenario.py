@@ -69,6 +69,7 @@ class RunSettings(TypedDict):
     output_interval: float
     figures: bool
     receivers: list[int]
+    fmi_version: int  # of the FMUs the system runs: 2 or 3
 
 
 class StopSettings(TypedDict, total=False):
@@ -88,7 +89,9 @@ RUN_DEFAULTS: RunSettings = {
     "output_interval": 2e-4,
     "figures": True,
     "receivers": [1],
+    "fmi_version": 2,
 }
+FMI_VERSIONS = (2, 3)  # [run] fmi_version: the FMI 2.0 or the FMI 3.0 FMUs
 
 
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # an FMI 2.0 Integer (fmi2Integer: int32)
@@ -784,6 +787,11 @@ def _check_run(run: dict, where: str) -> None:
                             f"run's folder's (runs/<name>): {problem}")
     if not isinstance(run["figures"], bool):
         raise ScenarioError(f"{where}[run] figures = {run['figures']!r} must be true or false")
+    if isinstance(run["fmi_version"], bool) or run["fmi_version"] not in FMI_VERSIONS:
+        raise ScenarioError(f"{where}[run] fmi_version = {run['fmi_version']!r} must be one of "
+                            f"{', '.join(map(str, FMI_VERSIONS))} (the FMI version of the FMUs "
+                            f"the system runs)")
+    run["fmi_version"] = int(run["fmi_version"])
     receivers = run["receivers"]
     from fmus.acoustic_radiator import RECEIVER_SLOTS
     if not (isinstance(receivers, list) and receivers and all(

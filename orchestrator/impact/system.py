@@ -48,10 +48,11 @@ def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
                   components: tuple[str, ...] | None = None) -> System:
     """The system of a scenario, of the named ``components`` (the scenario's by default).
 
-    ``base_step`` (s) is for a fixed-step master: the plate predicts for that step and
-    the radiator gets the macro step as its step size hint.
+    The FMUs are those of ``fmus`` (model: path), else the project's of the scenario's
+    [run] fmi_version. ``base_step`` (s) is for a fixed-step master: the plate predicts
+    for that step and the radiator gets the macro step as its step size hint.
     """
-    fmus = ensure_fmus() if fmus is None else fmus
+    fmus = ensure_fmus(fmi_version=scenario.run["fmi_version"]) if fmus is None else fmus
     components = scenario.components if components is None else components
     chosen = []
     for name in components:
