@@ -67,13 +67,14 @@ def _overwrite_option(parser: argparse.ArgumentParser) -> None:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, description="Co-simulation of the impact noise of a sphere dropped on a "
-                               "baffled plate (FMI 2.0 co-simulation FMUs).")
+                               "baffled plate (FMI 2.0 and 3.0 co-simulation FMUs).")
     commands = parser.add_subparsers(required=True, metavar="COMMAND")
 
     build = commands.add_parser("build-fmus", help="build the FMUs and print their paths")
     build.add_argument("--force", action=argparse.BooleanOptionalAction, default=True,
                        help="rebuild every FMU (default); --no-force rebuilds only missing "
                             "or stale ones")
+    _fmi_version_option(build, "build")
     build.set_defaults(command=_build_fmus)
 
     run = commands.add_parser("run", help="run a scenario and write its results")
@@ -110,7 +111,7 @@ def _parser() -> argparse.ArgumentParser:
     export.set_defaults(command=_export_ssp)
 
     sim = commands.add_parser(
-        "simulate", help="run any FMI 2.0 co-simulation FMU or SSP system at a fixed step "
+        "simulate", help="run any FMI 2.0 or 3.0 co-simulation FMU or SSP system at a fixed step "
                          "and write its outputs (CSV and MAT)")
     sim.add_argument("path", type=Path, metavar="PATH", help="an .fmu or an .ssp archive")
     sim.add_argument("--stop", type=_step, metavar="S", help="stop time [s] (default: the "
@@ -181,8 +182,19 @@ def _parser() -> argparse.ArgumentParser:
     validate = commands.add_parser("validate", help="check FMUs with fmpy's validator")
     validate.add_argument("fmus", nargs="*", type=Path, metavar="FMU",
                           help="FMU files (default: the project's FMUs, built if needed)")
+    _fmi_version_option(validate, "check (without FMU files)")
     validate.set_defaults(command=_validate)
     return parser
+
+
+def _fmi_version_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--fmi-version", choices=("2", "3", "both"), default="both",
+                        help=f"which FMUs to {what}: the FMI 2.0 ones (build/fmus/), the "
+                             f"FMI 3.0 ones (build/fmus/fmi3/) or both (default)")
+
+
+def _versions(args: argparse.Namespace) -> tuple[int, ...]:
+    return (2, 3) if args.fmi_version == "both" else (int(args.fmi_version),)
 
 
 def _step(text: str) -> float:
@@ -197,8 +209,9 @@ def _step(text: str) -> float:
 
 
 def _build_fmus(args: argparse.Namespace) -> int:
-    for path in ensure_fmus(force=args.force).values():
-        print(path)
+    for version in _versions(args):
+        for path in ensure_fmus(force=args.force, fmi_version=version).values():
+            print(path)
     return 0
 
 
@@ -344,7 +357,8 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    paths = args.fmus or list(ensure_fmus().values())
+    paths = args.fmus or [path for version in _versions(args)
+                          for path in ensure_fmus(fmi_version=version).values()]
     failed = False
     for path in paths:
         if not path.is_file():

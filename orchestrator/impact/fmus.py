@@ -1,5 +1,6 @@
-"""The project's FMUs: the five model FMUs of ``fmus.build`` and the one-block
-ImpactSystem, which carries this application's master (``impact_system``)."""
+"""The project's FMUs: the five model FMUs of ``fmus.build`` (FMI 2.0 and 3.0) and the
+one-block ImpactSystem (FMI 2.0), which carries this application's master
+(``impact_system``)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,9 @@ def ensure_fmu(model: str, force: bool = False) -> Path:
     return build.ensure_fmu(SPECS[model], force)
 
 
-def ensure_fmus(force: bool = False) -> dict[str, Path]:
-    """Paths of all the project's FMUs, building those that are stale (all, ``force``)."""
-    return build.ensure_fmus(SPECS.values(), force)
+def ensure_fmus(force: bool = False, fmi_version: int = 2) -> dict[str, Path]:
+    """Paths of all the project's FMUs for ``fmi_version``, building those that are stale
+    (all, ``force``). FMI 3.0: the five model FMUs (ImpactSystem is FMI 2.0 only: it runs
+    the models in process through ``LocalSlave``, which speaks FMI 2.0's scalars)."""
+    specs = SPECS.values() if fmi_version == 2 else build.SPECS.values()
+    return build.ensure_fmus(specs, force, fmi_version)
