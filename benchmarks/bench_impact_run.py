@@ -7,6 +7,8 @@ fixed-step Jacobi master on the same .ssp at the same steps, and the multi-rate 
 process (the FMUs' models and the same algorithm without FMI: what the co-simulation
 costs beyond its physics; both timed three times, alternating, their medians shown).
 The start-up share is beside its floor: a new process that imports numpy and fmpy only.
+The multi-rate run and its start-up and total in a new process are timed on the FMI 2.0
+FMUs and on their FMI 3.0 variants ([run] fmi_version = 3), side by side.
 Accuracy: the first contact against the monolithic reference solver
 (fmus/physics/impact.py) started at first touch. (tests/ hold the multi-rate run's
 radiated energy to the fixed-1-us one.)
@@ -22,6 +24,7 @@ included) is printed beside its wall time.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import subprocess
 import sys
@@ -63,24 +66,26 @@ class FirstStep(MemoryObserver):
         self.at = time.time()
 
 scenario = load_scenario(sys.argv[1])
-scenario.run.update(stop_time=float(sys.argv[2]), figures=False)
+scenario.run.update(stop_time=float(sys.argv[2]), figures=False, fmi_version=int(sys.argv[3]))
 first = FirstStep([])
 run_scenario(scenario, observers=[first])
 print(json.dumps({"first_step": first.at, "end": time.time()}))
 """
 
 
-def startup_share(stop: float) -> tuple[float, float]:
+def startup_share(stop: float, fmi_version: int = 2) -> tuple[float, float]:
     """Start-up (process start to the first macro step) and the whole run, wall s, of
-    ``impactnoise run``'s work in a new process (the kernel cache warm)."""
-    return runs_at_once(stop, 1)
+    ``impactnoise run``'s work in a new process (the kernel cache warm) on the FMUs of
+    ``fmi_version``."""
+    return runs_at_once(stop, 1, fmi_version)
 
 
-def runs_at_once(stop: float, count: int) -> tuple[float, float]:
+def runs_at_once(stop: float, count: int, fmi_version: int = 2) -> tuple[float, float]:
     """``count`` such runs started together in ``count`` new processes: the latest
     start-up and the latest end, wall s from the launch."""
     launch = time.time()
-    processes = [subprocess.Popen([sys.executable, "-c", STARTUP, str(SCENARIO), repr(stop)],
+    processes = [subprocess.Popen([sys.executable, "-c", STARTUP, str(SCENARIO), repr(stop),
+                                   str(fmi_version)],
                                   stdout=subprocess.PIPE, text=True) for _ in range(count)]
     times = []
     for process in processes:
@@ -148,25 +153,30 @@ def benchmark(args: argparse.Namespace) -> None:
     """Every run, timed and printed, then the profile and the start-up."""
     fixed_stop = args.fixed_stop or args.stop
     ensure_fmus()
+    ensure_fmus(fmi_version=3)
     scenario = load_scenario(SCENARIO)
     scenario.run.update(stop_time=args.stop, figures=False)
+    scenario3 = copy.deepcopy(scenario)
+    scenario3.run["fmi_version"] = 3
 
     history = simulate_contact(ImpactSetup(), 1e-3)
     reference = contact_figures(history.time, history.force, history.indentation,
                                 history.sphere_velocity)
 
-    run_scenario(scenario, in_process=True)  # imports and caches warm for both runs
+    run_scenario(scenario, in_process=True)  # imports and caches warm for every run
     run_scenario(scenario)
-    timed: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+    run_scenario(scenario3)
+    timed: dict[str, list[tuple[float, float]]] = {"local": [], "fmi2": [], "fmi3": []}
     results = {}
-    for _ in range(REPEATS):  # alternating, so a slow spell of the machine hits both
-        for in_process in (True, False):
+    for _ in range(REPEATS):  # alternating, so a slow spell of the machine hits all
+        for kind in timed:
             start, cpu = time.perf_counter(), time.process_time()
-            results[in_process] = run_scenario(scenario, in_process=in_process)
-            timed[in_process].append((time.perf_counter() - start, time.process_time() - cpu))
-    local, ours = results[True], results[False]
-    (local_wall, local_cpu), (ours_wall, ours_cpu) = (sorted(timed[k])[REPEATS // 2]
-                                                      for k in (True, False))
+            results[kind] = run_scenario(scenario3 if kind == "fmi3" else scenario,
+                                         in_process=kind == "local")
+            timed[kind].append((time.perf_counter() - start, time.process_time() - cpu))
+    local, ours, ours3 = results["local"], results["fmi2"], results["fmi3"]
+    (local_wall, local_cpu), (ours_wall, ours_cpu), (ours3_wall, ours3_cpu) = (
+        sorted(timed[k])[REPEATS // 2] for k in timed)
     local_contact = contact_figures(local.contact.time, local.contact["contact.contact_force"],
                                     local.contact["contact.indentation"],
                                     local.contact["contact.sphere_velocity"])
@@ -206,6 +216,9 @@ def benchmark(args: argparse.Namespace) -> None:
         ("our Jacobi master, fixed 1 us", fixed_wall * scale, fixed_cpu * scale,
          fixed_contact),
         ("our multi-rate master, 1 us / 0.2 ms", ours_wall, ours_cpu, ours_contact),
+        ("the same, FMI 3.0 FMUs", ours3_wall, ours3_cpu, contact_figures(
+            ours3.contact.time, ours3.contact["contact.contact_force"],
+            ours3.contact["contact.indentation"], ours3.contact["contact.sphere_velocity"])),
         ("the same, in process (no FMI)", local_wall, local_cpu, local_contact),
     ]
     for label, wall, cpu, (peak, duration, rebound) in rows:
@@ -226,6 +239,13 @@ def benchmark(args: argparse.Namespace) -> None:
           f"a new process imports numpy and fmpy in {floor:.2f} s: a start-up of only that "
           f"before the rest of the same run would be "
           f"{floor / (floor + whole - startup):.1%}")
+    startup3, whole3 = startup_share(args.stop, 3)
+    print(f"FMI 3.0 FMUs beside FMI 2.0 ({args.stop:g} s run in a new process): start-up "
+          f"{startup3:.2f} s vs {startup:.2f} s ({startup3 / startup:.2f}x), total "
+          f"{whole3:.2f} s vs {whole:.2f} s ({whole3 / whole:.2f}x); in this process the "
+          f"multi-rate run {ours3_wall:.2f} s vs {ours_wall:.2f} s ({ours3_wall / ours_wall:.2f}x);"
+          f" identical results: {(ours3.contact.values == ours.contact.values).all()}, radiated "
+          f"energy {ours3.summary['radiated_energy_j']:.6g} J")
     _, both = runs_at_once(args.stop, 2)
     print(f"two such runs at once in two processes: {both:.2f} s, {both / whole:.2f}x one run "
           f"(one core each: about 1x on 2 free cores)")
