@@ -350,6 +350,10 @@ def _export_ssp(args: argparse.Namespace) -> int:
     if step is not None and step > longest * (1.0 + 1e-9):
         raise ValueError(f"--fixed-step {step!r} s must be at most [contact] max_contact_step "
                          f"= {longest!r} s: the contact refuses longer steps in contact")
+    if scenario.run["fmi_version"] != 2:  # its connectors name FMI 2.0's scalars
+        raise ValueError(f"{args.scenario}: [run] fmi_version = {scenario.run['fmi_version']}"
+                         f": export-ssp writes the system of the FMI 2.0 FMUs only (set "
+                         f"fmi_version = 2, or leave it out)")
     with writing_file(args.output, args.overwrite) as partial:
         write_ssp(impact_system(scenario, base_step=step), partial)
     print(args.output)

@@ -22,6 +22,7 @@ from fmpy.validation import validate_fmu
 from fmus.acoustic_radiator import QUADRATURE_SLOTS, RECEIVER_SLOTS
 from fmus.build import build_dir, ensure_fmu, fmu_path
 from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+from orchestrator.cli import main
 from orchestrator.cosim.fmi3 import Slave3, fmi_version, open_slave
 from orchestrator.cosim.slave import Slave
 from orchestrator.cosim.ssp import model_description
@@ -49,6 +50,18 @@ def test_fmpy_validates_each_fmi3_fmu_clean(model, fmu3):
     assert md.coSimulation.canGetAndSetFMUstate
     assert stat.S_IMODE(path.stat().st_mode) == 0o644  # world-readable, as the FMI 2.0 ones
     assert fmi_version(path) == "3.0" and fmi_version(fmu_path(model)) == "2.0"
+
+
+@pytest.mark.parametrize(("option", "versions"), [([], (2, 3)), (["--fmi-version", "both"], (2, 3)),
+                                                  (["--fmi-version", "2"], (2,)),
+                                                  (["--fmi-version", "3"], (3,))])
+def test_build_fmus_builds_both_versions_unless_told(option, versions, fmu3, capsys):
+    fmu3("ModalPlate")
+    assert main(["build-fmus", "--no-force", *option]) == 0
+    printed = capsys.readouterr().out.split()
+    expected = ([str(fmu_path(m)) for m in (*MODELS, "ImpactSystem")] if 2 in versions
+                else []) + ([str(fmu_path(m, 3)) for m in MODELS] if 3 in versions else [])
+    assert sorted(printed) == sorted(expected)
 
 
 def _variables(path: Path) -> dict[str, ET.Element]:

@@ -59,3 +59,21 @@ def test_fmi3_gives_the_contact_record_and_energy_of_fmi2_to_round_off(runs):
 def test_a_wrong_fmi_version_is_refused_naming_the_key_and_the_allowed_values(value):
     with pytest.raises(ScenarioError, match=r"\[run\] fmi_version = .* must be one of 2, 3"):
         scenario_from_dict({"run": {"fmi_version": value}})
+
+
+def test_a_scenario_file_with_fmi_version_3_runs_and_export_ssp_refuses_it(tmp_path, capsys):
+    """``impactnoise run`` on a scenario file saying fmi_version = 3 (its scenario.toml
+    keeps it); export-ssp, whose connectors name FMI 2.0's scalars, refuses it in one
+    line naming the key."""
+    from orchestrator.cli import main
+
+    scenario = tmp_path / "short.toml"
+    scenario.write_text('[run]\nname = "short3"\nstop_time = 0.002\nfmi_version = 3\n'
+                        'figures = false\n[contact]\ndrop_height = 1e-4\n')
+    assert main(["run", str(scenario), "-o", str(tmp_path / "out"), "--quiet"]) == 0
+    assert "fmi_version = 3" in (tmp_path / "out" / "scenario.toml").read_text()
+    capsys.readouterr()
+    assert main(["export-ssp", str(scenario), str(tmp_path / "x.ssp")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[run] fmi_version = 3" in err
+    assert not (tmp_path / "x.ssp").exists()
