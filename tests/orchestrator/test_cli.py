@@ -123,13 +123,15 @@ def test_export_ssp_reads_back(tmp_path, capsys, flag, base_step):
 
 
 def test_validate_built_fmus(capsys):
+    """Both versions by default: the six FMI 2.0 FMUs and the five FMI 3.0 ones."""
     assert main(["validate"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 6 and all(line.endswith(": OK") for line in lines)
+    assert len(lines) == 11 and all(line.endswith(": OK") for line in lines)
+    assert sum("/fmi3/" in line for line in lines) == 5
 
 
 def test_build_fmus_without_force_prints_paths(capsys):
-    assert main(["build-fmus", "--no-force"]) == 0
+    assert main(["build-fmus", "--no-force", "--fmi-version", "2"]) == 0
     paths = capsys.readouterr().out.split()
     assert sorted(Path(p).name for p in paths) == [
         "AcousticRadiator.fmu", "ImpactSystem.fmu", "LmsController.fmu", "ModalPlate.fmu",
