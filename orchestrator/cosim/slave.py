@@ -1,4 +1,6 @@
-"""One FMI 2.0 Co-Simulation FMU instance (a *slave*) over fmpy's FMU2Slave.
+"""One FMI 2.0 Co-Simulation FMU instance (a *slave*) over fmpy's FMU2Slave, and the
+model descriptions of FMI 2.0 and 3.0 FMUs as the master sees them (``described``; an FMI
+3.0 slave is ``orchestrator.cosim.fmi3.Slave3``).
 
 The slave extracts its .fmu safely into a private folder, reads the model
 description, instantiates with a logger that keeps the FMU's messages, and offers
@@ -295,9 +297,13 @@ VIEW_TYPES = {"Float64": "Real", "Int32": "Integer", "Int64": "Enumeration",
 
 
 def scalar_view(md: ModelDescription) -> tuple[list[ScalarVariable], frozenset[str]]:
-    """The scalar view of an FMI 3.0 model description (see the module's docstring) and
-    the view's names of the outputs that depend on no input (their model structure's
-    ``dependencies`` empty)."""
+    """The variables of an FMI 3.0 model description as the master names them, and the
+    names of the outputs among them that depend on no input (``dependencies`` empty).
+
+    A scalar keeps its name; an array ``p`` of n elements becomes ``p[1]`` .. ``p[n]``
+    (a matrix ``p[i,j]``, row-major), each with the array's value reference, ``layout``
+    giving its place in the array; types take FMI 2.0's names (``VIEW_TYPES``), and
+    variables of the other FMI 3.0 types are left out."""
     view: list[ScalarVariable] = []
     free = {u.variable.name for u in md.outputs if u.dependencies == []}
     input_free = set()
