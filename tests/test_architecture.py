@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from fmus.build import FmuSpec, build_fmu, is_stale
+from fmus.build import FmuSpec, build_fmu, fmu_path, is_stale
 from orchestrator.impact.fmus import SPECS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -99,6 +99,33 @@ def test_an_fmu_is_stale_only_when_a_file_it_is_made_of_is_newer(tmp_path, monke
             assert is_stale(spec) is stale, edited
         finally:
             os.utime(edited, ns=(before.st_atime_ns, before.st_mtime_ns))
+
+
+def test_each_fmi_version_of_an_fmu_is_stale_on_its_own(tmp_path, monkeypatch):
+    """FMI 2.0 in the build folder, FMI 3.0 in its fmi3/ folder; each missing or older than
+    a file of the one slave description they share is rebuilt."""
+    monkeypatch.setenv("IMPACTNOISE_BUILD_DIR", str(tmp_path))
+    spec: FmuSpec = SPECS["ModalPlate"]
+    assert (fmu_path(spec.model), fmu_path(spec.model, 3)) == (
+        tmp_path / "ModalPlate.fmu", tmp_path / "fmi3" / "ModalPlate.fmu")
+    newest = max(p.stat().st_mtime for p in spec.sources())
+    built = fmu_path(spec.model)
+    built.write_bytes(b"")
+    os.utime(built, (newest + 10, newest + 10))
+    assert not is_stale(spec, 2) and is_stale(spec, 3)
+    fmu_path(spec.model, 3).parent.mkdir()
+    fmu_path(spec.model, 3).write_bytes(b"")
+    os.utime(fmu_path(spec.model, 3), (newest + 10, newest + 10))
+    assert not is_stale(spec, 3)
+    edited = ROOT / "fmus" / "fmi_slave.py"
+    before = edited.stat()
+    try:
+        os.utime(edited, (newest + 20, newest + 20))
+        assert is_stale(spec, 2) and is_stale(spec, 3)
+    finally:
+        os.utime(edited, ns=(before.st_atime_ns, before.st_mtime_ns))
+    with pytest.raises(ValueError, match="fmi_version = 4: allowed 2, 3"):
+        fmu_path(spec.model, 4)
 
 
 def test_building_an_fmu_leaves_sys_path_as_it_was(tmp_path, monkeypatch):
