@@ -299,3 +299,26 @@ def test_a_python_host_exits_0_whether_it_frees_the_instances_or_not(free, fmu3,
                           timeout=600, cwd=tmp_path)
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
     assert done.stdout == "done\n"
+
+
+def test_a_failed_step_is_fmi3_error_and_a_refused_set_fmi3_fatal(fmu3):
+    """What FMI 3.0 importers get (docs/fmus/README.md, "FMI 3.0"): a step that does not
+    continue the last one answers fmi3Error with its message logged, the instance then
+    refusing steps; a refused set (a NaN input) raises through pythonfmu3, which answers
+    fmi3Fatal with the message (no FMI 3.0 error shim yet)."""
+    from orchestrator.cosim.errors import SimulationError
+
+    with open_slave(fmu3("ModalPlate"), "plate") as plate:
+        plate.initialize(0.0)
+        plate.do_step(0.0, 1e-6)
+        with pytest.raises(SimulationError) as failed:
+            plate.do_step(5e-6, 1e-6)
+        assert (failed.value.call, failed.value.status) == ("fmi3DoStep", 3)
+        assert any("does not continue the last step" in m for m in failed.value.log)
+        assert plate.get("failed") is True
+    with open_slave(fmu3("ModalPlate"), "plate") as plate:
+        with pytest.raises(SimulationError) as refused:
+            plate.set("contact_force", float("nan"))
+        assert (refused.value.call, refused.value.status) == ("fmi3SetFloat64", 4)
+        assert any("input contact_force = nan is not a finite number" in m
+                   for m in refused.value.log)
