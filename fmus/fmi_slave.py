@@ -21,7 +21,8 @@ fmi2Error) or a step result with status fmi3Error (FMI 3.0). A refused get or se
 unknown value reference, a non-finite input, a value out of range, a fixed parameter)
 raises: in FMI 2.0 the error shim installed at build time (fmus/build/shim.py) turns
 pythonfmu's fmi2Fatal into fmi2Error, and the instance then takes fmi2Reset or
-fmi2FreeInstance only; in FMI 3.0 pythonfmu3 answers fmi3Fatal (no shim yet).
+fmi2FreeInstance only; in FMI 3.0 pythonfmu3 answers fmi3Fatal (its exit shim,
+fmus/build/native/fmi3_exit_shim.c, changes no status).
 """
 
 from __future__ import annotations
@@ -213,7 +214,6 @@ class PhysicsSlave(_Base):
         self._clock = 0.0  # where the next communication step must begin, s
         self.started = False
         self.failed = False
-        self._stepped = False  # FMI 3.0: the exit handler registered after a first step
         self.register_variable(Boolean(  # value reference 0: read by the error shim
             "failed", causality=Causality.local, variability=Variability.discrete,
             initial=Initial.exact, description="True once initialisation or a step has "
@@ -429,8 +429,6 @@ class PhysicsSlave(_Base):
             self.start()
             self.started = True
             self._clock = self._start_time
-            if FMI_VERSION == 3:
-                _release_at_exit(self.resources, type(self).__name__)
         except Exception as error:  # every failure must reach the importer
             self.report(error)
             if FMI_VERSION == 3:  # no shim reads the latch: fmi3Fatal, the message logged
@@ -464,9 +462,6 @@ class PhysicsSlave(_Base):
                                f"number > 0")
             if step_size > SLIVER * abs(current_time + step_size):
                 self.advance(current_time, step_size)
-                if FMI_VERSION == 3 and not self._stepped:  # libraries a step loaded: after
-                    self._stepped = True
-                    _release_at_exit(self.resources, type(self).__name__)
             # else a rounding sliver (an importer's last step to its stop time): nothing moves
             self._clock = current_time + step_size
         except Exception as error:
@@ -753,35 +748,6 @@ class PhysicsSlave(_Base):
             name = self.vars[int(output.get("valueReference"))].name
             output.set("dependencies", " ".join(str(index[i]) for i in self.depends_on(name)))
         return root
-
-
-def _release_at_exit(resources: str | None, model: str) -> None:
-    """FMI 3.0: make the process's exit release pythonfmu3's interpreter state before the
-    libraries loaded since (numpy's, scipy's) run their destructors.
-
-    pythonfmu3 (0.3.4) holds its interpreter state in a global shared_ptr that a C++
-    static destructor and then the library's ELF destructor both release: the second
-    release frees the block again and corrupts the heap, and a C importer (a process that
-    did not start Python itself) aborts at exit, or crashes finalizing the interpreter
-    after numpy's runtime is gone. An exit handler registered now, after those libraries
-    were loaded, runs before both: it calls the library's own finalizePythonInterpreter,
-    which empties the pointer (the interpreter is finalized there unless an instance still
-    holds it), and the two later releases find it empty. fmus/build/native's FMI 2.0 shim
-    does the same for pythonfmu. Nothing happens where the FMU's library is not found
-    (a build, in process)."""
-    if resources is None:
-        return
-    library = Path(resources).parent / "binaries" / "x86_64-linux" / f"{model}.so"
-    if not library.is_file():
-        return
-    import ctypes  # the library is loaded already: this opens it again, and ctypes never
-    try:           # closes it, so the handler's code stays mapped until the process ends
-        release = ctypes.CDLL(str(library)).finalizePythonInterpreter
-        register = ctypes.CDLL(None).__cxa_atexit
-    except (OSError, AttributeError):
-        return
-    register.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    register(ctypes.cast(release, ctypes.c_void_p), None, None)
 
 
 # what do_step answers: FMI 2.0 a bool (pythonfmu: False is fmi2Discard, which the error

@@ -15,7 +15,8 @@ from .builder import (
     is_stale,
 )
 from .bundle import source_digest
-from .shim import install_error_shim
+from .shim import install_error_shim, install_fmi3_shim
 
 __all__ = ["SPECS", "FmuSpec", "build_dir", "build_fmu", "ensure_fmu", "ensure_fmus",
-           "fmu_path", "install_error_shim", "is_stale", "source_digest"]
+           "fmu_path", "install_error_shim", "install_fmi3_shim", "is_stale",
+           "source_digest"]

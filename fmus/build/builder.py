@@ -28,7 +28,7 @@ from pathlib import Path
 from fmus.fmi_slave import FAILED_FLAG
 
 from .bundle import self_contain
-from .shim import install_error_shim
+from .shim import install_error_shim, install_fmi3_shim
 
 BUILD = Path(__file__).resolve().parent
 PACKAGE = BUILD.parent  # the fmus package
@@ -142,8 +142,8 @@ def build_fmu(spec: FmuSpec, fmi_version: int = 2) -> Path:
 
 
 def _build_fmi3(spec: FmuSpec) -> Path:
-    """Build the FMI 3.0 FMU of ``spec`` with pythonfmu3 (no error shim: see
-    docs/fmus/README.md, "FMI 3.0")."""
+    """Build the FMI 3.0 FMU of ``spec`` with pythonfmu3, its exit shim in front of
+    pythonfmu3's binary (Linux x86-64; docs/fmus/README.md, "FMI 3.0")."""
     dest = fmu_path(spec.model, 3)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="impactnoise_fmu3_") as temp:
@@ -163,6 +163,7 @@ def _build_fmi3(spec: FmuSpec) -> Path:
             raise RuntimeError(f"building the FMI 3.0 FMU {spec.model} failed:\n{done.stderr}")
         built = Path(done.stdout.strip().splitlines()[-1])
         self_contain(built, spec.model)
+        install_fmi3_shim(built, build_dir() / "shim")
         built.replace(dest)
     return dest
 

@@ -235,29 +235,24 @@ def exit_importer(tmp_path_factory) -> Path:
     return compiled(EXIT_SOURCE, tmp_path_factory.mktemp("c_fmi3_exit"))
 
 
-EXIT_CASES = [pytest.param(model, mode, marks=pytest.mark.xfail(
-    strict=True, reason="known: the LmsController instance freed from an exit handler that "
-    "runs after the extension modules' C++ destructors (OMSimulator without delete()) "
-    "finalizes the interpreter there and crashes; no FMI 3.0 error shim yet"))
-    if (model, mode) == ("LmsController", "atexit") else (model, mode)
-    for model in MODELS for mode in ("free", "leave", "atexit")]
-
-
-@pytest.mark.parametrize(("model", "mode"), EXIT_CASES)
+@pytest.mark.parametrize("mode", ["free", "leave", "atexit"])
+@pytest.mark.parametrize("model", MODELS)
 def test_a_c_importer_exits_0_whether_it_frees_the_instance_or_not(model, mode, fmu3,
                                                                    environment,
                                                                    exit_importer, tmp_path):
     """A C importer (tests/fmus/c_importer/fmi3_exit.c) under the environment
     ``impactnoise fmi-env`` prints: one step, then fmi3FreeInstance and dlclose ("free"),
     no free at all ("leave"), or fmi3Terminate and fmi3FreeInstance from an exit handler
-    that runs after the FMU's ("atexit"). Exit status 0 each time: the FMUs release
-    pythonfmu3's interpreter state from an exit handler of their own
-    (fmus.fmi_slave._release_at_exit)."""
+    that runs after the FMU's ("atexit", answered fmi3Error (3) without a Python call).
+    Exit status 0 each time: the exit shim (fmus/build/native/fmi3_exit_shim.c) releases
+    pythonfmu3's interpreter state before the libraries' destructors (without it: 134 and
+    139 for AcousticRadiator and LmsController)."""
     folder = tmp_path / "fmu"
     with zipfile.ZipFile(fmu3(model)) as archive:
         archive.extractall(folder)
     md = fmpy.read_model_description(str(fmu3(model)))
     binary = folder / "binaries" / "x86_64-linux" / f"{model}.so"
+    assert (binary.parent / "pythonfmu3-export.so").is_file()  # the shim in front of it
     done = subprocess.run([str(exit_importer), str(binary), f"{folder / 'resources'}/",
                            md.guid, "2e-4", mode], capture_output=True, text=True,
                           env=environment, timeout=300)
@@ -265,7 +260,7 @@ def test_a_c_importer_exits_0_whether_it_frees_the_instance_or_not(model, mode, 
     lines = done.stdout.splitlines()
     assert lines[0] == "stepped to 0.0002 s; returning from main"
     assert lines[1:] == {"free": ["fmi3Terminate: 0", "dlclose: 0"], "leave": [],
-                         "atexit": ["fmi3Terminate at exit: 0",
+                         "atexit": ["fmi3Terminate at exit: 3",
                                     "fmi3FreeInstance at exit: done"]}[mode]
 
 

@@ -42,19 +42,36 @@ pytestmark = pytest.mark.skipif(not (OMSIMULATOR / "OMSimulator").is_dir(),
                                        f"$IMPACTNOISE_OMSIMULATOR to its folder)")
 
 
-@pytest.mark.parametrize("model", sorted(CASES))
-def test_a_script_that_never_deletes_the_fmu_exits_0(model, fmu, environment, tmp_path):
+def _omsimulator_value(path, model, environment, tmp_path) -> float:
     stop, step, output = CASES[model]
     script = tmp_path / "run.py"
     script.write_text(SCRIPT)
     env = {**environment, "PYTHONPATH": str(OMSIMULATOR)}
-    done = subprocess.run([sys.executable, str(script), str(fmu(model)), repr(stop),
+    done = subprocess.run([sys.executable, str(script), str(path), repr(stop),
                            repr(step), output], capture_output=True, text=True, env=env,
                           cwd=tmp_path, timeout=600)
     assert done.returncode == 0, (done.returncode, done.stdout[-1500:], done.stderr[-1500:])
     printed = [line.split() for line in done.stdout.splitlines() if line.startswith("value ")]
     assert len(printed) == 1 and printed[0][1] == output, done.stdout
     assert abs(float(printed[0][2])) < 1e30
+    return float(printed[0][2])
+
+
+@pytest.mark.parametrize("model", sorted(CASES))
+def test_a_script_that_never_deletes_the_fmu_exits_0(model, fmu, environment, tmp_path):
+    _omsimulator_value(fmu(model), model, environment, tmp_path)
+
+
+@pytest.mark.parametrize("model", sorted(set(CASES) - {"ImpactSystem"}))
+def test_the_fmi3_fmu_too_and_gives_the_fmi2_value(model, fmu, environment, tmp_path):
+    """OMSimulator imports the FMI 3.0 FMUs (ImpactSystem has none): the same script,
+    never deleting the FMU, exits 0 (139 without the FMI 3.0 exit shim) with the FMI 2.0
+    FMU's value."""
+    from fmus.build import ensure_fmu
+
+    three = _omsimulator_value(ensure_fmu(model, fmi_version=3), model, environment,
+                               tmp_path)
+    assert three == _omsimulator_value(fmu(model), model, environment, tmp_path)
 
 
 SYSTEM = """\
