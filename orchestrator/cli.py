@@ -10,13 +10,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fmpy.validation import validate_fmu
 
 from orchestrator.cosim import interrupts
-from orchestrator.cosim.errors import CosimError
+from orchestrator.cosim.errors import CosimError, StudyError
 from orchestrator.cosim.outputs import output_error, writing, writing_file
 from orchestrator.cosim.ssp import write_ssp
 from orchestrator.impact.fmus import ensure_fmus
@@ -317,10 +317,50 @@ def _study(args: argparse.Namespace) -> int:
     if chosen.expected > chosen.available:
         print(f"{PROG}: warning: --jobs {chosen.count} may need more memory than is "
               f"available", file=sys.stderr)
+    sections = ([("several forces (placement sweep, linear model)",
+                  several_forces("quick" if args.quick else "full", chosen.count))]
+                if "correct" in physics else [])
     with writing(folder, args.overwrite) as partial:
-        report = thesis.thesis_study(partial, size, physics, chosen.count)
+        report = thesis.thesis_study(partial, size, physics, chosen.count, sections)
     print(f"{'report':<18}{folder / report.relative_to(partial)}")
     return 0
+
+
+SEVERAL_FORCES = """\
+[sweep]
+kind = "placement"
+name = "study-several-forces"
+workers = {workers}
+
+[placement]
+physics = "correct"
+size = "{size}"
+grid = {grid}
+impacts = [1, 2, 3]
+actuators = 3
+efforts = [0.0, 0.1]
+"""
+
+
+def several_forces(size: str, workers: int) -> Callable[[Path], str]:
+    """The study's section on several forces: the placement sweep with the best pairs and
+    triples searched (on a 10 x 10 grid at full size, 5 x 5 at the quick size), into the
+    study's ``several-forces`` folder."""
+    def write(folder: Path) -> str:
+        from .study import sets
+        from .sweep.driver import run_sweep
+
+        path = folder / "several-forces.toml"
+        grid = [10, 10] if size == "full" else [5, 5]
+        path.write_text(SEVERAL_FORCES.format(workers=workers, size=size, grid=grid))
+        outcome = run_sweep(path, folder / "several-forces", workers=workers,
+                            say=lambda line: print(f"  {line}", flush=True))
+        if outcome.failed:
+            raise StudyError(f"several forces: {len(outcome.failed)} case(s) failed: "
+                             + "; ".join(f"{k}: {v}" for k, v in outcome.failed.items()))
+        return sets.section(outcome.rows, folder / "several-forces", folder)
+
+    return write
 
 
 def _sweep(args: argparse.Namespace) -> int:

@@ -800,12 +800,12 @@ def differences(results: Mapping[str, dict]) -> str:
 
 
 def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mapping[str, float],
-                 size_label: str) -> Path:
+                 size_label: str, extra: Sequence[str] = ()) -> Path:
     """report.md in ``folder``: the summary (``summary.py``), introduction, the tables of
     every physics in ``results``
     (physics -> ``write_study_report``), the comparison with Table 5.1, links to the
-    figures, the acoustic summary, the wall time of each stage (s) and the differences
-    from the thesis. Links are relative to ``folder``."""
+    figures, the ``extra`` sections (markdown), the acoustic summary, the wall time of each
+    stage (s) and the differences from the thesis. Links are relative to ``folder``."""
     folder = Path(folder)
     order = _ordered(results)
 
@@ -820,6 +820,7 @@ def write_report(folder: str | Path, results: Mapping[str, dict], timings: Mappi
         _introduction(results, size_label),
         *(_results_section(results[p], folder) for p in order),
         _comparison_section(results),
+        *extra,
         section("## Figures per case\n\nAs the thesis's figures 4.4 to 4.15: the active "
                 "forces (over the impact, the first 5 ms, and the whole record, with their "
                 "spectra; the effort-limited optimum beside the unconstrained bound and the "

@@ -23,7 +23,7 @@ import dataclasses
 import math
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
@@ -237,10 +237,13 @@ def _case_job(physics: str, impact: int, control: int, folder: Path) -> tuple[di
 
 
 def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tuple(PHYSICS),
-                 jobs: int = 2) -> Path:
+                 jobs: int = 2,
+                 sections: Sequence[tuple[str, Callable[[Path], str]]] = ()) -> Path:
     """The whole study, ``jobs`` processes at once: every physics's shared runs, then every
     case (identification, verification, learning, its figures and acoustics), then the
-    tables and report.md. A case that fails is left out and named; the rest is reported."""
+    tables and report.md. A case that fails is left out and named; the rest is reported.
+    ``sections``: (stage name, what writes a report section into ``folder`` and returns
+    its markdown), run after the cases, in the report after the tables."""
     from multiprocessing import get_all_start_methods, get_context
 
     from .html import write_html
@@ -298,11 +301,16 @@ def thesis_study(folder: Path, size: Size = FULL, physics: tuple[str, ...] = tup
     for study in studies.values():
         for stage, seconds in study.timings.items():
             timings[stage] = timings.get(stage, 0.0) + seconds
+    extra = []
+    for stage, write in sections:
+        began = time.perf_counter()
+        extra.append(write(folder))
+        timings[stage] = time.perf_counter() - began
     timings["whole study (wall time)"] = time.perf_counter() - start
     (folder / "timings.txt").write_text("".join(f"  {stage:<45}{seconds:9.1f} s\n"
                                                 for stage, seconds in timings.items()))
     label = "full size" if size == FULL else "reduced size"
-    report = write_report(folder, results, timings, label)
+    report = write_report(folder, results, timings, label, extra)
     if failures:  # what finished is on disk and in the report; the failure is not hidden
         raise StudyError(f"report {report} written without " + "; ".join(failures))
     write_html(report)

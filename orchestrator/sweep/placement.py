@@ -33,6 +33,7 @@ from orchestrator.study.modal_basis import (
     modal_responses,
     mode_path,
 )
+from orchestrator.study.sets import parse_points
 
 from .config import Sweep, SweepError, check_count, check_keys
 from .engine import CaseResult, Plan, npy_bytes, share, submit
@@ -97,9 +98,7 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
     (m, N) of the best set and ``search.json``."""
     impact, effort, count = case["impact"], case["effort"], case["actuators"]
     plate = (basis.modes.length_x, basis.modes.length_y)
-    every = [(site["x_m"], site["y_m"]) for site in placement_sites(
-        case["grid"], plate, case["controls"], case["points"]).values()]
-    grid = np.array(list(dict.fromkeys(every)))  # a control position may be a cell centre
+    grid = np.array(search_sites(case["grid"], plate, case["controls"], case["points"]))
     controls = np.array(list(cases.CONTROLS.values()))
     e0 = float(basis.correlations.e0[basis.impacts.index(impact)])
     row: dict = {"uncontrolled_energy_j": e0,
@@ -225,6 +224,20 @@ def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,
     return sites
 
 
+def search_sites(grid: list[int], plate: tuple[float, float], controls: bool,
+                 points: list[list[float]]) -> list[tuple[float, float]]:
+    """The points a set is chosen from (m): the control positions and given points, and
+    the cell centres of the grid whose cell holds none of them (two forces a few mm apart
+    are not two actuators, and make the problem singular to working precision)."""
+    sites = placement_sites(grid, plate, controls, points)
+    extra = [(s["x_m"], s["y_m"]) for s in sites.values() if s["site"] != "grid"]
+    taken = {(min(int(x / plate[0] * grid[0]), grid[0] - 1),
+              min(int(y / plate[1] * grid[1]), grid[1] - 1)) for x, y in extra}
+    cells = [(s["x_m"], s["y_m"]) for s in sites.values()
+             if s["site"] == "grid" and (s["grid_x"], s["grid_y"]) not in taken]
+    return list(dict.fromkeys(extra + cells))
+
+
 def describe(row: dict) -> str:
     if row["site"] == "search":
         sizes = range(1, row["actuators"] + 1)
@@ -298,12 +311,6 @@ def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, floa
         (folder / "sets.json").write_text(json.dumps(sorted(
             searched, key=lambda row: (row["impact"], row["effort"])), indent=2) + "\n")
     return lines
-
-
-def parse_points(text: str) -> list[tuple[float, float]]:
-    """The points of a ``best_m_points`` column, "(x, y) (x, y)" in m."""
-    return [(float(x), float(y)) for x, y in
-            (pair.strip("()").split(",") for pair in text.replace(") (", ")|(").split("|"))]
 
 
 def _origin(primary: Primary) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.cli import main
+from orchestrator.study import cases
 from orchestrator.study.cases import FULL, TABLE_5_1
 from orchestrator.study.thesis import run_study
 
@@ -179,3 +180,23 @@ def test_the_html_report_embeds_every_figure_and_breaks_no_reference(study):
                         and not line.startswith("| ---")
                         for line in (study / "report.md").read_text().splitlines())
     assert page.rows == markdown_rows
+
+
+def test_the_report_gives_one_two_and_three_forces_per_impact(study):
+    """The section on several forces: every impact's best sets with and without the effort
+    penalty, as the study's placement sweep found them, and the maps it drew."""
+    import pyarrow.parquet as pq
+
+    text = (study / "report.md").read_text()
+    part = text[text.index("## Several control forces"):text.index("## Figures per case")]
+    table = {row["case"]: row for row in
+             pq.read_table(study / "several-forces" / "results.parquet").to_pylist()}
+    for impact in (1, 2, 3):
+        for effort in ("0", "0.1"):
+            row = table[f"search-impact-{impact}-effort-{effort}"]
+            cells = [f"{row[f'best_{m}_db']:.1f}<br>{row[f'best_{m}_points']}" for m in (1, 2, 3)]
+            assert f"| P{impact} {cases.IMPACTS[impact]} | " + " | ".join(cells) in part
+            assert row["best_1_db"] >= row["best_2_db"] - 1e-9 or effort == "0.1"
+        assert (study / "several-forces" / f"placement-impact-{impact}.png").exists()
+        assert f"](several-forces/placement-impact-{impact}.png)" in part
+    assert "a second force adds" in part and "and a third" in part

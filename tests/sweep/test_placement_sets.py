@@ -16,7 +16,8 @@ from fmus.control.multichannel import block_optimum
 from orchestrator.impact.scenario import scenario_from_dict
 from orchestrator.study import actuators, cases, paths, thesis
 from orchestrator.study.modal_basis import Basis
-from orchestrator.sweep.placement import BASIS_FILE, parse_points, placement_sites
+from orchestrator.study.sets import parse_points
+from orchestrator.sweep.placement import BASIS_FILE, search_sites
 
 
 @pytest.fixture(scope="module")
@@ -32,10 +33,18 @@ def basis(placement_sets) -> Basis:
 
 
 def sites(basis: Basis) -> np.ndarray:
-    """The sites the sweep searched: the 5 x 5 grid and the control positions (m), C1 being
-    a cell centre."""
-    found = placement_sites([5, 5], (basis.modes.length_x, basis.modes.length_y), True, [])
-    return np.array(list(dict.fromkeys((s["x_m"], s["y_m"]) for s in found.values())))
+    """The sites the sweep searched: the control positions and the cells of the 5 x 5
+    grid that hold none (m)."""
+    return np.array(search_sites([5, 5], (basis.modes.length_x, basis.modes.length_y), True,
+                                 []))
+
+
+def test_control_positions_take_the_place_of_their_cells(basis):
+    points = sites(basis)
+    assert len(points) == 25 + 4 - 4  # each control position lies in a cell of its own
+    assert {tuple(p) for p in points[:4]} == set(cases.CONTROLS.values())
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=2) + np.eye(len(points))
+    assert gaps.min() > 0.05  # m: no two sites closer than about half a cell
 
 
 def energies(basis: Basis, impact: int, points: np.ndarray, sets: list[tuple[int, ...]]
@@ -74,7 +83,7 @@ def test_one_point_is_the_map_s_best_and_more_points_never_do_worse(table):
 
 
 def test_the_pair_search_finds_the_best_of_every_pair_solved_exactly(basis, table):
-    """Every pair of the 28 sites solved on the whole record: the screen's finalists hold
+    """Every pair of the 25 sites solved on the whole record: the screen's finalists hold
     the best (the screen is exhaustive; only its ranking could miss)."""
     points = sites(basis)
     for impact in (1, 3):
@@ -86,7 +95,7 @@ def test_the_pair_search_finds_the_best_of_every_pair_solved_exactly(basis, tabl
 
 
 def test_the_triple_search_finds_the_best_triple_of_a_small_set(basis):
-    """Greedy step and exchange against all 364 triples of 14 sites, solved exactly."""
+    """Greedy step and exchange against all 286 triples of 13 sites, solved exactly."""
     points = sites(basis)[::2]
     for impact in (1, 2, 3):
         found = actuators.search(basis, impact, points, 3)[2]
