@@ -33,18 +33,22 @@ class Primary:
     """An impact's uncontrolled co-simulation as its record's channels: ``nodes`` (R, G, n)
     Pa, receiver r's pressure at quadrature node g of the intervals from grid point
     ``origin`` (the record's first) on; ``receiver_weights`` (R,) m^2 / (Pa s/m), area over
-    the air's impedance, and ``node_weights`` (G,) s, the channels' energy weights."""
+    the air's impedance, and ``node_weights`` (G,) s, the channels' energy weights;
+    ``radiated`` the radiator FMU's energy of the whole run (J, the coupled runs' reference)."""
 
     nodes: np.ndarray
     receiver_weights: np.ndarray
     node_weights: np.ndarray
     origin: int
+    radiated: float = float("nan")
 
     @classmethod
-    def of(cls, pressures: paths.Pressures, origin: int) -> Primary:
+    def of(cls, pressures: paths.Pressures, origin: int, radiated: float = float("nan")
+           ) -> Primary:
         """The record of ``pressures`` from grid point ``origin`` on."""
         return cls(np.ascontiguousarray(pressures.nodes[:, origin:, :].transpose(0, 2, 1)),
-                   pressures.areas / pressures.impedance, pressures.node_weights, origin)
+                   pressures.areas / pressures.impedance, pressures.node_weights, origin,
+                   radiated)
 
     def receivers(self, rows: slice) -> Primary:
         """The record of the receivers ``rows`` alone (a copy: a view would keep the
@@ -101,13 +105,15 @@ class Correlations:
 class Basis:
     """What every case reads: the acoustic ``modes``, the ``impacts`` (thesis numbers) and
     their records' first grid points ``origins`` (at t = n T, ``sample_period`` T in s),
-    and their ``correlations``."""
+    their ``correlations`` and the radiator's energy of each uncontrolled run
+    (``uncontrolled``, J)."""
 
     modes: PlateModes
     impacts: tuple[int, ...]
     origins: tuple[int, ...]
     sample_period: float
     correlations: Correlations
+    uncontrolled: tuple[float, ...]
 
     @property
     def length(self) -> int:
@@ -143,7 +149,7 @@ class Basis:
         """Write to ``path`` (.npz), atomically."""
         temporary = path.with_name(f".{path.name}.tmp.npz")
         np.savez(temporary, impacts=self.impacts, origins=self.origins,
-                 sample_period=self.sample_period,
+                 sample_period=self.sample_period, uncontrolled=self.uncontrolled,
                  **{f"modes_{k}": v for k, v in dataclasses.asdict(self.modes).items()},
                  **{f"correlations_{k}": v
                     for k, v in dataclasses.asdict(self.correlations).items()})
@@ -161,7 +167,7 @@ class Basis:
         return cls(PlateModes(**modes),  # type: ignore[arg-type]  # arrays and floats by name
                    tuple(int(i) for i in fields["impacts"]),
                    tuple(int(i) for i in fields["origins"]), float(fields["sample_period"]),
-                   Correlations(**sums))
+                   Correlations(**sums), tuple(float(e) for e in fields["uncontrolled"]))
 
 
 def modal_responses(reference: Scenario) -> paths.ModalHistory:
@@ -190,7 +196,8 @@ def mode_path(reference: Scenario, responses: paths.ModalHistory, k: int) -> Mod
 def impact_primary(scenario: Scenario) -> Primary:
     """An impact co-simulated uncontrolled, as the thesis study does (its primary paths)."""
     run = paths.cosimulate(scenario, pressures=True, modal=False)
-    return Primary.of(run.radiated, thesis.onset_grid(run, scenario.run["macro_step"]))
+    return Primary.of(run.radiated, thesis.onset_grid(run, scenario.run["macro_step"]),
+                      run.result.summary["radiated_energy_j"])
 
 
 def correlations(modes: list[ModePath], primaries: list[Primary], length: int) -> Correlations:

@@ -58,6 +58,7 @@ def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) ->
     modes = [submit(client, mode_path, reference, responses, k)
              for k in range(paths.acoustic_modes(reference).count)]
     origins = [submit(client, _origin, p) for p in primaries]
+    radiated = [submit(client, _radiated, p) for p in primaries]
     receivers = int(reference.parameters["radiator"]["receiver_count"])
     length = round(size.record / reference.run["macro_step"])
     parts = []
@@ -70,7 +71,8 @@ def basis(client: Client, size: cases.Size, physics: str, impacts: list[int]) ->
         parts = [submit(client, _add, *parts[i:i + 2]) if i + 1 < len(parts) else parts[i]
                  for i in range(0, len(parts), 2)]
     return submit(client, Basis, paths.acoustic_modes(reference), tuple(impacts),
-                  submit(client, tuple, origins), reference.run["macro_step"], parts[0])
+                  submit(client, tuple, origins), reference.run["macro_step"], parts[0],
+                  submit(client, tuple, radiated))
 
 
 def evaluate(basis: Basis, case: dict) -> CaseResult:
@@ -315,6 +317,10 @@ def placement_maps(folder: Path, rows: dict[str, dict], plate: tuple[float, floa
 
 def _origin(primary: Primary) -> int:
     return primary.origin
+
+
+def _radiated(primary: Primary) -> float:
+    return primary.radiated
 
 
 def _receivers(value: ModePath | Primary, rows: slice) -> ModePath | Primary:
