@@ -12,6 +12,7 @@ docs/physics/control.md ("The thesis's LMS").
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +22,9 @@ from .quadratic import Channels, QuadraticForm, fold
 
 @dataclass(frozen=True)
 class Iterates:
-    """Records (k+1, N) in N, energy (k+1,) in J and per receiver (k+1, R), of iterations
-    0..k; ``alpha`` the step in N^2/J; ``primary_energy`` (R,) J, the uncontrolled."""
+    """Records (k+1, N) in N (several actuators: (k+1, A, N)), energy (k+1,) in J and per
+    receiver (k+1, R), of iterations 0..k; ``alpha`` the step in N^2/J; ``primary_energy``
+    (R,) J, the uncontrolled."""
 
     records: np.ndarray
     energy: np.ndarray
@@ -55,10 +57,12 @@ def thesis_alpha(alpha: float, weights: np.ndarray, receivers: int) -> float:
 
 
 class PeriodicLms:
-    """The update at the end of each period, for a record of ``length`` samples.
+    """The update at the end of each period, for records of ``length`` samples.
 
-    ``path`` (C, L) Pa/N and ``weights`` (C,) J/Pa^2 of the channels the errors come
-    from; the path is folded to one period."""
+    ``path`` (C, L) Pa/N for one actuator, or (C, A, L) for A actuators (h_ca: channel c
+    after a unit hat force of actuator a), and ``weights`` (C,) J/Pa^2 of the channels the
+    errors come from; the paths are folded to one period. One actuator's records are (N,),
+    several actuators' (A, N), each update one filtered-reference gradient per actuator."""
 
     def __init__(self, path: np.ndarray, weights: np.ndarray, length: int,
                  step_fraction: float, first: int = 1) -> None:
@@ -67,15 +71,23 @@ class PeriodicLms:
             raise ValueError(f"first sample {first} must be in [0, {length})")
         self.length = int(length)
         self.first = int(first)
-        self.path = fold(np.atleast_2d(np.asarray(path, dtype=float)), self.length)
+        given = np.asarray(path, dtype=float)
+        if given.ndim not in (2, 3):
+            raise ValueError(f"secondary paths have shape {given.shape}; expected (C, L) for "
+                             f"one actuator or (C, A, L) for A actuators")
+        self.single = given.ndim == 2
+        paths = given[:, None, :] if self.single else given
+        count, self.actuators = paths.shape[:2]
+        folded = fold(paths.reshape(count * self.actuators, -1), self.length)
+        self.path = folded.reshape(count, self.actuators, self.length)  # (C, A, N)
         self.weights = np.asarray(weights, dtype=float)
-        spectrum = np.fft.rfft(self.path)
-        largest = float(np.max(self.weights @ np.abs(spectrum) ** 2))  # lambda_max, circulant
+        spectrum = np.fft.rfft(self.path)  # H_ca(f), (C, A, F)
+        largest = float(np.max(largest_eigenvalues(spectrum, self.weights)))
         if not largest > 0.0:
             raise ValueError("secondary paths are zero: the control force reaches no receiver")
         self.bound = 2.0 / largest  # N^2/J, the stability bound of the step
         self.step_fraction = step_fraction
-        self._spectrum = self.weights[:, None] * spectrum.conj()
+        self._spectrum = self.weights[:, None, None] * spectrum.conj()
 
     @property
     def alpha(self) -> float:
@@ -83,66 +95,97 @@ class PeriodicLms:
         return self.step_fraction * self.bound
 
     def gradient(self, errors: np.ndarray) -> np.ndarray:
-        """g_j = sum_c w_c sum_n e_c(n) h_c((n - j) mod N), from one period's errors (C, N)."""
-        return np.fft.irfft(np.sum(np.fft.rfft(errors) * self._spectrum, axis=0), self.length)
+        """g_a(j) = sum_c w_c sum_n e_c(n) h_ca((n - j) mod N), (A, N) (one actuator: (N,)),
+        from one period's errors (C, N)."""
+        spectrum = np.fft.rfft(errors)[:, None, :] * self._spectrum
+        return self._shaped(np.fft.irfft(np.sum(spectrum, axis=0), self.length))
 
     def explicit_gradient(self, errors: np.ndarray) -> np.ndarray:
-        """The same gradient by the explicit sums of the thesis's eq. 2.45."""
-        g = np.zeros(self.length)
+        """The same gradient by the explicit sums of the thesis's eq. 2.45, per actuator."""
+        g = np.zeros((self.actuators, self.length))
         n = np.arange(self.length)
-        for w, e, h in zip(self.weights, errors, self.path, strict=True):
-            for j in range(self.length):
-                g[j] += w * np.dot(e, h[(n - j) % self.length])
-        return g
+        for w, e, paths in zip(self.weights, errors, self.path, strict=True):
+            for a, h in enumerate(paths):
+                for j in range(self.length):
+                    g[a, j] += w * np.dot(e, h[(n - j) % self.length])
+        return self._shaped(g)
 
     def update(self, record: np.ndarray, errors: np.ndarray, explicit: bool = False) -> np.ndarray:
-        """The next record (N,) in N after a period with ``errors`` (C, N) in Pa."""
+        """The next record in N, (N,) for one actuator or (A, N), after a period with
+        ``errors`` (C, N) in Pa."""
         g = self.explicit_gradient(errors) if explicit else self.gradient(errors)
         new = np.asarray(record, dtype=float) - self.alpha * g
-        new[:self.first] = 0.0
+        new[..., :self.first] = 0.0
         return new
 
+    def _shaped(self, records: np.ndarray) -> np.ndarray:
+        """Records (A, N) as this LMS gives them: (N,) for one actuator's path (C, L)."""
+        return records[0] if self.single else records
 
-def periodic_lms(channels: Channels, length: int, iterations: int, step_fraction: float,
-                 first: int = 1, record: np.ndarray | None = None,
+
+def largest_eigenvalues(spectrum: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """lambda_max(f) (J/N^2), (F,), of the A x A Hermitian sum_c w_c H_c(f)^* H_c(f)^T of
+    path spectra ``spectrum`` (C, A, F) and ``weights`` (C,): the eigenvalues of the
+    block-circulant periodic T are theirs over every frequency (for A = 1, sum_c w_c |H_c|^2)."""
+    if spectrum.shape[1] == 1:
+        return weights @ np.abs(spectrum[:, 0, :]) ** 2
+    gram = np.einsum("c,caf,cbf->fab", weights, spectrum.conj(), spectrum)
+    return np.linalg.eigvalsh(gram)[:, -1]
+
+
+def periodic_lms(channels: Channels | Sequence[Channels], length: int, iterations: int,
+                 step_fraction: float, first: int = 1, record: np.ndarray | None = None,
                  explicit: bool = False) -> Iterates:
     """The LMS over a periodic repetition: the primary event of ``channels`` recurs every
     ``length`` samples and period k plays record k; ``iterations`` updates.
 
-    Energies are those of each period's errors (J)."""
-    path, given = np.asarray(channels.path), np.asarray(channels.primary)  # whole, if in chunks
-    lms = PeriodicLms(path, channels.weights, length, step_fraction, first)
-    x = np.zeros(length) if record is None else np.array(record, dtype=float)
-    x[:first] = 0.0
+    ``channels`` for one actuator, or one Channels per actuator: the same primary, weights
+    and receivers, each with its actuator's paths; records are then (A, N). Energies are
+    those of each period's errors (J)."""
+    several = not isinstance(channels, Channels)
+    chosen: list[Channels] = [channels] if isinstance(channels, Channels) else list(channels)
+    lead = chosen[0]
+    for other in chosen[1:]:
+        if not (np.array_equal(other.weights, lead.weights)
+                and np.array_equal(other.receiver, lead.receiver)):
+            raise ValueError("the actuators' channels must share their weights and receivers")
+    path = np.stack([np.asarray(c.path) for c in chosen], axis=1)  # (C, A, L), whole
+    given = np.asarray(lead.primary)  # whole, if in chunks
+    lms = PeriodicLms(path, lead.weights, length, step_fraction, first)
+    actuators = lms.actuators
+    x = np.zeros((actuators, length)) if record is None \
+        else np.array(record, dtype=float).reshape(actuators, length)
+    x[:, :first] = 0.0
     periods = iterations + 1
     horizon = periods * length
     primary = np.zeros((given.shape[0], horizon))
     for k in range(periods):  # every period's event, with its tail into later periods
         span = min(given.shape[1], horizon - k * length)
         primary[:, k * length:k * length + span] += given[:, :span]
-    played = np.zeros(horizon)
+    played = np.zeros((actuators, horizon))
     records, energies, per_receiver = [], [], []
     for k in range(periods):
-        played[k * length:(k + 1) * length] = x
+        played[:, k * length:(k + 1) * length] = x
         window = slice(k * length, (k + 1) * length)
         if explicit:
-            errors = primary[:, window] + np.stack([np.convolve(h, played)[window]
-                                                    for h in path])
+            errors = primary[:, window] + np.stack([
+                sum(np.convolve(h, u)[window] for h, u in zip(paths, played, strict=True))
+                for paths in path])
         else:
-            size = horizon + path.shape[1]
+            size = horizon + path.shape[2]
             response = np.fft.irfft(np.fft.rfft(path, size)
-                                    * np.fft.rfft(played, size), size)
+                                    * np.fft.rfft(played, size), size).sum(axis=1)
             errors = primary[:, window] + response[:, window]
-        receiver_energy = np.bincount(channels.receiver, channels.weights
-                                      * np.sum(errors**2, axis=1), minlength=channels.receivers)
-        records.append(x.copy())
+        receiver_energy = np.bincount(lead.receiver, lead.weights
+                                      * np.sum(errors**2, axis=1), minlength=lead.receivers)
+        records.append(x.copy() if several else x[0].copy())
         energies.append(receiver_energy.sum())
         per_receiver.append(receiver_energy)
         if k < iterations:
             x = lms.update(x, errors, explicit)
     steady = fold(given, length)
-    primary_energy = np.bincount(channels.receiver, channels.weights * np.sum(steady**2, axis=1),
-                                 minlength=channels.receivers)
+    primary_energy = np.bincount(lead.receiver, lead.weights * np.sum(steady**2, axis=1),
+                                 minlength=lead.receivers)
     return Iterates(np.array(records), np.array(energies), np.array(per_receiver), lms.alpha,
                     primary_energy)
 
