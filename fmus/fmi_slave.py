@@ -204,10 +204,11 @@ class PhysicsSlave(Fmi2Slave):
                               variability=Fmi2Variability.fixed, description=description),
                       None, tunable=True)
 
-    def integer(self, name: str, start: int, description: str, low: int = 0) -> None:
-        """An Integer parameter >= ``low``."""
+    def integer(self, name: str, start: int, description: str, low: int = 0,
+                high: float = math.inf) -> None:
+        """An Integer parameter in [``low``, ``high``]."""
         setattr(self, name, int(start))
-        self._ranges[name] = Range(low, math.inf, closed=True)
+        self._ranges[name] = Range(low, high, closed=True)
         self._declare(Integer(name, causality=Fmi2Causality.parameter,
                               variability=Fmi2Variability.fixed, description=description),
                       None, tunable=True)

@@ -1,14 +1,16 @@
 """ModalPlate FMU: a simply supported Kirchhoff plate by modal superposition.
 
-Forces (contact at the impact point, active at the control point) are positive
-downward and are read as their values at the END of each communication step; the
-plate interpolates each linearly from its previous value and steps every mode
-exactly (fmus/physics/plate.py), so 1 us and 0.2 ms steps mix without loss.
+Forces (contact at the impact point, active at each of ``control_count`` control
+points, at most CONTROL_SLOTS) are positive downward and are read as their values at
+the END of each communication step; the plate interpolates each linearly from its
+previous value and steps every mode exactly (fmus/physics/plate.py), so 1 us and
+0.2 ms steps mix without loss.
 Deflections and velocities are positive downward.
 
 For an implicit contact step the plate also publishes, for a coming step of
 length ``prediction_step``, the deflection and velocity the contact point would
-reach with no contact force at the step's end, and their compliances.
+reach with no contact force at the step's end (every active force at its end
+value), and their compliances.
 """
 
 from __future__ import annotations
@@ -19,13 +21,27 @@ from typing import Any
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from fmus.fmi_slave import POSITIVE, PhysicsSlave, Range
+from fmus.fmi_slave import POSITIVE, FmuError, PhysicsSlave, Range
 from fmus.physics.materials import Plate
 from fmus.physics.plate import PlateDynamics, plate_modes
 
 ACOUSTIC_MODE_SLOTS = 24  # modal outputs for the radiator, fixed when the FMU is built
-PREDICTION_INPUTS = ("prediction_step", "active_force")  # what the contact prediction reads
-FORCE_INPUTS = ("contact_force", "active_force")  # read as their values at a step's end
+CONTROL_SLOTS = 3  # control points (active forces), fixed when the FMU is built
+
+
+def control_names(k: int) -> tuple[str, str, str]:
+    """(x, y, force) names of control point k = 1..CONTROL_SLOTS: control_x, control_y,
+    active_force for the first, control_x_k, control_y_k, active_force_k for the others."""
+    suffix = "" if k == 1 else f"_{k}"
+    return f"control_x{suffix}", f"control_y{suffix}", f"active_force{suffix}"
+
+
+CONTROL_POINTS = tuple(control_names(k)[:2] for k in range(1, CONTROL_SLOTS + 1))
+ACTIVE_FORCES = tuple(control_names(k)[2] for k in range(1, CONTROL_SLOTS + 1))
+PREDICTION_INPUTS = ("prediction_step", *ACTIVE_FORCES)  # what the contact prediction reads
+FORCE_INPUTS = ("contact_force", *ACTIVE_FORCES)  # read as their values at a step's end
+# where control points 2.. stand unless set (inside the default plate, apart from the first)
+SLOT_DEFAULTS = ((0.6, 0.2), (0.2, 0.5), (0.65, 0.55))
 
 
 def declare_plate(slave: PhysicsSlave, thesis_literal: str) -> None:
@@ -51,6 +67,22 @@ def declared_plate(slave: PhysicsSlave) -> Plate:
                  bool(slave.thesis_literal))
 
 
+def declare_control_points(slave: PhysicsSlave, what: str) -> None:
+    """Declare the CONTROL_SLOTS control points' x and y (m) as parameters of ``slave``
+    (ModalPlate, and LmsController, which must act where the plate is forced)."""
+    for k, ((x_name, y_name), (x, y)) in enumerate(zip(CONTROL_POINTS, SLOT_DEFAULTS,
+                                                       strict=True), start=1):
+        used = "" if k == 1 else f" (used with control_count >= {k})"
+        slave.parameter(x_name, x, "m", f"{what} {k} x{used}", POSITIVE)
+        slave.parameter(y_name, y, "m", f"{what} {k} y{used}", POSITIVE)
+
+
+def control_points(slave: PhysicsSlave, count: int) -> list[tuple[float, float]]:
+    """The first ``count`` control points (x, y) in m declared on ``slave``."""
+    return [(float(getattr(slave, x)), float(getattr(slave, y)))
+            for x, y in CONTROL_POINTS[:count]]
+
+
 class ModalPlate(PhysicsSlave):
     description = "Simply supported Kirchhoff plate by exact modal superposition (SI units)"
 
@@ -62,8 +94,10 @@ class ModalPlate(PhysicsSlave):
         p = self.parameter
         p("impact_x", 0.4, "m", "Impact (contact) point x", POSITIVE)
         p("impact_y", 0.35, "m", "Impact (contact) point y", POSITIVE)
-        p("control_x", 0.6, "m", "Active force point x", POSITIVE)
-        p("control_y", 0.2, "m", "Active force point y", POSITIVE)
+        self.integer("control_count", 1, f"Control points in use, 1 to {CONTROL_SLOTS}: "
+                     f"active_force acts at (control_x, control_y), active_force_k at "
+                     f"(control_x_k, control_y_k)", low=1, high=CONTROL_SLOTS)
+        declare_control_points(self, "Active force point")
         p("mode_frequency_limit", 500e3, "Hz",
           "Keep modes below this frequency (default 1/(2 dt) for dt = 1 us)", POSITIVE)
         p("acoustic_frequency_limit", 2.5e3, "Hz",
@@ -76,9 +110,11 @@ class ModalPlate(PhysicsSlave):
         self.input("contact_force", 0.0, "N",
                    "Contact force on the plate at the impact point, downward, at step end "
                    "(at step start with forces_at_step_start)")
-        self.input("active_force", 0.0, "N",
-                   "Active force on the plate at the control point, downward, at step end "
-                   "(at step start with forces_at_step_start)")
+        for k, force in enumerate(ACTIVE_FORCES, start=1):
+            self.input(force, 0.0, "N",
+                       f"Active force on the plate at control point {k}, downward, at step end "
+                       f"(at step start with forces_at_step_start); 0 unless control_count "
+                       f">= {k}")
         self.input("prediction_step", 1e-6, "s",
                    "Length of the coming step for the contact prediction outputs", POSITIVE)
         self.dynamics: PlateDynamics | None = None
@@ -125,10 +161,10 @@ class ModalPlate(PhysicsSlave):
     # -- model --------------------------------------------------------------------
     def check(self) -> list[str]:
         problems = []
-        for name in ("impact", "control"):
-            x, y = getattr(self, f"{name}_x"), getattr(self, f"{name}_y")
+        for x_name, y_name in (("impact_x", "impact_y"), *CONTROL_POINTS[:self.control_count]):
+            x, y = getattr(self, x_name), getattr(self, y_name)
             if not declared_plate(self).contains(x, y):
-                problems.append(f"parameters {name}_x, {name}_y = ({x!r}, {y!r}) m must lie "
+                problems.append(f"parameters {x_name}, {y_name} = ({x!r}, {y!r}) m must lie "
                                 f"inside the plate (0, {self.length_x:g}) x (0, {self.length_y:g})")
         if self.acoustic_frequency_limit > self.mode_frequency_limit:
             problems.append(f"parameter acoustic_frequency_limit = "
@@ -147,9 +183,9 @@ class ModalPlate(PhysicsSlave):
 
     def start(self) -> None:
         modes = plate_modes(declared_plate(self), 2.0 * math.pi * self.mode_frequency_limit)
-        self.dynamics = PlateDynamics(
-            modes, [(self.impact_x, self.impact_y), (self.control_x, self.control_y)])
-        self.dynamics.forces = np.array([self.contact_force, self.active_force])
+        self.dynamics = PlateDynamics(modes, [(self.impact_x, self.impact_y),
+                                              *control_points(self, self.control_count)])
+        self.dynamics.forces = self._given()
         # (forces, step) read last
         self._last_start: tuple[np.ndarray, float | None] = (self.dynamics.forces.copy(), None)
 
@@ -158,9 +194,20 @@ class ModalPlate(PhysicsSlave):
         assert self.dynamics is not None, "the plate is built at initialisation"
         return self.dynamics
 
+    def _given(self) -> np.ndarray:
+        """The force inputs (N) at the plate's points: contact, then the active forces in
+        use; an active force set on a slot not in use is an error."""
+        for name in ACTIVE_FORCES[self.control_count:]:
+            if getattr(self, name) != 0.0:
+                raise FmuError(f"input {name} = {getattr(self, name)!r} N is given, but "
+                               f"control_count = {self.control_count} uses only "
+                               f"{', '.join(ACTIVE_FORCES[:self.control_count])}")
+        return np.array([self.contact_force,
+                         *(getattr(self, name) for name in ACTIVE_FORCES[:self.control_count])])
+
     def advance(self, time: float, step: float) -> None:
         dynamics = self._model()
-        given = np.array([self.contact_force, self.active_force])
+        given = self._given()
         if self.forces_at_step_start:  # F(t) given at t: linear through F(t - h') and F(t)
             previous, previous_step = self._last_start
             slope = (given - previous) / previous_step if previous_step else 0.0 * given
@@ -174,10 +221,11 @@ class ModalPlate(PhysicsSlave):
         """(w_free, v_free, compliance, velocity_compliance) for ``prediction_step``."""
         if self.dynamics is None:
             return (0.0, 0.0, 0.0, 0.0)
-        key = (self.prediction_step, self.active_force)
+        active = tuple(getattr(self, name) for name in ACTIVE_FORCES[:self.control_count])
+        key = (self.prediction_step, active)
         if key != self._prediction_key:  # prediction_step > 0: checked when it is set
             self._prediction = self.dynamics.prediction(
-                self.prediction_step, 0, np.array([0.0, self.active_force]))
+                self.prediction_step, 0, np.array([0.0, *active]))
             self._prediction_key = key
         return self._prediction
 
