@@ -1,16 +1,19 @@
-"""LmsController FMU: plays an active-force record and learns it by the thesis's LMS.
+"""LmsController FMU: plays active-force records and learns them by the thesis's LMS.
 
 A thin slave over fmus/control: the update is ``PeriodicLms.update`` (the thesis's
-eqs. 2.43 to 2.46, periodic form), the secondary paths and their weights come from a
-path file (``PathModel``); this module only keeps time, buffers and files. It steps at
-exactly ``sample_period`` T from the experiment start t0: the output ``active_force``
-read at communication point t is the force (N, downward on the plate) at t + T, and the
-``pressure`` inputs (Pa) set before do_step(t, T) are the errors at t. Timing, periods
+eqs. 2.43 to 2.46, periodic form; with ``control_count`` A > 1 the multichannel
+filtered-reference LMS, one record per actuator), the secondary paths and their weights
+come from a path file (``PathModel``); this module only keeps time, buffers and files.
+It steps at exactly ``sample_period`` T from the experiment start t0: the outputs
+``active_force`` (``active_force_k`` for actuator k) read at communication point t are
+the forces (N, downward on the plate) at t + T, and the ``pressure`` inputs (Pa) set
+before do_step(t, T) are the errors at t. Timing, periods
 and modes: docs/fmus/LmsController.md; the method: docs/physics/control.md.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -21,7 +24,13 @@ from fmus.acoustic_radiator import RECEIVER_SLOTS
 from fmus.control.lms import PeriodicLms, check_fraction
 from fmus.control.pathfile import PLATE_KEYS, PathModel
 from fmus.fmi_slave import NONNEGATIVE, POSITIVE, FmuError, PhysicsSlave, Range, file_parameter
-from fmus.modal_plate import declare_plate
+from fmus.modal_plate import (
+    ACTIVE_FORCES,
+    CONTROL_SLOTS,
+    control_points,
+    declare_control_points,
+    declare_plate,
+)
 
 PLAYBACK, ADAPT = 0, 1
 _GRID = 1e-9  # relative tolerance of "a whole number of sample periods"
@@ -60,12 +69,15 @@ class LmsController(PhysicsSlave):
           "2 / lambda_max, in (0, 1); tunable: a change applies from the next update on",
           Range(0.0, 1.0), tunable=True)
         self.string("record_file", "", "Record to play or to start adapting from: a .npy of N "
-                    "= period / sample_period forces in N (empty: zeros)")
+                    "= period / sample_period forces in N, shape (N,), or (control_count, N) "
+                    "(empty: zeros)")
         self.string("path_file", "", "Secondary-path file (.npz, fmus/control/pathfile.py): "
                     "receivers, paths, weights; required to adapt")
         declare_plate(self, "The thesis's plate and radiation (the path file must say the same)")
-        p("control_x", 0.6, "m", "Active force point x (the path file's)", POSITIVE)
-        p("control_y", 0.2, "m", "Active force point y (the path file's)", POSITIVE)
+        self.integer("control_count", 1, f"Actuators, 1 to {CONTROL_SLOTS}: force outputs "
+                     f"active_force, active_force_2, ... (the path file's control points)",
+                     low=1, high=CONTROL_SLOTS)
+        declare_control_points(self, "Active force point (the path file's)")
         p("receiver_radius", 10.0, "m", "Radius of the receiver hemisphere (the path file's)",
           POSITIVE)
         p("sound_speed", 340.0, "m/s", "Speed of sound c0 (the path file's)", POSITIVE)
@@ -79,8 +91,10 @@ class LmsController(PhysicsSlave):
                          self._pressure)
         self.integer_input("impact_count", 0, "Impacts so far (SphereContact.impact_count): a "
                            "period starts when it grows, with align_to_impact")
-        self.output("active_force", "N", "Active force on the plate, downward, at the next "
-                    "communication point (t + sample_period)", lambda: self._output)
+        for k, force in enumerate(ACTIVE_FORCES):
+            self.output(force, "N", f"Active force {k + 1} on the plate, downward, at the next "
+                        f"communication point (t + sample_period); 0 unless control_count >= "
+                        f"{k + 1}", partial(self._force, k))
         self.integer_output("iteration", "LMS updates made", lambda: self._iteration)
         self.output("period_energy", "J", "sum_r w_r sum_n e_r(n)^2 of the last complete "
                     "period, over the path file's receivers (0 before)", lambda: self._energy)
@@ -94,15 +108,19 @@ class LmsController(PhysicsSlave):
         self._weights = np.zeros(0)
         self._n = 0  # index of the current communication point
         self._first_period = 0  # grid index of the first period's start (time-aligned)
-        self._record = np.zeros(0)
+        self._record = np.zeros((1, 0))  # (A, N), N
         self._errors = np.zeros((0, 0))
         self._start: int | None = None  # impact-aligned: grid index of the last period start
         self._started_periods = 0  # impact-aligned: periods started so far
         self._iteration = 0
         self._energy = 0.0
         self._last_impacts = 0
-        self._output = 0.0
+        self._output = np.zeros(CONTROL_SLOTS)  # N, every slot
         self._output_period = -1
+
+    def _force(self, slot: int) -> float:
+        """The force output of control point ``slot`` + 1, N."""
+        return float(self._output[slot])
 
     # -- parameters ---------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
@@ -149,8 +167,10 @@ class LmsController(PhysicsSlave):
         return problems
 
     def _load_record(self, length: int) -> np.ndarray:
+        """The records (A, N) in N of the A = control_count actuators."""
+        actuators = self.control_count
         if not self.record_file:
-            return np.zeros(length)
+            return np.zeros((actuators, length))
         file, where = file_parameter("record_file", self.record_file)
         if not file.is_file():
             raise FmuError(f"{where}: no such file")
@@ -162,16 +182,18 @@ class LmsController(PhysicsSlave):
         if not isinstance(record, np.ndarray):
             record.close()
             raise FmuError(f"{where}: an .npz archive; expected a .npy file of one record")
-        if record.ndim != 1 or record.size != length:
+        shapes = [(actuators, length)] + ([(length,)] if actuators == 1 else [])
+        if record.shape not in shapes:
             raise FmuError(f"{where}: holds an array of shape {record.shape}; expected "
-                           f"({length},), N = period / sample_period samples")
+                           f"{' or '.join(str(shape) for shape in shapes)}: control_count = "
+                           f"{actuators} records of N = period / sample_period samples")
         if not np.issubdtype(record.dtype, np.number) or not np.all(np.isfinite(record)):
             raise FmuError(f"{where}: the record must be finite numbers")
-        record = record.astype(float)
-        if np.any(record[:self.first_sample] != 0.0):
+        record = record.astype(float).reshape(actuators, length)
+        if np.any(record[:, :self.first_sample] != 0.0):
             self.log(f"{self.instance_name}: {where}: samples before first_sample = "
                      f"{self.first_sample} set to zero", Fmi2Status.warning)
-        record[:self.first_sample] = 0.0
+        record[:, :self.first_sample] = 0.0
         return record
 
     def _load_paths(self) -> PathModel | None:
@@ -186,7 +208,8 @@ class LmsController(PhysicsSlave):
             raise FmuError(f"{where}: {error}") from None
         plate = {key: float(getattr(self, key)) for key in PLATE_KEYS}
         problems = model.mismatches(
-            self.sample_period, (self.control_x, self.control_y), plate, self.receiver_radius,
+            self.sample_period, control_points(self, self.control_count), plate,
+            self.receiver_radius,
             self.sound_speed, receiver_count=self.receiver_count, air_density=self.air_density,
             acoustic_frequency_limit=self.acoustic_frequency_limit)
         receivers = model.receivers
@@ -194,7 +217,7 @@ class LmsController(PhysicsSlave):
         if outside.size:
             problems.append(f"receivers {outside.tolist()} are outside the {RECEIVER_SLOTS} "
                             f"pressure inputs (1 to {RECEIVER_SLOTS})")
-        if model.path.shape[1] < 1 or not np.all(np.isfinite(model.path)) \
+        if model.path.shape[-1] < 1 or not np.all(np.isfinite(model.path)) \
                 or not np.all(np.isfinite(model.weights)) or np.any(model.weights < 0.0):
             problems.append(f"path {model.path.shape} and weights must be finite, the path at "
                             f"least one sample long and the weights >= 0")
@@ -213,7 +236,7 @@ class LmsController(PhysicsSlave):
             self._weights = paths.weights.copy()
             if self.mode == ADAPT:
                 try:
-                    self._lms = PeriodicLms(paths.path, paths.weights, length,
+                    self._lms = PeriodicLms(paths.paths, paths.weights, length,
                                             self.step_fraction, self.first_sample)
                 except ValueError as error:
                     raise FmuError(f"path_file {self.path_file!r}: {error}") from None
@@ -229,7 +252,7 @@ class LmsController(PhysicsSlave):
 
     def _locate(self, m: int) -> tuple[int, int] | None:
         """(period k, sample i) of grid point m, as known now; None outside any period."""
-        length = self._record.size
+        length = self._record.shape[1]
         if self.align_to_impact:
             if self._start is None or not 0 <= m - self._start < length:
                 return None
@@ -238,15 +261,17 @@ class LmsController(PhysicsSlave):
             return None
         return divmod(m - self._first_period, length)
 
-    def _sample(self, m: int) -> tuple[float, int]:
-        """The force (N) of grid point m and its period (-1 before the first)."""
+    def _sample(self, m: int) -> tuple[np.ndarray, int]:
+        """The forces (CONTROL_SLOTS,) in N of grid point m (0 on the slots not in use) and
+        its period (-1 before the first)."""
+        forces = np.zeros(CONTROL_SLOTS)
         where = self._locate(m)
         if where is None:
-            return 0.0, (self._started_periods - 1 if self.align_to_impact else -1)
+            return forces, (self._started_periods - 1 if self.align_to_impact else -1)
         k, i = where
-        if self.mode == PLAYBACK and 0 < self.periods <= k:
-            return 0.0, k
-        return float(self._record[i]), k
+        if not (self.mode == PLAYBACK and 0 < self.periods <= k):
+            forces[:self.control_count] = self._record[:, i]
+        return forces, k
 
     def advance(self, time: float, step: float) -> None:
         T = self.sample_period
@@ -258,7 +283,7 @@ class LmsController(PhysicsSlave):
             raise FmuError(f"the step starts at t = {time!r} s, not at the communication "
                            f"point t0 + {self._n} sample_period = {expected!r} s")
         n = self._n
-        last = self._record.size - 1
+        last = self._record.shape[1] - 1
         impacts = int(self.impact_count)
         where = self._locate(n)
         if self.align_to_impact and impacts > self._last_impacts \
@@ -277,7 +302,7 @@ class LmsController(PhysicsSlave):
         """Keep the pressures now as error sample i; the last one closes the period."""
         if self._receivers.size:
             self._errors[:, i] = self._pressure[self._receivers]
-            if i == self._record.size - 1:
+            if i == self._record.shape[1] - 1:
                 self._end_of_period()
 
     def _end_of_period(self) -> None:

@@ -138,7 +138,7 @@ def _parser() -> argparse.ArgumentParser:
     env.set_defaults(command=_fmi_env)
 
     identify = commands.add_parser(
-        "identify-paths", help="co-simulate the secondary paths of a scenario's control point "
+        "identify-paths", help="co-simulate the secondary paths of a scenario's control points "
                                "into a path file for the LMS controller")
     identify.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (.toml)")
     identify.add_argument("output", type=Path, metavar="OUTPUT.npz", help="path file to write")
@@ -272,9 +272,11 @@ def _identify_paths(args: argparse.Namespace) -> int:
     from .study import paths
 
     scenario = load_scenario(args.scenario)
-    secondary = paths.radiate(scenario, paths.secondary_history(scenario, args.duration),
-                              nodes=None)
-    model = paths.path_model(scenario, secondary, args.receivers)
+    count = int(scenario.parameters["plate"]["control_count"])
+    secondary = [paths.radiate(scenario, paths.secondary_history(scenario, args.duration, k),
+                               nodes=None) for k in range(1, count + 1)]
+    model = paths.path_model(scenario, secondary if count > 1 else secondary[0],
+                             args.receivers)
     target = args.output if args.output.suffix == ".npz" else args.output.with_name(
         args.output.name + ".npz")
     with writing_file(target, args.overwrite) as partial:

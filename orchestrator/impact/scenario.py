@@ -25,12 +25,15 @@ from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import tomli_w
 
+from fmus.modal_plate import CONTROL_POINTS
 from orchestrator.cosim.manipulators import read_series
 from orchestrator.cosim.ssp import Value
 
 if TYPE_CHECKING:
     from fmus.fmi_slave import PhysicsSlave, Range
     from fmus.physics.materials import Plate
+
+CONTROL_KEYS = tuple(key for point in CONTROL_POINTS for key in point)  # control_x, ...
 
 COMPONENTS = {"contact": "SphereContact", "plate": "ModalPlate", "radiator": "AcousticRadiator"}
 OPTIONAL = {"controller": "LmsController",  # in the system when the scenario has its table
@@ -52,7 +55,7 @@ SHARED = {
                                                                  "sphere_density")},
     ("plate", "acoustic_frequency_limit"): [("radiator", "acoustic_frequency_limit"),
                                             ("controller", "acoustic_frequency_limit")],
-    **{("plate", key): [("controller", key)] for key in ("control_x", "control_y")},
+    **{("plate", key): [("controller", key)] for key in ("control_count", *CONTROL_KEYS)},
     **{("radiator", key): [("controller", key), ("sphere_radiator", key)] for key in (
         "receiver_radius", "sound_speed", "air_density", "receiver_count")},
 }
@@ -280,11 +283,15 @@ class Scenario:
         return tuple(self.parameters)
 
     def resolved(self) -> str:
-        """TOML of every setting and parameter: replays this run exactly."""
+        """TOML of every setting and parameter (but the control points beyond
+        control_count): replays this run exactly."""
         tables: dict[str, Any] = {"run": self.run}
         for table in self.parameters:
             tables[table] = {k: v for k, v in self.parameters[table].items()
                              if not any((table, k) in copies for copies in SHARED.values())}
+        unused = CONTROL_POINTS[int(self.parameters["plate"]["control_count"]):]
+        for key in (key for point in unused for key in point):  # they act on nothing
+            del tables["plate"][key]
         events = []
         for time, values in self.events:
             event: dict = {"time": time}
@@ -362,6 +369,7 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     for (table, key), run_key in RUN_SHARED.items():
         if table in parameters:
             parameters[table][key] = run[run_key]
+    _check_control_points(parameters["plate"], data.get("plate", {}), where)
     _check_size(parameters, run, data.get("plate", {}), where)
     _check_combinations(parameters, run, where)
     _check_plausible(parameters, where)
@@ -748,6 +756,18 @@ def _check_plausible(parameters: dict, where: str) -> None:
                                 f"would overwrite it with its pressure record; give a file "
                                 f"that does not exist, or a plain file name (written in the "
                                 f"run's output folder)")
+
+
+def _check_control_points(plate: dict, given: dict, where: str) -> None:
+    """A control point given beyond ``control_count`` would not act: refused, not ignored."""
+    count = plate["control_count"]
+    for k, point in enumerate(CONTROL_POINTS[count:], start=count + 1):
+        named = [key for key in point if key in given]
+        if named:
+            raise ScenarioError(f"{where}[plate] {', '.join(named)} given, but control_count = "
+                                f"{count} uses control points 1 to {count} only; set "
+                                f"control_count = {k} (at most {len(CONTROL_POINTS)}) to use "
+                                f"control point {k}")
 
 
 def _check_controller(run: dict, where: str) -> None:

@@ -5,7 +5,7 @@ plate are coupled both ways (the plate's prediction of its contact point for the
 coming step, the contact force at the step's end); the plate's acoustic modes feed
 the radiator. A scenario with a [sphere_radiator] table adds the SphereRadiator FMU,
 the sphere's acceleration noise, fed the contact force. One with a [controller] table
-adds the LmsController FMU: its active force drives the plate at the control point, it
+adds the LmsController FMU: its active forces drive the plate at its control points, it
 sees the impact count, and with a path file (required to adapt) the pressures of every
 receiver. The system is also what ``impactnoise export-ssp`` writes as SSP.
 ``scenario_manipulators`` turns a scenario's events, input files and stop conditions
@@ -17,7 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fmus.build import ensure_fmus
-from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, FORCE_INPUTS
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, ACTIVE_FORCES, FORCE_INPUTS
 from orchestrator.cosim.manipulators import InputSeries, TimeEvents
 from orchestrator.cosim.protocols import Manipulator
 from orchestrator.cosim.ssp import Component, Connection, System
@@ -27,8 +27,9 @@ from .scenario import MODELS, Scenario, ScenarioError, input_file_error
 from .stops import StopConditions
 
 
-def impact_connections(receivers: int = 0) -> list[Connection]:
-    """Every connection of the impact system; ``receivers`` pressures feed the controller."""
+def impact_connections(receivers: int = 0, forces: int = 1) -> list[Connection]:
+    """Every connection of the impact system; ``receivers`` pressures feed the controller,
+    whose first ``forces`` active forces drive the plate's."""
     connections = [Connection("plate", out, "contact", into)
                    for out, into in zip(PREDICTION, PLATE_INPUTS, strict=True)]
     connections.append(Connection("contact", "contact_force", "plate", "contact_force"))
@@ -36,8 +37,9 @@ def impact_connections(receivers: int = 0) -> list[Connection]:
     for name in ("modal_displacement", "modal_velocity"):
         connections += [Connection("plate", f"{name}[{k}]", "radiator", f"{name}[{k}]")
                         for k in range(1, ACOUSTIC_MODE_SLOTS + 1)]
-    connections += [Connection("controller", "active_force", "plate", "active_force"),
-                    Connection("contact", "impact_count", "controller", "impact_count")]
+    connections += [Connection("controller", force, "plate", force)
+                    for force in ACTIVE_FORCES[:forces]]
+    connections.append(Connection("contact", "impact_count", "controller", "impact_count"))
     connections += [Connection("radiator", f"pressure[{r}]", "controller", f"pressure[{r}]")
                     for r in range(1, receivers + 1)]
     return connections
@@ -66,7 +68,8 @@ def impact_system(scenario: Scenario, fmus: dict[str, Path] | None = None,
     controller = scenario.parameters.get("controller", {})
     heard = (int(scenario.parameters["radiator"]["receiver_count"])
              if controller.get("path_file") else 0)  # the controller hears the receivers
-    connections = [c for c in impact_connections(heard)
+    forces = int(scenario.parameters["plate"]["control_count"])
+    connections = [c for c in impact_connections(heard, forces)
                    if c.start_component in components and c.end_component in components]
     return System(scenario.name, chosen, connections,
                   base_step_size=base_step or scenario.run["macro_step"],

@@ -26,7 +26,7 @@ import dataclasses
 import math
 import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +37,7 @@ from fmus.acoustic_radiator import read_pressure_record
 from fmus.build import ensure_fmu
 from fmus.control.pathfile import PLATE_KEYS, PathModel
 from fmus.control.quadratic import Channels
-from fmus.modal_plate import ACOUSTIC_MODE_SLOTS
+from fmus.modal_plate import ACOUSTIC_MODE_SLOTS, ACTIVE_FORCES, CONTROL_POINTS
 from fmus.physics.plate import Plate, PlateModes, plate_modes
 from fmus.physics.radiation import gauss_count
 from fmus.physics.receivers import hemisphere
@@ -259,35 +259,42 @@ def _kept_pressures(file: Path, offsets: np.ndarray, node_weights: np.ndarray,
                      impedance, energy, file)
 
 
-def secondary_history(scenario: Scenario, duration: float | None = None) -> ModalHistory:
+def secondary_history(scenario: Scenario, duration: float | None = None,
+                      point: int = 1) -> ModalHistory:
     """The acoustic modes' response to a unit hat force centred at t_1 at the scenario's
-    control point, over ``duration`` s (the scenario's stop time by default)."""
+    control point ``point`` (1 to [plate] control_count), over ``duration`` s (the
+    scenario's stop time by default)."""
+    count = int(scenario.parameters["plate"]["control_count"])
+    if not 1 <= point <= count:
+        raise ValueError(f"control point {point} must be 1 to [plate] control_count = {count}")
     duration = scenario.run["stop_time"] if duration is None else duration
     steps = round(duration / scenario.run["macro_step"])
-    unit = np.zeros(steps)
-    unit[0] = 1.0
+    unit = np.zeros((count, steps))
+    unit[point - 1, 0] = 1.0
     return forced_history(scenario, active_force=unit)
 
 
 def forced_history(scenario: Scenario, active_force: np.ndarray | None = None,
                    contact_force: np.ndarray | None = None) -> ModalHistory:
-    """The acoustic modes of the ModalPlate FMU alone, driven at its control and impact
-    points by force records (N): sample n is the force at t_(n+1), linear in between
-    (the plate's end-of-step inputs), for as many macro steps as the records hold."""
+    """The acoustic modes of the ModalPlate FMU alone, driven at its impact point and its
+    first A control points by force records (N), ``active_force`` (M,) for the first or
+    (A, M): sample n is the force at t_(n+1), linear in between (the plate's end-of-step
+    inputs), for as many macro steps as the records hold."""
     T = scenario.run["macro_step"]
-    records = [np.zeros(0) if f is None else np.asarray(f, dtype=float)
-               for f in (active_force, contact_force)]
-    steps = max(r.size for r in records)
-    forces = np.zeros((steps, 2))
-    for column, record in enumerate(records):
-        forces[:record.size, column] = record
+    active = np.zeros((1, 0)) if active_force is None else np.atleast_2d(
+        np.asarray(active_force, dtype=float))
+    contact = np.zeros(0) if contact_force is None else np.asarray(contact_force, dtype=float)
+    steps = max(active.shape[1], contact.size)
+    forces = np.zeros((steps, 1 + active.shape[0]))
+    forces[:contact.size, 0] = contact
+    forces[:active.shape[1], 1:] = active.T
     parameters = dict(scenario.parameters["plate"])
     parameters["mode_frequency_limit"] = parameters["acoustic_frequency_limit"]
     with Slave(ensure_fmu("ModalPlate"), "plate") as plate:
         plate.set_values(parameters)
         plate.initialize(0.0)
         outputs = plate.handle(MODAL_OUTPUTS)
-        inputs = plate.handle(["active_force", "contact_force"])
+        inputs = plate.handle(["contact_force", *ACTIVE_FORCES[:active.shape[0]]])
         rows = [outputs.get().copy()]
         for n in range(steps):
             inputs.set(forces[n])
@@ -378,21 +385,31 @@ class NodeRecords:
         return block.reshape(-1, self.shape[1])[channels - first * per]
 
 
-def path_model(scenario: Scenario, secondary: Pressures,
+def path_model(scenario: Scenario, secondary: Pressures | Sequence[Pressures],
                receivers: list[int] | None = None) -> PathModel:
     """The sampled secondary paths for the LMS controller FMU (receivers 1-based, all by
-    default): path[r, m] = pressure at grid point m after the hat's centre."""
+    default): path[r, m] = pressure at grid point m after the hat's centre; with one
+    ``secondary`` per control point of the scenario (its [plate] control_count), path[r,
+    a, m] that of control point a + 1."""
+    several = not isinstance(secondary, Pressures)
+    each = list(secondary) if not isinstance(secondary, Pressures) else [secondary]
+    plate = scenario.parameters["plate"]
+    if len(each) != int(plate["control_count"]):
+        raise ValueError(f"{len(each)} secondary paths for [plate] control_count = "
+                         f"{plate['control_count']} control points")
+    secondary = each[0]
     count = secondary.grid.shape[0]
     chosen = np.arange(1, count + 1) if receivers is None else np.asarray(receivers, dtype=int)
     if chosen.min() < 1 or chosen.max() > count:
         raise ValueError(f"receivers {receivers} must be within 1..{count}")
     T = scenario.run["macro_step"]
-    plate = scenario.parameters["plate"]
     radiator = scenario.parameters["radiator"]
+    points = tuple((float(plate[x]), float(plate[y])) for x, y in CONTROL_POINTS[:len(each)])
+    grids = np.stack([p.grid[chosen - 1, 1:] for p in each], axis=1)  # (R, A, L)
     return PathModel(
-        path=secondary.grid[chosen - 1, 1:], receivers=chosen,
+        path=grids if several else grids[:, 0], receivers=chosen,
         weights=secondary.areas[chosen - 1] * T / secondary.impedance, sample_period=T,
-        control_point=(float(plate["control_x"]), float(plate["control_y"])),
+        control_point=points if several else points[0],
         plate={k: float(plate[k]) for k in PLATE_KEYS},
         receiver_radius=float(radiator["receiver_radius"]),
         sound_speed=float(radiator["sound_speed"]),
