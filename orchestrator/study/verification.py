@@ -5,6 +5,8 @@ The LmsController FMU plays the record (playback mode) from grid point ``origin`
 (record sample j is the force at t_(origin + j), linear in between), wired to the
 plate's active force; the contact is recomputed at 1 us against the plate that the
 force moves. The reduction is the radiator FMU's own energy over the uncontrolled.
+Records (A, M) play A forces at once, one at each of A control points
+(``linear_prediction``: what the linear model says they sound like).
 
 Iterative learning: after a coupled run with record x, the sound of the contact-driven
 part of the plate's motion is the run's radiated pressures (the radiator FMU's, at the
@@ -19,15 +21,18 @@ learned run changes the coupled reduction by less than ``tolerance`` dB, or afte
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import scipy.fft
 
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import PathSpectra, QuadraticForm
 from fmus.lms_controller import PLAYBACK
-from orchestrator.impact.scenario import Scenario, scenario_from_dict
+from fmus.modal_plate import CONTROL_POINTS
+from orchestrator.impact.scenario import CONTROL_KEYS, Scenario, scenario_from_dict
 
 from . import paths
 from .identification import reduction_db
@@ -59,28 +64,67 @@ class Learning:
         return self.runs[-1]
 
 
-def controlled_scenario(case: Scenario, record: np.ndarray, origin: int,
-                        record_file: Path) -> Scenario:
-    """The case's scenario with the controller playing ``record`` once from grid ``origin``."""
+def controlled_scenario(case: Scenario, record: np.ndarray, origin: int, record_file: Path,
+                        points: Sequence[tuple[float, float]] | None = None) -> Scenario:
+    """The case's scenario with the controller playing ``record`` once from grid ``origin``:
+    (M,) N for one force, or (A, M) for A forces at the case's A control points, or at
+    ``points`` ((x, y) m each, replacing the case's)."""
     T = case.run["macro_step"]
-    np.save(record_file, np.asarray(record, dtype=float))
+    forces = np.atleast_2d(np.asarray(record, dtype=float))
     given = {table: dict(values) for table, values in case.given.items()}
+    plate = given.setdefault("plate", {})
+    if points is not None:
+        for key in CONTROL_KEYS:
+            plate.pop(key, None)
+        plate["control_count"] = len(points)
+        for (x_key, y_key), (x, y) in zip(CONTROL_POINTS, points, strict=False):
+            plate[x_key], plate[y_key] = float(x), float(y)
+    count = int(plate.get("control_count", 1))
+    if forces.ndim != 2 or forces.shape[0] != count:
+        raise ValueError(f"record of shape {np.shape(record)} for {count} control point(s): "
+                         f"expected (M,) for one or (A, M) for A")
+    np.save(record_file, forces if np.ndim(record) == 2 else forces[0])
     given["controller"] = {"mode": PLAYBACK, "record_file": str(record_file),
-                           "record_start": origin * T, "period": record.size * T, "periods": 1,
-                           "first_sample": 0}
+                           "record_start": origin * T, "period": forces.shape[1] * T,
+                           "periods": 1, "first_sample": 0}
     return scenario_from_dict(given, case.source)
 
 
 def coupled(case: Scenario, record: np.ndarray, origin: int, uncontrolled: float,
-            folder: Path, pressures: bool = True, records: Path | None = None) -> Coupled:
-    """Play ``record`` in the full co-simulation; ``uncontrolled`` energy in J. The
-    pressures, if recorded, are kept in ``records`` when given (``paths.cosimulate``)."""
+            folder: Path, pressures: bool = True, records: Path | None = None,
+            points: Sequence[tuple[float, float]] | None = None) -> Coupled:
+    """Play ``record`` ((M,) or (A, M), ``controlled_scenario``) in the full co-simulation;
+    ``uncontrolled`` energy in J. The pressures, if recorded, are kept in ``records`` when
+    given (``paths.cosimulate``)."""
     folder.mkdir(parents=True, exist_ok=True)
-    scenario = controlled_scenario(case, record, origin, folder / "record.npy")
+    scenario = controlled_scenario(case, record, origin, folder / "record.npy", points)
     (folder / "scenario.toml").write_text(scenario.resolved())  # impactnoise run replays it
     run = paths.cosimulate(scenario, pressures, modal=False, records=records)
     return Coupled(np.array(record), reduction_db(run.result.summary["radiated_energy_j"],
                                                   uncontrolled), run)
+
+
+def linear_prediction(primary: paths.Pressures | None, secondary: Sequence[paths.Pressures],
+                      record: np.ndarray, origin: int) -> np.ndarray:
+    """The linear model's pressures (R, n, G) in Pa at the quadrature nodes of a run that
+    plays ``record`` ((M,) or (A, M) N) from grid point ``origin``: the ``primary``'s (none:
+    0) plus sum_a h_a * x_a, h_a(m) the node pressures of ``secondary[a]`` (the hat of
+    control point a + 1, centred at t_1) m intervals after the hat's centre."""
+    forces = np.atleast_2d(np.asarray(record, dtype=float))
+    if len(secondary) != forces.shape[0]:
+        raise ValueError(f"{len(secondary)} secondary paths for records of shape "
+                         f"{forces.shape}: one path per force")
+    count, intervals, nodes = secondary[0].nodes.shape
+    out = np.zeros((count, intervals, nodes)) if primary is None else np.array(primary.nodes)
+    span = intervals - origin
+    for path, x in zip(secondary, forces, strict=True):
+        h = np.asarray(path.nodes[:, 1:, :])  # (R, n - 1, G): h(m), m = 0..n-2
+        size = scipy.fft.next_fast_len(h.shape[1] + x.size - 1, real=True)
+        response = scipy.fft.irfft(scipy.fft.rfft(h, size, axis=1)
+                                   * scipy.fft.rfft(x, size)[None, :, None], size, axis=1)
+        length = min(span, size)
+        out[:, origin:origin + length, :] += response[:, :length, :]
+    return out
 
 
 def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.ndarray,
