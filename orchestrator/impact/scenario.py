@@ -288,7 +288,8 @@ class Scenario:
         tables: dict[str, Any] = {"run": self.run}
         for table in self.parameters:
             tables[table] = {k: v for k, v in self.parameters[table].items()
-                             if not any((table, k) in copies for copies in SHARED.values())}
+                             if not any((table, k) in copies for copies in SHARED.values())
+                             and (table, k) not in RUN_SHARED}
         unused = CONTROL_POINTS[int(self.parameters["plate"]["control_count"]):]
         for key in (key for point in unused for key in point):  # they act on nothing
             del tables["plate"][key]
