@@ -51,6 +51,8 @@ def test_in_process_run_of_two_forces_equals_the_cosimulation_bit_for_bit(tmp_pa
     (fmi, fmi_observed), (local, local_observed) = runs
     assert np.array_equal(fmi.contact.values, local.contact.values)
     assert np.array_equal(fmi_observed.values, local_observed.values)
-    force = fmi_observed["plate.active_force_2"]  # the force at t_m, from t_1 = record_start
-    assert np.array_equal(force[1:51], record[1]) and not np.any(force[51:]) and force[0] == 0
+    force = fmi_observed["controller.active_force_2"]  # read at t_m: the force at t_(m+1)
+    assert np.array_equal(force[:50], record[1]) and not np.any(force[50:])
+    plate = fmi_observed["plate.active_force_2"]  # at t_m (through a contact: its ramp's end)
+    assert np.allclose(plate[1:51], record[1], rtol=0.0, atol=1e-15 * np.abs(record).max())
     assert fmi.summary["radiated_energy_j"] == local.summary["radiated_energy_j"] > 0.0

@@ -45,8 +45,9 @@ def test_played_pair_sounds_as_the_linear_model_predicts(tmp_path, always_fine):
     assert energy > 0
     # the single-force check's bound on the energy left (its quadratic form's round-off);
     # taken directly, the residual is round-off of the pressures themselves
-    assert residual < 4e-14 * energy  # measured 5.1e-28 (coarse)
-    assert np.max(np.abs(run.nodes - predicted)) < 5e-14 * np.max(np.abs(run.nodes))  # 1.5e-14
+    assert residual < 4e-14 * energy  # measured 5.1e-28 (coarse), 2.3e-25 (fine)
+    # measured 1.5e-14 (coarse) and 3.5e-13 (fine: the round-off of 1e5 plate steps)
+    assert np.max(np.abs(run.nodes - predicted)) < 1e-12 * np.max(np.abs(run.nodes))
     alone = verification.linear_prediction(None, secondary[:1], record[:1], 5)
     assert dataclasses.replace(run, nodes=run.nodes - alone).quadrature_energy() > 0.1 * energy
 
