@@ -77,7 +77,7 @@ class LmsController(PhysicsSlave):
         self.integer("control_count", 1, f"Actuators, 1 to {CONTROL_SLOTS}: force outputs "
                      f"active_force, active_force_2, ... (the path file's control points)",
                      low=1, high=CONTROL_SLOTS)
-        declare_control_points(self, "Active force point (the path file's)")
+        declare_control_points(self, " (the path file's)")
         p("receiver_radius", 10.0, "m", "Radius of the receiver hemisphere (the path file's)",
           POSITIVE)
         p("sound_speed", 340.0, "m/s", "Speed of sound c0 (the path file's)", POSITIVE)
@@ -92,9 +92,10 @@ class LmsController(PhysicsSlave):
         self.integer_input("impact_count", 0, "Impacts so far (SphereContact.impact_count): a "
                            "period starts when it grows, with align_to_impact")
         for k, force in enumerate(ACTIVE_FORCES):
+            used = "" if k == 0 else f"; 0 unless control_count >= {k + 1}"
             self.output(force, "N", f"Active force {k + 1} on the plate, downward, at the next "
-                        f"communication point (t + sample_period); 0 unless control_count >= "
-                        f"{k + 1}", partial(self._force, k))
+                        f"communication point (t + sample_period){used}",
+                        partial(self._force, k))
         self.integer_output("iteration", "LMS updates made", lambda: self._iteration)
         self.output("period_energy", "J", "sum_r w_r sum_n e_r(n)^2 of the last complete "
                     "period, over the path file's receivers (0 before)", lambda: self._energy)

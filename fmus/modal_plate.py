@@ -67,14 +67,15 @@ def declared_plate(slave: PhysicsSlave) -> Plate:
                  bool(slave.thesis_literal))
 
 
-def declare_control_points(slave: PhysicsSlave, what: str) -> None:
+def declare_control_points(slave: PhysicsSlave, note: str = "") -> None:
     """Declare the CONTROL_SLOTS control points' x and y (m) as parameters of ``slave``
-    (ModalPlate, and LmsController, which must act where the plate is forced)."""
+    (ModalPlate, and LmsController, which must act where the plate is forced); ``note``
+    ends each description."""
     for k, ((x_name, y_name), (x, y)) in enumerate(zip(CONTROL_POINTS, SLOT_DEFAULTS,
                                                        strict=True), start=1):
         used = "" if k == 1 else f" (used with control_count >= {k})"
-        slave.parameter(x_name, x, "m", f"{what} {k} x{used}", POSITIVE)
-        slave.parameter(y_name, y, "m", f"{what} {k} y{used}", POSITIVE)
+        slave.parameter(x_name, x, "m", f"Active force point {k} x{used}{note}", POSITIVE)
+        slave.parameter(y_name, y, "m", f"Active force point {k} y{used}{note}", POSITIVE)
 
 
 def control_points(slave: PhysicsSlave, count: int) -> list[tuple[float, float]]:
@@ -97,7 +98,7 @@ class ModalPlate(PhysicsSlave):
         self.integer("control_count", 1, f"Control points in use, 1 to {CONTROL_SLOTS}: "
                      f"active_force acts at (control_x, control_y), active_force_k at "
                      f"(control_x_k, control_y_k)", low=1, high=CONTROL_SLOTS)
-        declare_control_points(self, "Active force point")
+        declare_control_points(self)
         p("mode_frequency_limit", 500e3, "Hz",
           "Keep modes below this frequency (default 1/(2 dt) for dt = 1 us)", POSITIVE)
         p("acoustic_frequency_limit", 2.5e3, "Hz",
@@ -111,10 +112,10 @@ class ModalPlate(PhysicsSlave):
                    "Contact force on the plate at the impact point, downward, at step end "
                    "(at step start with forces_at_step_start)")
         for k, force in enumerate(ACTIVE_FORCES, start=1):
+            used = "" if k == 1 else f"; 0 unless control_count >= {k}"
             self.input(force, 0.0, "N",
                        f"Active force on the plate at control point {k}, downward, at step end "
-                       f"(at step start with forces_at_step_start); 0 unless control_count "
-                       f">= {k}")
+                       f"(at step start with forces_at_step_start){used}")
         self.input("prediction_step", 1e-6, "s",
                    "Length of the coming step for the contact prediction outputs", POSITIVE)
         self.dynamics: PlateDynamics | None = None
@@ -127,9 +128,9 @@ class ModalPlate(PhysicsSlave):
           lambda: self._point(0, "q"))
         o("impact_velocity", "m/s", "Deflection velocity at the impact point, downward",
           lambda: self._point(0, "v"))
-        o("control_displacement", "m", "Deflection at the control point, downward",
+        o("control_displacement", "m", "Deflection at control point 1, downward",
           lambda: self._point(1, "q"))
-        o("control_velocity", "m/s", "Deflection velocity at the control point, downward",
+        o("control_velocity", "m/s", "Deflection velocity at control point 1, downward",
           lambda: self._point(1, "v"))
         o("contact_free_displacement", "m",
           "Impact-point deflection at the end of the coming step if the contact force "
