@@ -81,7 +81,8 @@ class ImpactSystem(PhysicsSlave):
                 self.parameter(own, start, model._units.get(name, "1"), var.description,
                                model._ranges.get(name, Range()))
             elif kind == "Integer":
-                self.integer(own, start, var.description, int(model._ranges[name].low))
+                allowed = model._ranges[name]
+                self.integer(own, start, var.description, int(allowed.low), allowed.high)
             elif kind == "Boolean":
                 self.flag(own, start, var.description)
             else:
