@@ -7,8 +7,8 @@ come from a path file (``PathModel``); this module only keeps time, buffers and 
 It steps at exactly ``sample_period`` T from the experiment start t0: the outputs
 ``active_force`` (``active_force_k`` for actuator k) read at communication point t are
 the forces (N, downward on the plate) at t + T, and the ``pressure`` inputs (Pa) set
-before do_step(t, T) are the errors at t. Timing, periods
-and modes: docs/fmus/LmsController.md; the method: docs/physics/control.md.
+before do_step(t, T) are the errors at t. Timing, periods and modes:
+docs/fmus/LmsController.md; the method: docs/physics/control.md.
 """
 
 from __future__ import annotations
@@ -210,8 +210,8 @@ class LmsController(PhysicsSlave):
         plate = {key: float(getattr(self, key)) for key in PLATE_KEYS}
         problems = model.mismatches(
             self.sample_period, control_points(self, self.control_count), plate,
-            self.receiver_radius,
-            self.sound_speed, receiver_count=self.receiver_count, air_density=self.air_density,
+            self.receiver_radius, self.sound_speed, receiver_count=self.receiver_count,
+            air_density=self.air_density,
             acoustic_frequency_limit=self.acoustic_frequency_limit)
         receivers = model.receivers
         outside = receivers[(receivers < 1) | (receivers > RECEIVER_SLOTS)]
