@@ -85,3 +85,42 @@ def test_a_record_for_another_count_of_points_is_refused(tmp_path):
                                            points=POINTS[:1])
     assert one.parameters["plate"]["control_count"] == 1
     assert one.parameters["controller"]["control_count"] == 1
+
+
+@pytest.mark.slow  # the study's quick size: an impact co-simulation and 100 LMS periods
+def test_multichannel_lms_nears_the_pair_optimum_at_the_quick_size():
+    """Impact position 1, forces at control positions 2 and 4, the real secondary paths at
+    the Gauss nodes: the two-force periodic LMS at half its bound comes within 1 dB of the
+    periodic two-force optimum (per frequency) after 100 iterations, and the pair does
+    better than either force alone."""
+    from fmus.control.lms import periodic_lms
+    from fmus.control.quadratic import Channels, fold
+    from orchestrator.study.cases import QUICK
+    from orchestrator.study.thesis import case_scenario, onset_grid
+
+    scenario = case_scenario(QUICK, "correct", 1, 1)
+    run = paths.cosimulate(scenario, pressures=True, modal=False)
+    origin, length = onset_grid(run, 2e-4), round(QUICK.record / 2e-4)
+    channels = []
+    for control in (2, 4):
+        at = case_scenario(QUICK, "correct", 1, control)
+        given = paths.channels(run.radiated, paths.radiate(at, paths.secondary_history(at)),
+                               origin)
+        channels.append(Channels(np.asarray(given.primary), np.asarray(given.path),
+                                 given.weights, given.receiver))
+
+    def optimum_db(chosen: list[Channels]) -> float:
+        w, d = chosen[0].weights, fold(chosen[0].primary, length)
+        h = np.stack([np.fft.rfft(fold(c.path, length)) for c in chosen], axis=1)
+        gram = np.einsum("c,caf,cbf->fab", w, h.conj(), h)
+        cross = np.einsum("c,caf,cf->fa", w, h.conj(), np.fft.rfft(d))
+        x = np.fft.irfft(-np.linalg.solve(gram, cross[..., None])[..., 0].T, length)
+        e = d + sum(np.fft.irfft(np.fft.rfft(fold(c.path, length)) * np.fft.rfft(u), length)
+                    for c, u in zip(chosen, x, strict=True))
+        return float(10 * np.log10((w @ np.sum(e**2, axis=1)) / (w @ np.sum(d**2, axis=1))))
+
+    lms = periodic_lms(channels, length, 100, 0.5, first=0)
+    pair = optimum_db(channels)
+    # measured -2.55 dB for the pair, -1.95 and -1.86 dB for the forces alone
+    assert pair < min(optimum_db(channels[:1]), optimum_db(channels[1:])) - 0.3
+    assert 0.0 <= lms.reduction_db[-1] - pair < 1.0  # measured 0.017 dB
