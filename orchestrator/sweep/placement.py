@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 from distributed import Client, Future
 
 from fmus.control.optimum import exact_optimum
-from orchestrator.study import actuators, cases, paths, thesis
+from orchestrator.study import actuators, cases, paths, thesis, verification
 from orchestrator.study.identification import reduction_db, rms
 from orchestrator.study.modal_basis import (
     REFERENCE,
@@ -96,7 +97,8 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
     and of the thesis's control positions (every subset) for the case's impact, each force
     penalised by ``effort`` of its own R_aa(0). Row: per set size m, ``best_m_db`` and
     ``controls_m_db`` (dB re uncontrolled), the points, the forces' rms and peak (N), the
-    screened reduction and the winner's rank among the finalists; files: ``records-m.npy``
+    screened reduction and the winner's rank among the finalists, and the best pair's
+    reduction in the full co-simulation (``cosimulated_2_db``); files: ``records-m.npy``
     (m, N) of the best set and ``search.json``."""
     impact, effort, count = case["impact"], case["effort"], case["actuators"]
     plate = (basis.modes.length_x, basis.modes.length_y)
@@ -124,6 +126,8 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
         details[m] = {"points_m": points.tolist(), "energy_j": best.energy,
                       "controls": names, "controls_energy_j": control.energy}
         files[f"records-{m}.npy"] = npy_bytes(best.records)
+        if m == 2:
+            row["cosimulated_2_db"] = cosimulated(basis, case, best.records, points)
     files["search.json"] = (json.dumps(details, indent=2) + "\n").encode()
     return CaseResult(row, files)
 
@@ -185,6 +189,8 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
     if not sites:
         raise SweepError(f"{where}: no point to evaluate (grid [0, 0], no controls, no points)")
     searches = {f"search-impact-{i}-effort-{e:g}": {"impact": i, "site": "search", "effort": e,
+                                                    "physics": physics,
+                                                    "size": settings["size"],
                                                     "actuators": sets, "grid": grid,
                                                     "controls": settings["controls"],
                                                     "points": points}
@@ -224,6 +230,19 @@ def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,
                                  "grid_x": None, "grid_y": None}
                   for n, (x, y) in enumerate(points, start=1)})
     return sites
+
+
+def cosimulated(basis: Basis, case: dict, records: np.ndarray, points: np.ndarray) -> float:
+    """The reduction (dB re the radiator's uncontrolled energy) of ``records`` (m, N) played
+    at ``points`` (m, 2) m by the controller FMU in the case's impact co-simulation."""
+    scenario = thesis.case_scenario(SIZES[case["size"]], case["physics"], case["impact"],
+                                    case["impact"])
+    i = basis.impacts.index(case["impact"])
+    with tempfile.TemporaryDirectory(prefix="impactnoise-pair-") as folder:
+        run = verification.coupled(scenario, records, basis.origins[i], basis.uncontrolled[i],
+                                   Path(folder), pressures=False,
+                                   points=[tuple(p) for p in points])
+    return run.reduction_db
 
 
 def search_sites(grid: list[int], plate: tuple[float, float], controls: bool,
