@@ -12,6 +12,7 @@ docs/physics/control.md ("Several forces").
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -19,8 +20,9 @@ import numpy as np
 import scipy.fft
 
 from .optimum import dual_active_set
-from .quadratic import QuadraticForm
+from .quadratic import ChannelRecords, QuadraticForm, _rows
 
+_CHUNK = 128  # channels transformed at once
 POLISH = 3  # preconditioned conjugate-gradient steps after the recursion, at most
 _BERNSTEIN = 64  # symbol samples per eigenvalue of T for its largest eigenvalue
 
@@ -100,6 +102,40 @@ class BlockForm:
         r = self.r[:self.length - first].copy()
         r[0] += np.diag(beta)
         return BlockForm(r, self.b[:, first:], self.e0)
+
+
+def channel_form(primary: np.ndarray | ChannelRecords,
+                 paths: Sequence[np.ndarray | ChannelRecords], weights: np.ndarray, length: int,
+                 played: np.ndarray | None = None) -> BlockForm:
+    """The block form of records of ``length`` (N) samples on C channels: ``primary``
+    (C, M) Pa, one path (C, L) Pa/N per force, ``weights`` (C,) J/Pa^2, by FFT a chunk of
+    channels at a time; with records ``played`` (m, N) N, on the primary less the paths'
+    response to them (its e0 and b from the primary's: e0 - 2 b.x + x'Tx, b - T x)."""
+    count, m = len(weights), len(paths)
+    horizon = max(np.shape(primary)[1], max(np.shape(h)[1] for h in paths) + length - 1)
+    size = scipy.fft.next_fast_len(horizon, real=True)
+    r = np.zeros((length, m, m))
+    b = np.zeros((m, length))
+    e0 = 0.0
+    for start in range(0, count, _CHUNK):
+        rows = np.arange(start, min(start + _CHUNK, count))
+        w = np.asarray(weights)[rows, None]
+        d = _rows(primary, rows)
+        e0 += float(np.sum(w[:, 0] * np.einsum("cn,cn->c", d, d)))
+        spectra = [scipy.fft.rfft(_rows(h, rows), size) for h in paths]
+        weighted = [w * np.conj(h) for h in spectra]
+        primary_spectrum = scipy.fft.rfft(d, size)
+        for a in range(m):
+            b[a] += scipy.fft.irfft(np.sum(weighted[a] * primary_spectrum, axis=0), size)[:length]
+            for c in range(m):
+                r[:, a, c] += scipy.fft.irfft(np.sum(weighted[a] * spectra[c], axis=0),
+                                              size)[:length]
+    form = BlockForm(r, b, e0)
+    if played is None:
+        return form
+    x = np.asarray(played, dtype=float)
+    product = form.matvec(x)
+    return BlockForm(r, b - product, float(e0 - np.sum(x * (2.0 * b - product))))
 
 
 class BlockToeplitz:

@@ -52,18 +52,17 @@ def _gains(rows: Sequence[Mapping], key: str) -> str:
     return f"a second force adds {span(second)} of reduction and a third {span(third)}"
 
 
-def _cosimulated(rows: Sequence[Mapping]) -> str:
-    done = [row for row in rows if "cosimulated_2_db" in row]
-    if not done:
-        return ""
-    lines = ["| impact | best pair | linear model | co-simulated | difference |",
+def _cosimulated(rows: Sequence[Mapping], label: str) -> str:
+    lines = ["| impact | best pair (m) | linear model | co-simulated | learned (runs) |",
              "|---|---|---|---|---|"]
-    lines += [f"| P{row['impact']} | {row['best_2_points']} | {row['best_2_db']:.2f} | "
-              f"{row['cosimulated_2_db']:.2f} | {row['cosimulated_2_db'] - row['best_2_db']:+.2f} |"
-              for row in done]
-    return ("\nThe best pair with the effort penalty, played by the controller FMU in the "
-            "full co-simulation (the contact recomputed at 1 us against the plate the forces "
-            "move), beside the linear model's reduction:\n\n" + "\n".join(lines) + "\n")
+    lines += [f"| P{row['impact']} | {row['best_2_points']} | {row['best_2_db']:.1f} | "
+              f"{row['cosimulated_2_db']:.1f} | {row['learned_2_db']:.1f} "
+              f"({row['learned_2_runs']}) |" for row in rows if "cosimulated_2_db" in row]
+    return (f"\nThe best pair{label}, played by the controller FMU in the full "
+            "co-simulation (the contact recomputed at 1 us against the plate the forces "
+            "move), then learned there as the single force is (each run's contact-driven "
+            "sound is the next primary), beside the linear model's reduction:\n\n"
+            + "\n".join(lines) + "\n")
 
 
 def section(rows: Mapping[str, Mapping], sweep_folder: Path, folder: Path) -> str:
@@ -91,9 +90,10 @@ def section(rows: Mapping[str, Mapping], sweep_folder: Path, folder: Path) -> st
         "the points (m).\n\n"
         f"**With the effort penalty** (each force's weight a tenth of its own T_aa(0), as "
         f"the single force's), at the best points {_gains(limited, 'best')}; at the control "
-        f"positions {_gains(limited, 'controls')}.\n\n" + _table(limited) +
+        f"positions {_gains(limited, 'controls')}.\n\n" + _table(limited)
+        + _cosimulated(limited, " with the effort penalty") +
         f"\n**Unconstrained** (the bound; its forces can reach hundreds of kN that cancel "
         f"each other's sound), at the best points {_gains(free, 'best')}:\n\n"
-        + _table(free) + _cosimulated(limited) +
+        + _table(free) + _cosimulated(free, ", unconstrained") +
         "\nThe maps: the single force's exact optimum at each grid point, the best pair "
         "(squares) and triple (triangles) unconstrained.\n\n" + maps + "\n")

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import scipy.fft
 
+from fmus.control.multichannel import BlockForm, block_optimum, channel_form
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import PathSpectra, QuadraticForm
 from fmus.lms_controller import PLAYBACK
@@ -140,26 +141,50 @@ def contact_form(run: paths.Pressures, secondary: paths.Pressures, record: np.nd
     return spectra.form(paths.NodeRecords(run, origin), played=x)
 
 
-def learn(case: Scenario, secondary: paths.Pressures, first_record: np.ndarray, origin: int,
-          uncontrolled: float, folder: Path, first: int = 0, tolerance: float = 0.1,
-          iterations: int = 6, first_run: Coupled | None = None,
-          spectra: PathSpectra | None = None, records: Path | None = None) -> Learning:
+def contact_block_form(run: paths.Pressures, secondary: Sequence[paths.Pressures],
+                       record: np.ndarray, origin: int) -> BlockForm:
+    """``contact_form`` for records (A, M) of A forces, ``secondary[a]`` the paths of force
+    a: the run's channels less sum_a h_a * x_a, as a block form."""
+    x = np.asarray(record, dtype=float)
+    weights = paths.channels(run, secondary[0], origin).weights
+    return channel_form(paths.NodeRecords(run, origin),
+                        [paths.NodeRecords(s, 1) for s in secondary], weights, x.shape[1],
+                        played=x)
+
+
+def learn(case: Scenario, secondary: paths.Pressures | Sequence[paths.Pressures],
+          first_record: np.ndarray, origin: int, uncontrolled: float, folder: Path,
+          first: int = 0, tolerance: float = 0.1, iterations: int = 6,
+          first_run: Coupled | None = None, spectra: PathSpectra | None = None,
+          records: Path | None = None, effort: float = 0.0,
+          points: Sequence[tuple[float, float]] | None = None) -> Learning:
     """Iterative learning from ``first_record`` (its coupled run, and the secondary paths
     for its length, may be given); the runs' pressures kept in ``records`` if given,
-    those of every run but the last removed once used."""
+    those of every run but the last removed once used. Records (A, M) learn A forces at
+    once (at ``points``, or the case's), ``secondary`` then one path per force; each
+    force's effort weight is ``effort`` of its own T_aa(0)."""
+    several = np.ndim(first_record) == 2
     learning = Learning()
     current = first_run or coupled(case, first_record, origin, uncontrolled, folder / "run0",
-                                   records=records)
+                                   records=records, points=points)
     learning.runs.append(current)
     for k in range(1, iterations + 1):
-        form = contact_form(current.run.radiated, secondary, current.record, origin, spectra)
-        record = exact_optimum(form, first)
+        form: QuadraticForm | BlockForm
+        if several:
+            assert not isinstance(secondary, paths.Pressures)
+            form = contact_block_form(current.run.radiated, secondary, current.record, origin)
+            record = block_optimum(form, first, form.efforts(effort))
+        else:
+            assert isinstance(secondary, paths.Pressures)
+            form = contact_form(current.run.radiated, secondary, current.record, origin,
+                                spectra)
+            record = exact_optimum(form, first, effort * float(form.column[0]))
         promised = reduction_db(form.energy(current.record), form.energy(record))
         if promised < tolerance:
             learning.promised_db = promised
             break
         previous, current = current, coupled(case, record, origin, uncontrolled,
-                                             folder / f"run{k}", records=records)
+                                             folder / f"run{k}", records=records, points=points)
         previous.run.radiated.discard()
         learning.runs[-1] = previous.without_pressures()  # only the final run's are kept
         learning.runs.append(current)

@@ -98,7 +98,8 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
     penalised by ``effort`` of its own R_aa(0). Row: per set size m, ``best_m_db`` and
     ``controls_m_db`` (dB re uncontrolled), the points, the forces' rms and peak (N), the
     screened reduction and the winner's rank among the finalists, and the best pair's
-    reduction in the full co-simulation (``cosimulated_2_db``); files: ``records-m.npy``
+    reduction in the full co-simulation (``cosimulated_2_db``) and learned there
+    (``learned_2_db``, ``learned_2_runs`` coupled runs); files: ``records-m.npy``
     (m, N) of the best set and ``search.json``."""
     impact, effort, count = case["impact"], case["effort"], case["actuators"]
     plate = (basis.modes.length_x, basis.modes.length_y)
@@ -127,7 +128,8 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
                       "controls": names, "controls_energy_j": control.energy}
         files[f"records-{m}.npy"] = npy_bytes(best.records)
         if m == 2:
-            row["cosimulated_2_db"] = cosimulated(basis, case, best.records, points)
+            (row["cosimulated_2_db"], row["learned_2_db"],
+             row["learned_2_runs"]) = cosimulated(basis, case, best.records, points)
     files["search.json"] = (json.dumps(details, indent=2) + "\n").encode()
     return CaseResult(row, files)
 
@@ -232,17 +234,27 @@ def placement_sites(grid: list[int], plate: tuple[float, float], controls: bool,
     return sites
 
 
-def cosimulated(basis: Basis, case: dict, records: np.ndarray, points: np.ndarray) -> float:
-    """The reduction (dB re the radiator's uncontrolled energy) of ``records`` (m, N) played
-    at ``points`` (m, 2) m by the controller FMU in the case's impact co-simulation."""
+def cosimulated(basis: Basis, case: dict, records: np.ndarray, points: np.ndarray
+                ) -> tuple[float, float, int]:
+    """``records`` (m, N) played at ``points`` (m, 2) m by the controller FMU in the case's
+    impact co-simulation, then learned (``verification.learn``: the contact answers a
+    force near the impact): the first and the last run's reduction, dB re the radiator's
+    uncontrolled energy, and the number of runs."""
     scenario = thesis.case_scenario(SIZES[case["size"]], case["physics"], case["impact"],
                                     case["impact"])
     i = basis.impacts.index(case["impact"])
-    with tempfile.TemporaryDirectory(prefix="impactnoise-pair-") as folder:
-        run = verification.coupled(scenario, records, basis.origins[i], basis.uncontrolled[i],
-                                   Path(folder), pressures=False,
-                                   points=[tuple(p) for p in points])
-    return run.reduction_db
+    where = [(float(x), float(y)) for x, y in points]
+    with tempfile.TemporaryDirectory(prefix="impactnoise-set-") as folder:
+        at = verification.controlled_scenario(scenario, records, basis.origins[i],
+                                              Path(folder) / "paths.npy", where)
+        secondary = [paths.radiate(at, paths.secondary_history(at, point=k),
+                                   records=Path(folder)) for k in range(1, len(where) + 1)]
+        learning = verification.learn(scenario, secondary, records, basis.origins[i],
+                                      basis.uncontrolled[i], Path(folder) / "runs",
+                                      effort=case["effort"], points=where,
+                                      records=Path(folder))
+        runs = learning.runs
+        return runs[0].reduction_db, runs[-1].reduction_db, len(runs)
 
 
 def search_sites(grid: list[int], plate: tuple[float, float], controls: bool,

@@ -6,7 +6,7 @@ import itertools
 import numpy as np
 import pytest
 
-from fmus.control.multichannel import BlockForm, block_optimum, levinson, solve
+from fmus.control.multichannel import BlockForm, block_optimum, channel_form, levinson, solve
 from fmus.control.optimum import exact_optimum
 from fmus.control.quadratic import Channels, QuadraticForm
 
@@ -140,3 +140,16 @@ def test_peak_limited_block_optimum_holds_the_limit_and_the_optimality_condition
     assert np.all(abs(gradient[~held]) < 1e-8 * abs(gradient).max())
     assert np.all(np.sign(x[held]) * gradient[held] <= 1e-8 * abs(gradient).max())  # KKT
     assert form.energy(free) < form.energy(x) < form.e0
+
+
+def test_channel_form_is_the_definition_and_played_records_shift_the_primary():
+    path, primary, weights = paths_and_primary()
+    explicit = form_of(path, primary, weights)
+    form = channel_form(primary, [path[:, a] for a in range(3)], weights, N)
+    np.testing.assert_allclose(form.r, explicit.r, rtol=0, atol=1e-13 * abs(explicit.r).max())
+    np.testing.assert_allclose(form.b, explicit.b, rtol=0, atol=1e-13 * abs(explicit.b).max())
+    assert form.e0 == pytest.approx(explicit.e0, rel=1e-14)
+    x = np.random.default_rng(8).normal(size=(3, N))  # played: the primary less sum h_a * x_a
+    shifted = channel_form(primary, [path[:, a] for a in range(3)], weights, N, played=x)
+    y = np.random.default_rng(9).normal(size=(3, N))
+    assert shifted.energy(y) == pytest.approx(explicit.energy(y - x), rel=1e-12)
