@@ -16,7 +16,7 @@ pair search's time is the difference of the first two, set beside the whole sing
 (goal: at most 10x). Last, one case (``placement.evaluate``) in this process: its wall
 and CPU time as a fraction of the baseline run.
 
-    python benchmarks/bench_placement.py [--size full|quick]
+    python benchmarks/bench_placement.py [--size full|quick] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -72,6 +72,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", choices=("full", "quick"), default="full",
                         help="the map at the study's full or reduced size")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="copy the sweep with the pair and triple search to DIR")
     args = add_save_option(parser).parse_args()
     with saved(__file__, save=not args.no_save):
         benchmark(args)
@@ -116,6 +118,8 @@ def benchmark(args: argparse.Namespace) -> None:
               f"{pairs / runs[2]['wall']:.2f}x the whole single map on 2 workers "
               f"({runs[2]['wall']:.1f} s) (goal: at most 10x); the triple search adds "
               f"{triples:.1f} s = {triples / runs[2]['wall']:.2f}x")
+        if args.keep:
+            shutil.copytree(Path(tmp) / "actuators-3", args.keep)
         basis = placement.Basis.load(saved_basis)
         cases = [{"impact": impact, "x_m": 0.05 + 0.035 * n, "y_m": 0.6 - 0.025 * n}
                  for impact in basis.impacts for n in range(7)]

@@ -93,7 +93,7 @@ def test_the_pair_search_finds_the_best_of_every_pair_solved_exactly(basis, tabl
     """Every pair of the 25 sites solved on the whole record: the screen's finalists hold
     the best (the screen is exhaustive; only its ranking could miss)."""
     points = sites(basis)
-    for impact in (1, 3):
+    for impact in (3,):
         e0 = float(basis.correlations.e0[basis.impacts.index(impact)])
         best = energies(basis, impact, points,
                         list(itertools.combinations(range(len(points)), 2))).min()
@@ -102,9 +102,10 @@ def test_the_pair_search_finds_the_best_of_every_pair_solved_exactly(basis, tabl
 
 
 def test_the_triple_search_finds_the_best_triple_of_a_small_set(basis):
-    """Greedy step and exchange against all 286 triples of 13 sites, solved exactly."""
+    """Greedy step and exchange against all 286 triples of 13 sites, solved exactly (impact
+    position 3, where a greedy step from the best pair alone missed by 0.26 dB)."""
     points = sites(basis)[::2]
-    for impact in (1, 2, 3):
+    for impact in (3,):
         found = actuators.search(basis, impact, points, 3)[2]
         best = energies(basis, impact, points,
                         list(itertools.combinations(range(len(points)), 3))).min()

@@ -58,7 +58,7 @@ def test_missing_sweep_file(tmp_path, capsys):
     assert "none.toml: no such sweep file" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(("name", "kind", "cases"), [("placement_map.toml", "placement", 1212),
+@pytest.mark.parametrize(("name", "kind", "cases"), [("placement_map.toml", "placement", 1218),
                                                      ("drop_heights.toml", "scenario", 4)])
 def test_shipped_sweep_files_are_valid(name, kind, cases):
     from pathlib import Path
@@ -67,4 +67,4 @@ def test_shipped_sweep_files_are_valid(name, kind, cases):
     from orchestrator.sweep.driver import sweep_plan
 
     plan = sweep_plan(load_sweep(Path(__file__).parents[2] / "scenarios" / name))
-    assert (plan.kind, len(plan.cases)) == (kind, cases)  # 20 x 20 + 4 per impact position
+    assert (plan.kind, len(plan.cases)) == (kind, cases)  # 404 points and 2 searches per impact
