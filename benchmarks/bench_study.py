@@ -4,7 +4,8 @@ Baseline, in the same run: ``impactnoise run scenarios/impact_position_1.toml`` 
 uncontrolled 1 s co-simulation, no figures), wall and CPU time, three times before the
 study and three times after: the median of the six. Then the whole study
 (twelve cases, every column: thesis LMS, accelerated, exact optimum, coupled
-verification, iterative learning, constrained variants, report) with the wall time
+verification, iterative learning, constrained variants; the several-forces sweep as
+``impactnoise study`` runs it; report) with the wall time
 of each stage summed over the processes, and the whole as a ratio to the baseline.
 Goal: the whole study within 25 baseline runs on 2 cores.
 
@@ -39,6 +40,7 @@ from baseline import baseline_runs, cpu_seconds, median_run
 from memory import GB, SAMPLE_INTERVAL, Sample, Sampler
 from results import add_save_option, saved
 
+from orchestrator.cli import study_sections
 from orchestrator.cosim.slave import Slave
 from orchestrator.study import cases, thesis
 
@@ -66,7 +68,9 @@ def benchmark(args: argparse.Namespace) -> None:
                 Sampler() as sampler:
             wall, cpu = time.perf_counter(), cpu_seconds()
             report = thesis.thesis_study(Path(folder) / "study", size, physics,
-                                         jobs=args.jobs)
+                                         jobs=args.jobs, sections=study_sections(
+                                             physics, "quick" if args.quick else "full",
+                                             args.jobs))
             study_wall, study_cpu = time.perf_counter() - wall, cpu_seconds() - cpu
         logged = events.read()
         memory = memory_summary(sampler, logged)

@@ -319,9 +319,7 @@ def _study(args: argparse.Namespace) -> int:
     if chosen.expected > chosen.available:
         print(f"{PROG}: warning: --jobs {chosen.count} may need more memory than is "
               f"available", file=sys.stderr)
-    sections = ([("several forces (placement sweep, linear model)",
-                  several_forces("quick" if args.quick else "full", chosen.count))]
-                if "correct" in physics else [])
+    sections = study_sections(physics, "quick" if args.quick else "full", chosen.count)
     with writing(folder, args.overwrite) as partial:
         report = thesis.thesis_study(partial, size, physics, chosen.count, sections)
     print(f"{'report':<18}{folder / report.relative_to(partial)}")
@@ -342,6 +340,14 @@ impacts = [1, 2, 3]
 actuators = 3
 efforts = [0.0, 0.1]
 """
+
+
+def study_sections(physics: Sequence[str], size: str, workers: int
+                   ) -> list[tuple[str, Callable[[Path], str]]]:
+    """The sections ``impactnoise study`` adds after the cases: several forces, with the
+    correct physics."""
+    return ([("several forces (placement sweep, linear model)", several_forces(size, workers))]
+            if "correct" in physics else [])
 
 
 def several_forces(size: str, workers: int) -> Callable[[Path], str]:
