@@ -207,8 +207,13 @@ def test_an_interrupt_while_the_result_is_put_in_place_waits(tmp_path, monkeypat
         os.kill(os.getpid(), signal.SIGINT)
         return original(path, *args, **kwargs)
 
-    with pytest.raises(KeyboardInterrupt):
-        with writing(target, overwrite=True) as partial:
-            (partial / "new.csv").write_text("new\n")
-            monkeypatch.setattr(shutil, "rmtree", interrupted)
+    # Python's own SIGINT handler, as in a fresh process, whatever an earlier test left
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with writing(target, overwrite=True) as partial:
+                (partial / "new.csv").write_text("new\n")
+                monkeypatch.setattr(shutil, "rmtree", interrupted)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert listing(target) == {"new.csv": b"new\n"}
