@@ -57,7 +57,8 @@ def _cosimulated(rows: Sequence[Mapping], label: str) -> str:
              "|---|---|---|---|---|"]
     lines += [f"| P{row['impact']} | {row['best_2_points']} | {row['best_2_db']:.1f} | "
               f"{row['cosimulated_2_db']:.1f} | {row['learned_2_db']:.1f} "
-              f"({row['learned_2_runs']}) |" for row in rows if "cosimulated_2_db" in row]
+              f"({row['learned_2_runs']}) |" for row in rows
+              if row.get("cosimulated_2_db") is not None]
     return (f"\nThe best pair{label}, played by the controller FMU in the full "
             "co-simulation (the contact recomputed at 1 us against the plate the forces "
             "move), then learned there as the single force is (each run's contact-driven "
@@ -94,6 +95,6 @@ def section(rows: Mapping[str, Mapping], sweep_folder: Path, folder: Path) -> st
         + _cosimulated(limited, " with the effort penalty") +
         f"\n**Unconstrained** (the bound; its forces can reach hundreds of kN that cancel "
         f"each other's sound), at the best points {_gains(free, 'best')}:\n\n"
-        + _table(free) + _cosimulated(free, ", unconstrained") +
+        + _table(free) +
         "\nThe maps: the single force's exact optimum at each grid point, the best pair "
         "(squares) and triple (triangles) unconstrained.\n\n" + maps + "\n")

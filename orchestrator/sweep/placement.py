@@ -97,9 +97,10 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
     and of the thesis's control positions (every subset) for the case's impact, each force
     penalised by ``effort`` of its own R_aa(0). Row: per set size m, ``best_m_db`` and
     ``controls_m_db`` (dB re uncontrolled), the points, the forces' rms and peak (N), the
-    screened reduction and the winner's rank among the finalists, and the best pair's
-    reduction in the full co-simulation (``cosimulated_2_db``) and learned there
-    (``learned_2_db``, ``learned_2_runs`` coupled runs); files: ``records-m.npy``
+    screened reduction and the winner's rank among the finalists, and, for the largest of
+    the ``efforts`` (one pair per impact), the best pair's reduction in the full
+    co-simulation (``cosimulated_2_db``) and learned there (``learned_2_db``,
+    ``learned_2_runs`` coupled runs); files: ``records-m.npy``
     (m, N) of the best set and ``search.json``."""
     impact, effort, count = case["impact"], case["effort"], case["actuators"]
     plate = (basis.modes.length_x, basis.modes.length_y)
@@ -127,7 +128,7 @@ def search_case(basis: Basis, case: dict) -> CaseResult:
         details[m] = {"points_m": points.tolist(), "energy_j": best.energy,
                       "controls": names, "controls_energy_j": control.energy}
         files[f"records-{m}.npy"] = npy_bytes(best.records)
-        if m == 2:
+        if m == 2 and case["effort"] == max(case["efforts"]):
             (row["cosimulated_2_db"], row["learned_2_db"],
              row["learned_2_runs"]) = cosimulated(basis, case, best.records, points)
     files["search.json"] = (json.dumps(details, indent=2) + "\n").encode()
@@ -193,6 +194,7 @@ def plan(sweep: Sweep, say: Callable[[str], None] = lambda _: None) -> Plan:
     searches = {f"search-impact-{i}-effort-{e:g}": {"impact": i, "site": "search", "effort": e,
                                                     "physics": physics,
                                                     "size": settings["size"],
+                                                    "efforts": efforts,
                                                     "actuators": sets, "grid": grid,
                                                     "controls": settings["controls"],
                                                     "points": points}

@@ -68,7 +68,10 @@ def test_the_sweep_writes_the_best_sets_per_impact_and_effort(placement_sets, ta
             assert len(parse_points(row[f"best_{m}_points"])) == m
             assert row[f"best_{m}_rank"] < actuators.FINALISTS
     assert "impact 3, effort 0.1: best of 1, 2, 3 points" in done.stdout
-    for row in searched.values():  # the pair played in the co-simulation, and learned there
+    played = [row for row in searched.values() if row["cosimulated_2_db"] is not None]
+    assert sorted(row["impact"] for row in played) == [1, 2, 3]  # one pair each
+    assert {row["effort"] for row in played} == {0.1}  # the effort-limited
+    for row in played:  # the pair played in the co-simulation, and learned there
         assert row["learned_2_db"] <= row["cosimulated_2_db"] + 0.1
         at_impact = [p for p in parse_points(row["best_2_points"])
                      if np.hypot(*np.subtract(p, cases.IMPACTS[row["impact"]])) < 0.05]
