@@ -112,12 +112,12 @@ def benchmark(args: argparse.Namespace) -> None:
                   f"{figures['cpu']:7.1f} s   = {figures['wall'] / base_wall:6.1f} baseline "
                   f"runs; largest worker peak RSS {figures['worker_rss']:.2f} GB, PSS "
                   f"{figures['worker_pss']:.2f} GB")
-        pairs = searched[2]["wall"] - searched[1]["wall"]
-        triples = searched[3]["wall"] - searched[2]["wall"]
-        print(f"pair search (both efforts, 3 impacts): {pairs:.1f} s on 2 workers = "
-              f"{pairs / runs[2]['wall']:.2f}x the whole single map on 2 workers "
-              f"({runs[2]['wall']:.1f} s) (goal: at most 10x); the triple search adds "
-              f"{triples:.1f} s = {triples / runs[2]['wall']:.2f}x")
+            if count > 1:  # printed as soon as measured: the triple run is the longest
+                added = figures["wall"] - searched[count - 1]["wall"]
+                print(f"{'pair' if count == 2 else 'triple'} search (both efforts, 3 "
+                      f"impacts): {added:.1f} s on 2 workers = {added / runs[2]['wall']:.2f}x "
+                      f"the whole single map on 2 workers ({runs[2]['wall']:.1f} s)"
+                      + (" (goal: at most 10x)" if count == 2 else ""), flush=True)
         if args.keep:
             shutil.copytree(Path(tmp) / "actuators-3", args.keep)
         basis = placement.Basis.load(saved_basis)
